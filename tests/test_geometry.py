@@ -1,0 +1,190 @@
+"""Property tests for the SE(3) toolkit: group axioms, round trips, torch/numpy agreement."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+
+from nodtamp import geometry as g
+from nodtamp.errors import InvalidInputError, UnknownNameError
+
+finite = st.floats(-1.0, 1.0, allow_nan=False, allow_infinity=False)
+quats = arrays(np.float64, (4,), elements=finite).filter(lambda q: np.linalg.norm(q) > 0.1)
+vec3 = arrays(np.float64, (3,), elements=st.floats(-2.0, 2.0, allow_nan=False))
+rotvecs = arrays(np.float64, (3,), elements=st.floats(-3.0, 3.0, allow_nan=False)).filter(
+    lambda v: np.linalg.norm(v) < np.pi - 1e-3
+)
+
+
+@st.composite
+def poses(draw):
+    return g.pose_from_pos_quat_xyzw(draw(vec3), draw(quats))
+
+
+def assert_same_rotation(q1, q2, atol=1e-6):
+    """q and -q are the same rotation; compare up to sign."""
+    assert g.quat_xyzw_close(q1, q2, atol=atol), (q1, q2)
+
+
+@given(quats)
+def test_quat_matrix_round_trip(q):
+    R = g.quat_xyzw_to_matrix(q)
+    assert np.allclose(R @ R.T, np.eye(3), atol=1e-9)
+    assert np.isclose(np.linalg.det(R), 1.0)
+    assert_same_rotation(g.matrix_to_quat_xyzw(R), q / np.linalg.norm(q))
+
+
+def test_quat_sign_helper_distinguishes_different_rotations():
+    q = np.array([0.0, 0.0, 0.0, 1.0])
+    assert g.quat_xyzw_close(q, -q)
+    assert not g.quat_xyzw_close(q, np.array([1.0, 0.0, 0.0, 0.0]))
+
+
+def test_xyzw_order_matches_pybullet_convention():
+    # 90 degrees about z: (x, y, z, w) = (0, 0, sin 45, cos 45); maps x-axis to y-axis.
+    q = np.array([0.0, 0.0, np.sin(np.pi / 4), np.cos(np.pi / 4)])
+    assert np.allclose(g.quat_xyzw_to_matrix(q) @ [1, 0, 0], [0, 1, 0])
+
+
+@given(poses(), poses(), poses())
+def test_composition_is_associative(A, B, C):
+    assert np.allclose(g.compose(g.compose(A, B), C), g.compose(A, g.compose(B, C)), atol=1e-9)
+
+
+@given(poses())
+def test_inverse_and_identity(T):
+    assert np.allclose(g.compose(T, g.invert_pose(T)), np.eye(4), atol=1e-9)
+    assert np.allclose(g.compose(g.invert_pose(T), T), np.eye(4), atol=1e-9)
+    assert np.allclose(g.compose(T, np.eye(4)), T)
+
+
+@given(poses(), poses(), arrays(np.float64, (5, 3), elements=st.floats(-1, 1)))
+def test_transform_points_is_a_group_action(A, B, P):
+    assert np.allclose(g.transform_points(g.compose(A, B), P), g.transform_points(A, g.transform_points(B, P)))
+    # rigid: distances preserved
+    d0 = np.linalg.norm(P[:, None] - P[None], axis=-1)
+    Q = g.transform_points(A, P)
+    assert np.allclose(np.linalg.norm(Q[:, None] - Q[None], axis=-1), d0, atol=1e-9)
+
+
+@given(poses())
+def test_pos_quat_round_trip(T):
+    p, q = g.pos_quat_xyzw_from_pose(T)
+    assert np.allclose(g.pose_from_pos_quat_xyzw(p, q), T, atol=1e-9)
+
+
+@given(rotvecs)
+def test_axis_angle_round_trip(v):
+    R = g.axis_angle_to_matrix(v)
+    assert np.allclose(g.matrix_to_axis_angle(R), v, atol=1e-6)
+    assert np.isclose(g.rotation_angle(R), np.linalg.norm(v), atol=1e-6)
+
+
+def test_matrix_to_quat_handles_half_turns():
+    for axis in np.eye(3):
+        R = g.axis_angle_to_matrix(axis * np.pi)
+        assert np.allclose(g.quat_xyzw_to_matrix(g.matrix_to_quat_xyzw(R)), R, atol=1e-9)
+
+
+@given(poses(), poses())
+def test_interpolation_end_points_and_midpoint(A, B):
+    assert np.allclose(g.interpolate_poses(A, B, 0.0), A, atol=1e-7)
+    assert np.allclose(g.interpolate_poses(A, B, 1.0), B, atol=1e-7)
+    M = g.interpolate_poses(A, B, 0.5)
+    _, ang_am = g.pose_distance(A, M)
+    _, ang_mb = g.pose_distance(M, B)
+    assert np.isclose(ang_am, ang_mb, atol=1e-6)  # slerp is constant speed
+    assert np.allclose(M[:3, 3], (A[:3, 3] + B[:3, 3]) / 2)
+
+
+def test_batched_numpy_functions():
+    rng = np.random.default_rng(0)
+    T = g.random_pose(rng, size=7)
+    assert T.shape == (7, 4, 4)
+    p, q = g.pos_quat_xyzw_from_pose(T)
+    assert p.shape == (7, 3) and q.shape == (7, 4)
+    assert np.allclose(g.compose(T, g.invert_pose(T)), np.eye(4), atol=1e-9)
+    P = rng.normal(size=(7, 10, 3))
+    Q = g.transform_points(T, P)
+    assert np.allclose(Q[3], g.transform_points(T[3], P[3]))
+    path = g.interpolate_poses(T[0], T[1], np.linspace(0, 1, 5))
+    assert path.shape == (5, 4, 4)
+
+
+@settings(max_examples=30)
+@given(rotvecs)
+def test_torch_axis_angle_matches_numpy(v):
+    Rt = g.axis_angle_to_matrix_torch(torch.tensor(v)).numpy()
+    assert np.allclose(Rt, g.axis_angle_to_matrix(v), atol=1e-9)
+
+
+def test_torch_axis_angle_gradient_finite_at_zero():
+    v = torch.zeros(3, dtype=torch.float64, requires_grad=True)
+    g.axis_angle_to_matrix_torch(v).sum().backward()
+    assert torch.isfinite(v.grad).all()
+
+
+def test_rot6d_round_trip_and_orthonormal():
+    rng = np.random.default_rng(1)
+    R = torch.tensor(g.random_rotation(rng, 16))
+    assert torch.allclose(g.rot6d_to_matrix_torch(g.matrix_to_rot6d_torch(R)), R, atol=1e-9)
+    R2 = g.rot6d_to_matrix_torch(torch.randn(16, 6, dtype=torch.float64))
+    eye = torch.eye(3, dtype=torch.float64).expand(16, 3, 3)
+    assert torch.allclose(R2 @ R2.transpose(-1, -2), eye, atol=1e-9)
+    assert torch.allclose(torch.linalg.det(R2), torch.ones(16, dtype=torch.float64))
+
+
+def test_gradient_descent_recovers_a_rotation():
+    """The parametrisations are usable by gradient descent: fit R so that R P = Q."""
+    rng = np.random.default_rng(2)
+    P = torch.tensor(rng.normal(size=(50, 3)))
+    R_true = torch.tensor(g.random_rotation(rng))
+    Q = P @ R_true.T
+    for param, init in (("axis_angle", torch.full((3,), 0.1)), ("6d", torch.tensor([1.0, 0, 0, 0, 1, 0]))):
+        rot = init.clone().double().requires_grad_(True)
+        t = torch.zeros(3, dtype=torch.float64, requires_grad=True)
+        opt = torch.optim.Adam([rot, t], lr=0.05)
+        for _ in range(600):
+            T = g.pose_from_params_torch(t, rot, param)
+            loss = ((g.transform_points_torch(T, P) - Q) ** 2).mean()
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+        assert loss.item() < 1e-5, param
+
+
+def test_torch_pose_helpers_match_numpy():
+    rng = np.random.default_rng(3)
+    T = g.random_pose(rng, size=4)
+    Tt = torch.tensor(T)
+    assert np.allclose(g.invert_pose_torch(Tt).numpy(), g.invert_pose(T))
+    P = rng.normal(size=(4, 6, 3))
+    assert np.allclose(g.transform_points_torch(Tt, torch.tensor(P)).numpy(), g.transform_points(T, P))
+
+
+def test_pose_record():
+    rng = np.random.default_rng(4)
+    T_world_ee = g.Pose(g.random_pose(rng))
+    T_ee_obj = g.Pose.from_pos_quat_xyzw([0, 0, 0.1], [0, 0, 0, 1])
+    T_world_obj = T_world_ee @ T_ee_obj
+    assert np.allclose((T_world_obj @ T_world_obj.inverse()).matrix, np.eye(4))
+    assert np.allclose(T_world_obj.apply(np.zeros((1, 3)))[0], T_world_ee.apply([[0, 0, 0.1]])[0])
+    with pytest.raises(ValueError):
+        T_world_ee.matrix[0, 0] = 5.0  # frozen: the matrix is read-only
+
+
+def test_bad_inputs_raise_clear_errors():
+    with pytest.raises(InvalidInputError, match="quat_xyzw"):
+        g.quat_xyzw_to_matrix(np.zeros(4))
+    with pytest.raises(InvalidInputError, match="shape"):
+        g.quat_xyzw_to_matrix(np.ones(3))
+    with pytest.raises(InvalidInputError, match="finite"):
+        g.pos_quat_xyzw_from_pose(np.full((4, 4), np.nan))
+    with pytest.raises(InvalidInputError, match="rotation"):
+        g.Pose(np.diag([1.0, 1.0, -1.0, 1.0]))
+    with pytest.raises(UnknownNameError, match="axis_angle"):
+        g.pose_from_params_torch(torch.zeros(3), torch.zeros(4), "quaternion")
