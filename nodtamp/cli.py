@@ -1,0 +1,87 @@
+"""The ``nodtamp`` command line: demo, train-ndf, bench."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from nodtamp.errors import NodTampError
+
+CATEGORIES = ("mug", "bowl", "bin", "cabinet", "stand", "frame", "tool")
+BENCHES = ("ndf",)
+
+
+def _cmd_train_ndf(args: argparse.Namespace) -> int:
+    import torch
+
+    from nodtamp.ndf.evaluation import occupancy_iou_report
+    from nodtamp.ndf.training import TrainConfig, export_weights, train
+
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    cfg = TrainConfig(category=args.category, steps=args.steps, seed=args.seed)
+    run_dir = Path(args.run_dir or f"runs/ndf-{args.category}")
+    model = train(cfg, run_dir)
+    iou = occupancy_iou_report(model, args.category)
+    print(json.dumps(iou, indent=2))
+    if not args.no_export:
+        path = export_weights(model, cfg, run_dir, extra={"iou": iou})
+        print(f"wrote {path}")
+    return 0
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    if args.what == "ndf":
+        from nodtamp.ndf.benchmark import run_ndf_benchmark
+
+        run_ndf_benchmark(json_path=args.json, seed=args.seed, quick=args.quick)
+    return 0
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    from nodtamp.demo import run_demo
+
+    run_demo(Path(args.out))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="nodtamp", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("train-ndf", help="train a neural descriptor field for one object category (CPU)")
+    p.add_argument("--category", required=True, choices=CATEGORIES)
+    p.add_argument("--steps", type=int, default=6000)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--run-dir", default=None, help="checkpoints/logs (default runs/ndf-CATEGORY); resumes")
+    p.add_argument("--threads", type=int, default=0,
+                   help="torch CPU threads (default: torch's choice); 1 avoids stalls when cores are shared")
+    p.add_argument("--no-export", action="store_true", help="do not overwrite the shipped weights")
+    p.set_defaults(func=_cmd_train_ndf)
+
+    p = sub.add_parser("bench", help="run a benchmark and print its figures")
+    p.add_argument("what", choices=BENCHES)
+    p.add_argument("--json", default=None, help="also write the figures to this JSON file")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--quick", action="store_true", help="fewer trials (smoke test), not for reported figures")
+    p.set_defaults(func=_cmd_bench)
+
+    p = sub.add_parser("demo", help="the main job: the most complete pipeline that exists")
+    p.add_argument("--out", default="demo_out")
+    p.set_defaults(func=_cmd_demo)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except NodTampError as exc:
+        print(f"nodtamp: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
