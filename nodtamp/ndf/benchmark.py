@@ -1,0 +1,240 @@
+"""``nodtamp bench ndf``: occupancy IoU, invariance, grasp/placement transfer and adaptation speed.
+
+Every figure is measured on the shipped weights against ground-truth semantic frames of the
+procedural shapes (ground truth is used here only to score; the optimiser sees clouds alone).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from nodtamp.geometry import invert_pose, make_pose, pose_distance, random_pose, random_rotation
+from nodtamp.ndf.descriptor import (
+    DescriptorField,
+    centroid_frame,
+    contact_region_points,
+    descriptor,
+    gripper_query_points,
+    object_query_points,
+)
+from nodtamp.ndf.evaluation import occupancy_iou_report
+from nodtamp.ndf.optimize import adapt_trajectory, ndf_optimize
+from nodtamp.ndf.training import available_categories, load_model
+
+# A parallel-jaw gripper is symmetric under a half turn about its approach axis: both poses grasp
+# the same way, so grasp angle errors are taken to the nearer of the two.
+_FLIP_Z = make_pose(np.diag([-1.0, -1.0, 1.0]))
+
+
+def _tz(d: float) -> np.ndarray:
+    return make_pose(t=np.array([0.0, 0.0, d]))
+
+
+def _rz(a: float) -> np.ndarray:
+    c, s = np.cos(a), np.sin(a)
+    return make_pose(np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]]))
+
+
+def surface_cloud(instance, T_world_obj: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
+    """(n, 3) points sampled on the instance's surface, in the world frame."""
+    pts = np.asarray(instance.mesh().sample(n, seed=int(rng.integers(2**31))))
+    return pts @ T_world_obj[:3, :3].T + T_world_obj[:3, 3]
+
+
+def grasp_error(T_pred: np.ndarray, T_gt: np.ndarray, symmetric: bool = True) -> tuple[float, float]:
+    """(position error mm, angle error deg), the angle up to the gripper's half-turn symmetry."""
+    dt, da = pose_distance(T_pred, T_gt)
+    if symmetric:
+        da = min(da, pose_distance(T_pred, T_gt @ _FLIP_Z)[1])
+    return float(dt * 1000), float(np.degrees(da))
+
+
+def _summary(errors: list[tuple[float, float]]) -> dict:
+    mm = np.array([e[0] for e in errors])
+    deg = np.array([e[1] for e in errors])
+    return {
+        "median_mm": float(np.median(mm)),
+        "max_mm": float(mm.max()),
+        "median_deg": float(np.median(deg)),
+        "max_deg": float(deg.max()),
+        "per_trial_mm": [round(float(x), 2) for x in mm],
+        "per_trial_deg": [round(float(x), 2) for x in deg],
+    }
+
+
+def invariance_error(model, rng: np.random.Generator, trials: int = 10) -> float:
+    """Max over random SE(3) moves g of ||psi(gT | gP) - psi(T | P)|| / ||psi(T | P)||."""
+    from nodtamp.shapes import get_family
+
+    mug = get_family("mug").demo_instance()
+    qp = gripper_query_points()
+    worst = 0.0
+    for _ in range(trials):
+        P = surface_cloud(mug, np.eye(4), 1024, rng)
+        T = make_pose(random_rotation(rng), P.mean(0) + rng.normal(scale=0.03, size=3))
+        g = random_pose(rng, translation_scale=0.5)
+        z0 = descriptor(model, P, T, qp)
+        z1 = descriptor(model, P @ g[:3, :3].T + g[:3, 3], g @ T, qp)
+        worst = max(worst, float(np.linalg.norm(z1 - z0) / np.linalg.norm(z0)))
+    return worst
+
+
+def grasp_transfer(model, frame_name: str, rng: np.random.Generator, n_starts: int, iters: int,
+                   progress: bool = True) -> dict:
+    """Transfer a grasp frame of the demo mug to each held-out mug in a random pose."""
+    from nodtamp.shapes import get_family
+
+    fam = get_family("mug")
+    demo = fam.demo_instance()
+    qp = gripper_query_points()
+    T_world_demo = random_pose(rng, 0.3)
+    P_demo = surface_cloud(demo, T_world_demo, 1024, rng)
+    z = descriptor(model, P_demo, T_world_demo @ demo.frame(frame_name), qp)
+    errors = []
+    for mug in tqdm(fam.test_instances(), desc=f"transfer {frame_name}", disable=not progress, leave=False):
+        T_world_mug = random_pose(rng, 0.3)
+        P = surface_cloud(mug, T_world_mug, 1024, rng)
+        res = ndf_optimize(model, P, z, qp, n_starts=n_starts, iters=iters, rng=rng)
+        errors.append(grasp_error(res.best_pose, T_world_mug @ mug.frame(frame_name)))
+    return _summary(errors)
+
+
+def placement_transfer(target_model, demo_pair, test_pairs, T_target_obj_fn, rng: np.random.Generator,
+                       n_starts: int, iters: int, label: str, progress: bool = True) -> dict:
+    """Transfer an object-object relative pose (in-hand object placed on/in a target) to new targets.
+
+    demo_pair / test_pairs: (in_hand_instance, target_instance); ``T_target_obj_fn(obj, target)``
+    gives the ground-truth placement of the in-hand object in the target frame. The query points
+    are the demo in-hand object's points near the target (its contact region), in the object's
+    centroid frame; the result is scored as the pose of the demo object placed in the new target.
+    """
+    obj_d, tgt_d = demo_pair
+    T_world_tgt = random_pose(rng, 0.3)
+    T_world_obj = T_world_tgt @ T_target_obj_fn(obj_d, tgt_d)
+    P_tgt = surface_cloud(tgt_d, T_world_tgt, 2048, rng)
+    P_obj = surface_cloud(obj_d, T_world_obj, 1024, rng)
+    T_world_q = centroid_frame(P_obj)
+    qp = object_query_points(contact_region_points(P_obj, P_tgt), T_world_q)
+    z = descriptor(target_model, P_tgt, T_world_q, qp)
+    T_q_obj = invert_pose(T_world_q) @ T_world_obj
+    errors = []
+    for _obj, tgt in tqdm(test_pairs, desc=f"transfer {label}", disable=not progress, leave=False):
+        T_world_tgt = random_pose(rng, 0.3)
+        P = surface_cloud(tgt, T_world_tgt, 2048, rng)
+        res = ndf_optimize(target_model, P, z, qp, n_starts=n_starts, iters=iters, rng=rng)
+        T_pred = res.best_pose @ T_q_obj
+        T_gt = T_world_tgt @ T_target_obj_fn(obj_d, tgt)
+        errors.append(grasp_error(T_pred, T_gt, symmetric=False))
+    return _summary(errors)
+
+
+def mug_in_cabinet(obj, cabinet) -> np.ndarray:
+    """Ground truth T_cabinet_mug: bottom on the interior floor centre, handle out of the opening."""
+    return cabinet.frame("interior") @ _rz(np.pi)
+
+
+def frame_in_stand(frame, stand, depth: float = 0.03) -> np.ndarray:
+    """Ground truth T_stand_frame: the peg tip ``depth`` metres down the hole, along the hole axis."""
+    return stand.frame("hole") @ _tz(depth) @ invert_pose(frame.frame("peg_tip"))
+
+
+def approach_trajectory(T_world_grasp: np.ndarray, n: int = 20, back_off: float = 0.10) -> np.ndarray:
+    """(n, 4, 4) poses approaching a grasp along its z-axis from ``back_off`` metres away."""
+    return np.stack([T_world_grasp @ _tz(-back_off * (1 - i / (n - 1))) for i in range(n)])
+
+
+def trajectory_speed(model, rng: np.random.Generator, n_poses: int = 20) -> dict:
+    """Batched vs sequential adaptation of a 20-pose handle approach to a held-out mug."""
+    from nodtamp.shapes import get_family
+
+    fam = get_family("mug")
+    demo, mug = fam.demo_instance(), fam.test_instances()[0]
+    qp = gripper_query_points()
+    T_world_demo = random_pose(rng, 0.3)
+    P_demo = surface_cloud(demo, T_world_demo, 1024, rng)
+    demo_traj = approach_trajectory(T_world_demo @ demo.frame("handle_grasp"), n_poses)
+    Z = DescriptorField.build(model, P_demo, qp)
+    with torch.no_grad():
+        Z = Z(torch.tensor(demo_traj, dtype=torch.float32)).numpy()
+    T_world_mug = random_pose(rng, 0.3)
+    P = surface_cloud(mug, T_world_mug, 1024, rng)
+    gt = approach_trajectory(T_world_mug @ mug.frame("handle_grasp"), n_poses)
+    out = {}
+    for mode in ("batched", "sequential"):
+        res = adapt_trajectory(model, P, Z, qp, demo_poses=demo_traj, mode=mode, rng=np.random.default_rng(1))
+        err = np.mean(pose_distance(res.poses, gt)[0]) * 1000
+        out[f"{mode}_s"] = res.seconds
+        out[f"{mode}_err_mm"] = float(err)
+    out["ratio"] = out["sequential_s"] / out["batched_s"]
+    return out
+
+
+def run_ndf_benchmark(json_path: str | Path | None = None, seed: int = 0, quick: bool = False,
+                      progress: bool = True) -> dict:
+    """Run every NDF figure, print a table, optionally write JSON; returns the figures."""
+    from nodtamp.shapes import get_family
+    from nodtamp.shapes.cabinet import Cabinet
+
+    rng = np.random.default_rng(seed)
+    n_starts, iters = (8, 150) if quick else (16, 300)
+    t0 = time.time()
+    mug_model = load_model("mug")
+    figures: dict = {"quick": quick, "seed": seed, "threads": torch.get_num_threads()}
+    iou = occupancy_iou_report(mug_model, "mug", seed=seed)
+    figures["iou_full"], figures["iou_partial"] = iou["iou_full"], iou["iou_partial"]
+    figures["invariance_error"] = invariance_error(mug_model, rng, trials=3 if quick else 10)
+    transfer: dict = {}
+    for name, frame in (("handle", "handle_grasp"), ("rim", "rim_grasp")):
+        transfer[name] = grasp_transfer(mug_model, frame, rng, n_starts, iters, progress)
+    cats = available_categories()
+    mugs = get_family("mug")
+    if "cabinet" in cats:
+        demo_pair = (mugs.demo_instance(), Cabinet.for_mug(mugs.demo_instance()))
+        pairs = [(m, Cabinet.for_mug(m)) for m in mugs.test_instances()]
+        transfer["mug_in_cabinet"] = placement_transfer(load_model("cabinet"), demo_pair, pairs, mug_in_cabinet,
+                                                        rng, n_starts, iters, "mug_in_cabinet", progress)
+    else:
+        transfer["mug_in_cabinet"] = None
+    if "stand" in cats:
+        from nodtamp.shapes.toolhang import demo_toolhang, toolhang_set
+
+        d = demo_toolhang()
+        tests = [toolhang_set(i, split="test") for i in range(9)]
+        transfer["frame_in_stand"] = placement_transfer(
+            load_model("stand"), (d.frame, d.stand), [(s.frame, s.stand) for s in tests], frame_in_stand,
+            rng, n_starts, iters, "frame_in_stand", progress)
+    else:
+        transfer["frame_in_stand"] = None
+    figures["transfer"] = transfer
+    figures["speed"] = trajectory_speed(mug_model, rng)
+    figures["total_s"] = time.time() - t0
+    print(format_table(figures))
+    if json_path:
+        Path(json_path).parent.mkdir(parents=True, exist_ok=True)
+        Path(json_path).write_text(json.dumps(figures, indent=2) + "\n")
+    return figures
+
+
+def format_table(f: dict) -> str:
+    lines = [
+        f"occupancy IoU, held-out mugs: full {f['iou_full']:.3f}  partial {f['iou_partial']:.3f}",
+        f"invariance error (max relative): {f['invariance_error']:.2e}",
+        "transfer                 median mm  max mm  median deg  max deg",
+    ]
+    for k, v in f["transfer"].items():
+        if v is None:
+            lines.append(f"  {k:<22} (no trained weights for this category)")
+        else:
+            lines.append(f"  {k:<22} {v['median_mm']:9.1f} {v['max_mm']:7.1f} {v['median_deg']:11.1f} "
+                         f"{v['max_deg']:8.1f}")
+    s = f["speed"]
+    lines.append(f"20-pose trajectory: batched {s['batched_s']:.2f} s ({s['batched_err_mm']:.1f} mm), "
+                 f"sequential {s['sequential_s']:.2f} s ({s['sequential_err_mm']:.1f} mm), "
+                 f"ratio {s['ratio']:.1f}x")
+    return "\n".join(lines)

@@ -1,0 +1,214 @@
+"""Neural descriptor field: VN-PointNet encoder (k-NN local features) + occupancy decoder.
+
+After NDF (Simeonov et al., 2021). The encoder maps a centred point cloud to an SO(3)-equivariant
+latent ``(C, 3)``; the decoder sees only rotation-invariant products of latent and query point,
+so occupancy and the descriptor (its concatenated hidden activations) are SE(3)-invariant once the
+cloud is centred on its mean (translation) and the latent rotates with the cloud (rotation).
+
+Units: callers pass metres in the world frame; the model multiplies by ``config.coord_scale``
+internally so its inputs are of order one.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import torch
+from torch import nn
+
+from nodtamp.errors import InvalidInputError
+from nodtamp.ndf.layers import VNLinear, VNLinearLeakyReLU, edge_features
+
+
+@dataclass(frozen=True)
+class NDFConfig:
+    """Architecture of one NDF model.
+
+    latent_channels: C, vector channels of the latent (C, 3).
+    hidden: decoder width H; descriptor size per query point is ``n_blocks * H``.
+    k: neighbours for the local edge features.
+    coord_scale: metres -> network units (objects of ~0.1 m become ~1).
+    fourier_scale: frequency (per network unit) of the sinusoidal embedding of the query invariants.
+    """
+
+    latent_channels: int = 64
+    edge_channels: int = 32
+    encoder_channels: int = 64
+    encoder_layers: int = 3
+    hidden: int = 96
+    n_blocks: int = 3
+    k: int = 10
+    coord_scale: float = 10.0
+    fourier_scale: float = 5.0
+    occupancy_temperature_m: float = 0.002
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+class VNPointNetEncoder(nn.Module):
+    """Point cloud (B, N, 3), centred -> equivariant latent (B, C, 3)."""
+
+    def __init__(self, cfg: NDFConfig):
+        super().__init__()
+        c = cfg.encoder_channels
+        self.k = cfg.k
+        # The edge layer runs on (N * k) vectors per cloud, by far the largest tensor: keep it narrow.
+        self.edge = VNLinearLeakyReLU(2, cfg.edge_channels)
+        self.lift = VNLinear(cfg.edge_channels, c)
+        # Residual PointNet blocks: each point's features concatenated with the cloud's mean feature.
+        self.blocks = nn.ModuleList([VNLinearLeakyReLU(2 * c, c) for _ in range(cfg.encoder_layers)])
+        self.out = VNLinear(2 * c, cfg.latent_channels)
+
+    def forward(self, points: torch.Tensor) -> torch.Tensor:
+        k = min(self.k, points.shape[1])
+        x = self.lift(self.edge(edge_features(points, k)).mean(2))  # (B, N, c, 3)
+        for block in self.blocks:
+            pooled = x.mean(1, keepdim=True).expand_as(x)
+            x = x + block(torch.cat([x, pooled], -2))
+        # Mean pooling plus a norm-weighted pooling: the weights depend only on vector norms
+        # (rotation invariant), so the weighted sum stays equivariant.
+        weights = torch.sqrt((x * x).sum(-1, keepdim=True) + 1e-6).softmax(1)
+        return self.out(torch.cat([x.mean(1), (weights * x).sum(1)], -2))  # (B, C, 3)
+
+
+class ResnetBlockFC(nn.Module):
+    def __init__(self, width: int):
+        super().__init__()
+        self.fc0 = nn.Linear(width, width)
+        self.fc1 = nn.Linear(width, width)
+        nn.init.zeros_(self.fc1.weight)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return x + self.fc1(torch.relu(self.fc0(torch.relu(x))))
+
+
+class InvariantDecoder(nn.Module):
+    """Query points (B, Q, 3) + latent (B, C, 3) -> heads (B, Q, 2) and activations (B, Q, n_blocks*H).
+
+    The head is the signed distance s (network units, negative inside); the occupancy logit is
+    -s / tau. One head serves both losses: the truncated-distance L1 is smooth and informative far
+    from the surface (a thin wall's occupancy alone is a near-zero-measure target whose best smooth
+    fit is "all empty"), the BCE on -s/tau sharpens the zero level set where IoU is decided.
+
+    Inputs per query point x: the query in a latent-derived equivariant frame (F^T x), |x|^2,
+    <x, z_c> for every latent channel c, and <z_c, W z> (latent invariants), all unchanged when x
+    and z rotate together.
+    """
+
+    def __init__(self, cfg: NDFConfig):
+        super().__init__()
+        C, H = cfg.latent_channels, cfg.hidden
+        self.z_dir = VNLinear(C, C)
+        # An equivariant frame F (3x3) from two learned combinations of the latent vectors
+        # (Gram-Schmidt). The query in that frame, F^T x, is invariant and keeps all three of its
+        # coordinates; the projections <x, z_c> alone see x only along the latent's span, which is
+        # nearly degenerate at initialisation, and training stalled at the "all empty" prior.
+        self.frame_dirs = VNLinear(C, 2)
+        # Sinusoidal embedding of the canonical coordinates (Fourier features): a ReLU MLP on raw
+        # coordinates is biased toward smooth fields and sat at the prior on thin mug walls for
+        # thousands of steps; a sine first layer fit the same shape to 98% in 300 steps.
+        self.embed = nn.Linear(3, H)
+        nn.init.normal_(self.embed.weight, std=cfg.fourier_scale)
+        nn.init.uniform_(self.embed.bias, -3.14159, 3.14159)
+        self.fc_in = nn.Linear(H + 1 + 2 * C, H)
+        self.blocks = nn.ModuleList([ResnetBlockFC(H) for _ in range(cfg.n_blocks)])
+        self.fc_out = nn.Linear(H, 1)
+
+    def canonical_frame(self, latent: torch.Tensor) -> torch.Tensor:
+        """(B, 3, 3) rotation whose columns rotate with the latent (B, C, 3)."""
+        u = self.frame_dirs(latent)  # (B, 2, 3)
+        b1 = u[:, 0] / u[:, 0].norm(dim=-1, keepdim=True).clamp_min(1e-6)
+        u2 = u[:, 1] - (b1 * u[:, 1]).sum(-1, keepdim=True) * b1
+        b2 = u2 / u2.norm(dim=-1, keepdim=True).clamp_min(1e-6)
+        return torch.stack([b1, b2, torch.cross(b1, b2, dim=-1)], dim=-1)
+
+    def forward(self, query: torch.Tensor, latent: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        Q = query.shape[-2]
+        net_p = (query * query).sum(-1, keepdim=True)
+        net_z = torch.einsum("bqi,bci->bqc", query, latent)
+        z_inv = (latent * self.z_dir(latent)).sum(-1)  # (B, C)
+        x_canonical = query @ self.canonical_frame(latent)  # (B, Q, 3) = (F^T x)^T
+        emb = torch.sin(self.embed(x_canonical))
+        h = self.fc_in(torch.cat([emb, net_p, net_z, z_inv.unsqueeze(1).expand(-1, Q, -1)], -1))
+        acts = []
+        for block in self.blocks:
+            h = block(h)
+            acts.append(h)
+        return self.fc_out(torch.relu(h)), torch.cat(acts, -1)
+
+
+@dataclass(frozen=True)
+class EncodedCloud:
+    """A cloud encoded once, reused for many descriptor queries.
+
+    latent: (B, C, 3) equivariant latent; centre: (B, 3) cloud mean in metres (world frame).
+    """
+
+    latent: torch.Tensor
+    centre: torch.Tensor
+
+
+class NDFModel(nn.Module):
+    """The whole field. ``encode`` once per cloud, then ``occupancy`` / ``point_descriptors`` per query."""
+
+    def __init__(self, cfg: NDFConfig | None = None):
+        super().__init__()
+        self.cfg = cfg or NDFConfig()
+        self.encoder = VNPointNetEncoder(self.cfg)
+        self.decoder = InvariantDecoder(self.cfg)
+
+    @property
+    def descriptor_dim(self) -> int:
+        """Feature size per query point."""
+        return self.cfg.n_blocks * self.cfg.hidden
+
+    def encode(self, cloud: torch.Tensor) -> EncodedCloud:
+        """cloud: (N, 3) or (B, N, 3) in metres. Centres on the mean (translation invariance)."""
+        cloud = check_cloud(cloud)
+        squeeze = cloud.ndim == 2
+        if squeeze:
+            cloud = cloud.unsqueeze(0)
+        centre = cloud.mean(1)
+        latent = self.encoder((cloud - centre[:, None]) * self.cfg.coord_scale)
+        return EncodedCloud(latent=latent, centre=centre)
+
+    def _decode(self, enc: EncodedCloud, query: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        if query.ndim == 2:
+            query = query.unsqueeze(0)
+        q = (query - enc.centre[:, None]) * self.cfg.coord_scale
+        latent = enc.latent
+        if latent.shape[0] == 1 and q.shape[0] > 1:
+            latent = latent.expand(q.shape[0], -1, -1)
+        return self.decoder(q, latent)
+
+    def signed_distance(self, enc: EncodedCloud, query: torch.Tensor) -> torch.Tensor:
+        """Predicted signed distance (B, Q) in metres (negative inside), truncated in training."""
+        return self._decode(enc, query)[0][..., 0] / self.cfg.coord_scale
+
+    def occupancy_logits(self, enc: EncodedCloud, query: torch.Tensor) -> torch.Tensor:
+        """Logits (B, Q) of occupancy at query points (B, Q, 3) or (Q, 3), metres, world frame."""
+        return -self.signed_distance(enc, query) / self.cfg.occupancy_temperature_m
+
+    def point_descriptors(self, enc: EncodedCloud, query: torch.Tensor) -> torch.Tensor:
+        """Per-point descriptors (B, Q, D), each L2-normalised; query (B, Q, 3) metres, world frame."""
+        acts = self._decode(enc, query)[1]
+        return acts / acts.norm(dim=-1, keepdim=True).clamp_min(1e-8)
+
+    def forward(self, cloud: torch.Tensor, query: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(occupancy logits (B, Q), signed distance (B, Q) metres) for training."""
+        sdf = self._decode(self.encode(cloud), query)[0][..., 0] / self.cfg.coord_scale
+        return -sdf / self.cfg.occupancy_temperature_m, sdf
+
+
+def check_cloud(cloud: torch.Tensor, name: str = "cloud", min_points: int = 8) -> torch.Tensor:
+    """Validate a point cloud tensor (N, 3) or (B, N, 3): enough points, finite values."""
+    if not isinstance(cloud, torch.Tensor):
+        raise InvalidInputError(name, type(cloud).__name__, "a torch.Tensor of shape (N, 3) or (B, N, 3)")
+    if cloud.ndim not in (2, 3) or cloud.shape[-1] != 3:
+        raise InvalidInputError(name, f"shape {tuple(cloud.shape)}", "shape (N, 3) or (B, N, 3)")
+    if cloud.shape[-2] < min_points:
+        raise InvalidInputError(name, f"{cloud.shape[-2]} points", f"at least {min_points} points")
+    if not torch.isfinite(cloud).all():
+        raise InvalidInputError(name, "NaN or inf values", "finite coordinates")
+    return cloud

@@ -1,0 +1,232 @@
+"""ndf-optimize: argmin over SE(3) of ||z - psi(T | P)||, many starts in one batch; trajectory adaptation.
+
+Every start (or trajectory pose) is one row of a batch, so one forward/backward pass of the
+decoder serves all of them; on a CPU the per-call overhead of small networks dominates, which is
+why batching a trajectory is much faster than optimising its poses one after another.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from nodtamp.errors import InvalidInputError, UnknownNameError
+from nodtamp.geometry import (
+    axis_angle_to_matrix_torch,
+    compose,
+    invert_pose,
+    make_pose_torch,
+    matrix_to_rot6d_torch,
+    random_rotation,
+    rot6d_to_matrix_torch,
+)
+from nodtamp.ndf.descriptor import DescriptorField
+from nodtamp.ndf.model import NDFModel
+
+ROTATIONS = ("axis_angle", "6d")
+TRAJECTORY_MODES = ("batched", "sequential")
+
+
+@dataclass(frozen=True)
+class OptimizeResult:
+    """All starts of one ndf-optimize call. poses (S, 4, 4) T_world_query; losses (S,) final distances."""
+
+    poses: np.ndarray
+    losses: np.ndarray
+
+    @property
+    def best_index(self) -> int:
+        return int(np.argmin(self.losses))
+
+    @property
+    def best_pose(self) -> np.ndarray:
+        return self.poses[self.best_index]
+
+    @property
+    def best_loss(self) -> float:
+        return float(self.losses[self.best_index])
+
+
+@dataclass(frozen=True)
+class TrajectoryResult:
+    """An adapted trajectory: poses (K, 4, 4) T_world_query, losses (K,), seconds taken."""
+
+    poses: np.ndarray
+    losses: np.ndarray
+    seconds: float
+    mode: str
+
+
+def _check_targets(target_z: np.ndarray | torch.Tensor, dim: int, batch: int) -> torch.Tensor:
+    z = torch.as_tensor(np.asarray(target_z) if not isinstance(target_z, torch.Tensor) else target_z,
+                        dtype=torch.float32)
+    if z.ndim == 1:
+        z = z.unsqueeze(0)
+    if z.ndim != 2 or z.shape[1] != dim:
+        raise InvalidInputError("target_z", f"shape {tuple(z.shape)}",
+                                f"({dim},) or (B, {dim}) for this model and query point set")
+    if not torch.isfinite(z).all():
+        raise InvalidInputError("target_z", "NaN or inf values", "a finite descriptor")
+    if z.shape[0] not in (1, batch):
+        raise InvalidInputError("target_z", f"{z.shape[0]} rows", f"1 or {batch} (one per start)")
+    return z.expand(batch, -1)
+
+
+def optimize_poses(field: DescriptorField, targets: torch.Tensor, init_poses: np.ndarray, iters: int,
+                   lr_translation: float = 0.004, lr_rotation: float = 0.04, rotation: str = "axis_angle"
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """Gradient descent from each init pose (B, 4, 4) toward its target (B, D); returns poses, losses.
+
+    Adam with cosine-decayed step sizes (metres, radians per step): large steps find the basin,
+    small ones settle in it. ``rotation``: ``axis_angle`` optimises a rotation vector w with
+    R = exp(w) R0 (w starts at 0), ``6d`` optimises Zhou et al.'s continuous 6D representation.
+    """
+    if rotation not in ROTATIONS:
+        raise UnknownNameError("rotation parametrisation", rotation, ROTATIONS)
+    init = torch.as_tensor(np.asarray(init_poses), dtype=torch.float32)
+    R0, t0 = init[:, :3, :3], init[:, :3, 3]
+    t = t0.clone().requires_grad_(True)
+    if rotation == "axis_angle":
+        rot = torch.zeros(len(init), 3, requires_grad=True)
+    else:
+        rot = matrix_to_rot6d_torch(R0).clone().requires_grad_(True)
+    opt = torch.optim.Adam([{"params": [t], "lr": lr_translation}, {"params": [rot], "lr": lr_rotation}])
+    base_lrs = [lr_translation, lr_rotation]
+
+    def pose() -> torch.Tensor:
+        R = axis_angle_to_matrix_torch(rot) @ R0 if rotation == "axis_angle" else rot6d_to_matrix_torch(rot)
+        return make_pose_torch(R, t)
+
+    for i in range(iters):
+        scale = 0.1 + 0.9 * 0.5 * (1 + np.cos(np.pi * i / max(iters, 1)))
+        for group, base in zip(opt.param_groups, base_lrs, strict=True):
+            group["lr"] = base * scale
+        loss = (field(pose()) - targets).norm(dim=-1)
+        opt.zero_grad()
+        loss.sum().backward()
+        opt.step()
+    with torch.no_grad():
+        T = pose()
+        losses = (field(T) - targets).norm(dim=-1)
+    return T.double().numpy(), losses.double().numpy()
+
+
+def random_start_poses(cloud: np.ndarray, n: int, rng: np.random.Generator, spread: float | None = None) -> np.ndarray:
+    """(n, 4, 4) uniform rotations, positions around the cloud (Gaussian, std = half its extent)."""
+    cloud = np.asarray(cloud, dtype=float)
+    centre = cloud.mean(0)
+    if spread is None:
+        spread = 0.5 * float(np.max(cloud.max(0) - cloud.min(0)))
+    T = np.tile(np.eye(4), (n, 1, 1))
+    T[:, :3, :3] = random_rotation(rng, n)
+    T[:, :3, 3] = centre + rng.normal(scale=spread / 2, size=(n, 3))
+    return T
+
+
+def subset_field(field: DescriptorField, targets: torch.Tensor, idx: np.ndarray
+                 ) -> tuple[DescriptorField, torch.Tensor]:
+    """The same field on a subset of its query points, with the targets restricted to match.
+
+    Descriptors are per-point unit vectors scaled by 1/sqrt(Q); a subset rescales by sqrt(Q/Q').
+    """
+    Q, D = field.query_points.shape[0], field.model.descriptor_dim
+    sub = DescriptorField(model=field.model, encoded=field.encoded, query_points=field.query_points[idx])
+    z = targets.reshape(targets.shape[0], Q, D)[:, idx].flatten(1) * (Q / len(idx)) ** 0.5
+    return sub, z
+
+
+def ndf_optimize(model: NDFModel, cloud: np.ndarray, target_z: np.ndarray, query_points: np.ndarray, *,
+                 n_starts: int = 16, iters: int = 300, init_poses: np.ndarray | None = None,
+                 rng: np.random.Generator | None = None, rotation: str = "axis_angle",
+                 coarse_points: int = 64, keep: int = 4, fine_fraction: float = 0.4) -> OptimizeResult:
+    """argmin_T ||target_z - psi(T | cloud)|| from ``n_starts`` random starts (or ``init_poses``) at once.
+
+    cloud: (N, 3) metres, world frame. target_z: (Q*D,) descriptor (from :func:`descriptor`).
+    query_points: (Q, 3) in the query frame. Returns every start's pose T_world_query and loss.
+
+    Coarse to fine: all starts descend on a random subset of ``coarse_points`` query points
+    (cheap: most starts only need to find their basin) for ``(1 - fine_fraction) * iters`` steps;
+    the ``keep`` best then continue on every query point for the rest. Set ``coarse_points=0``
+    for a single stage on all points. Losses are always the full descriptor distance.
+    """
+    field = DescriptorField.build(model, cloud, query_points)
+    if init_poses is None:
+        if n_starts < 1:
+            raise InvalidInputError("n_starts", n_starts, "an integer >= 1")
+        init_poses = random_start_poses(np.asarray(cloud), n_starts, rng or np.random.default_rng(0))
+    init_poses = np.asarray(init_poses, dtype=float).reshape(-1, 4, 4)
+    targets = _check_targets(target_z, field.dim, len(init_poses))
+    return solve_field(field, targets, init_poses, iters, rotation, coarse_points, keep, fine_fraction)
+
+
+def solve_field(field: DescriptorField, targets: torch.Tensor, init_poses: np.ndarray, iters: int,
+                rotation: str = "axis_angle", coarse_points: int = 64, keep: int = 4,
+                fine_fraction: float = 0.4) -> OptimizeResult:
+    """:func:`ndf_optimize` on an already encoded field; targets (S, Q*D), init_poses (S, 4, 4)."""
+    S = len(init_poses)
+    Q = field.query_points.shape[0]
+    if coarse_points and coarse_points < Q and S > keep:
+        n_fine = int(round(iters * fine_fraction))
+        idx = np.random.default_rng(0).choice(Q, coarse_points, replace=False)
+        coarse, z_coarse = subset_field(field, targets, idx)
+        poses, _ = optimize_poses(coarse, z_coarse, init_poses, iters - n_fine, rotation=rotation)
+        with torch.no_grad():
+            full = (field(torch.as_tensor(poses, dtype=torch.float32)) - targets).norm(dim=-1).numpy()
+        best = np.argsort(full)[:keep]
+        fine_poses, fine_losses = optimize_poses(field, targets[best], poses[best], n_fine, rotation=rotation)
+        losses = full.astype(float)
+        poses[best], losses[best] = fine_poses, fine_losses
+        return OptimizeResult(poses=poses, losses=losses)
+    poses, losses = optimize_poses(field, targets, init_poses, iters, rotation=rotation)
+    return OptimizeResult(poses=poses, losses=losses)
+
+
+def adapt_trajectory(model: NDFModel, cloud: np.ndarray, target_zs: np.ndarray, query_points: np.ndarray, *,
+                     demo_poses: np.ndarray | None = None, mode: str = "batched", key_index: int = -1,
+                     n_starts: int = 16, iters: int = 300, refine_iters: int = 150,
+                     rng: np.random.Generator | None = None, rotation: str = "axis_angle") -> TrajectoryResult:
+    """Adapt a feature trajectory Z (K, Q*D) to a new cloud: poses (K, 4, 4) T_world_query.
+
+    ``batched`` (default): solve the key pose (where contact happens, ``key_index``) from random
+    starts, move the demo trajectory rigidly onto it as the initial guess, then refine all K poses
+    together in one batch. Without ``demo_poses`` every pose starts from the key solution.
+    ``sequential`` (the paper's reference): the first pose from random starts, then each pose
+    warm-started from the previous solution, one optimisation per pose.
+    """
+    import time
+
+    if mode not in TRAJECTORY_MODES:
+        raise UnknownNameError("trajectory mode", mode, TRAJECTORY_MODES)
+    rng = rng or np.random.default_rng(0)
+    t_start = time.perf_counter()
+    field = DescriptorField.build(model, cloud, query_points)
+    Z = _check_targets(target_zs, field.dim, len(np.atleast_2d(np.asarray(target_zs))))
+    K = Z.shape[0]
+    if demo_poses is not None:
+        demo_poses = np.asarray(demo_poses, dtype=float)
+        if demo_poses.shape != (K, 4, 4):
+            raise InvalidInputError("demo_poses", f"shape {demo_poses.shape}", f"({K}, 4, 4), one per feature")
+    def solve_from_random_starts(k: int) -> np.ndarray:
+        starts = random_start_poses(np.asarray(cloud), n_starts, rng)
+        return solve_field(field, Z[k : k + 1].expand(n_starts, -1), starts, iters, rotation).best_pose
+
+    if mode == "batched":
+        key = key_index % K
+        T_key = solve_from_random_starts(key)
+        if demo_poses is None:
+            init = np.tile(T_key, (K, 1, 1))
+        else:
+            init = compose(T_key @ invert_pose(demo_poses[key]), demo_poses)
+        poses, losses = optimize_poses(field, Z, init, refine_iters, rotation=rotation)
+    else:
+        out_poses, out_losses = [], []
+        prev = solve_from_random_starts(0)
+        for k in range(K):
+            p, l = optimize_poses(field, Z[k : k + 1], prev[None], refine_iters, rotation=rotation)
+            prev = p[0]
+            out_poses.append(p[0])
+            out_losses.append(l[0])
+        poses, losses = np.stack(out_poses), np.array(out_losses)
+    return TrajectoryResult(poses=poses, losses=losses, seconds=time.perf_counter() - t_start, mode=mode)

@@ -1,0 +1,282 @@
+"""Training an NDF on the occupancy of procedural shapes (CPU-sized), with resumable checkpoints.
+
+Data per step: B shape instances of one category, each as a point cloud (the full surface, or
+a partial view as one to three cameras would see it), plus query points with exact occupancy
+labels from the analytic shape; cloud and queries go through the same random rotation, scale and
+translation, so the model learns occupancy in the cloud's own frame at any pose.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from scipy.spatial import ConvexHull, cKDTree
+from tqdm import tqdm
+
+from nodtamp.errors import InvalidInputError
+from nodtamp.geometry import random_rotation
+from nodtamp.ndf.model import NDFConfig, NDFModel
+
+WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Hyper-parameters of one training run (all defaults are what the shipped weights used)."""
+
+    category: str
+    steps: int = 6000
+    batch_size: int = 8
+    cloud_points: int = 512
+    query_points: int = 1024
+    lr: float = 1e-3
+    lr_final: float = 1e-4
+    partial_fraction: float = 0.5
+    scale_jitter: tuple[float, float] = (0.85, 1.15)
+    cloud_noise_m: float = 0.002
+    surface_samples: int = 8192
+    views_per_instance: int = 48
+    checkpoint_every: int = 250
+    sdf_truncation_m: float = 0.02
+    sdf_weight: float = 1.0
+    seed: int = 0
+    model: NDFConfig = field(default_factory=NDFConfig)
+
+
+def hidden_point_removal(points: np.ndarray, viewpoint: np.ndarray, gamma: float = 3.0) -> np.ndarray:
+    """Indices of ``points`` (M, 3) visible from ``viewpoint`` (3,) (Katz et al. 2007 spherical flip).
+
+    Cheaper than ray casting and exact enough for training-time partial views.
+    """
+    p = points - viewpoint
+    norm = np.linalg.norm(p, axis=1, keepdims=True)
+    radius = norm.max() * (10.0**gamma)
+    flipped = p + 2 * (radius - norm) * p / norm
+    hull = ConvexHull(np.vstack([flipped, np.zeros((1, 3))]))
+    vis = hull.vertices
+    return vis[vis < len(points)]
+
+
+def partial_view(points: np.ndarray, rng: np.random.Generator, n_cameras: int = 1,
+                 distance: float | None = None) -> np.ndarray:
+    """Surface points (M, 3) seen by ``n_cameras`` cameras at random directions around the centroid.
+
+    distance: camera distance from the centroid in metres (default: 4x the cloud's extent).
+    """
+    centre = points.mean(0)
+    if distance is None:
+        distance = 4.0 * float(np.max(points.max(0) - points.min(0)))
+    keep: set[int] = set()
+    for _ in range(n_cameras):
+        d = rng.normal(size=3)
+        d /= np.linalg.norm(d)
+        keep.update(hidden_point_removal(points, centre + distance * d).tolist())
+    return points[np.fromiter(keep, dtype=int)]
+
+
+class OccupancyDataset:
+    """Shape instances of one category with cached surface samples and partial views."""
+
+    def __init__(self, instances: list, cfg: TrainConfig, rng: np.random.Generator):
+        if not instances:
+            raise InvalidInputError("instances", "an empty list", "at least one shape instance")
+        self.instances = instances
+        self.cfg = cfg
+        self.surfaces: list[np.ndarray] = []
+        self.views: list[list[np.ndarray]] = []
+        self.bounds: list[tuple[np.ndarray, np.ndarray]] = []
+        self.trees: list[cKDTree] = []
+        for inst in tqdm(instances, desc=f"sampling {cfg.category} surfaces/views", leave=False):
+            mesh = inst.mesh()
+            surface = np.asarray(mesh.sample(cfg.surface_samples, seed=int(rng.integers(2**31))), dtype=np.float64)
+            self.surfaces.append(surface)
+            # Unsigned distance to the surface from a dense sample (spacing ~1-2 mm), signed by the
+            # exact occupancy: the smooth regression target that makes the trunk learn geometry early.
+            dense = np.asarray(mesh.sample(4 * cfg.surface_samples, seed=int(rng.integers(2**31))))
+            self.trees.append(cKDTree(np.vstack([surface, dense])))
+            self.views.append(
+                [partial_view(surface, rng, n_cameras=int(rng.integers(1, 4))) for _ in range(cfg.views_per_instance)]
+            )
+            lo, hi = mesh.bounds
+            self.bounds.append((lo - 0.03, hi + 0.03))
+
+    def sample_batch(self, rng: np.random.Generator
+                     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """clouds (B, N, 3), queries (B, Q, 3), occupancy (B, Q) in {0, 1}, truncated signed distance
+        (B, Q); metres, randomly posed."""
+        cfg = self.cfg
+        clouds, queries, labels, sdfs = [], [], [], []
+        for _ in range(cfg.batch_size):
+            i = int(rng.integers(len(self.instances)))
+            if rng.random() < cfg.partial_fraction:
+                src = self.views[i][int(rng.integers(len(self.views[i])))]
+            else:
+                src = self.surfaces[i]
+            cloud = src[rng.integers(len(src), size=cfg.cloud_points)]
+            cloud = cloud + rng.normal(scale=rng.uniform(0, cfg.cloud_noise_m), size=cloud.shape)
+            n_uniform = cfg.query_points * 2 // 5
+            lo, hi = self.bounds[i]
+            uniform = rng.uniform(lo, hi, size=(n_uniform, 3))
+            n_near = cfg.query_points - n_uniform
+            base = self.surfaces[i][rng.integers(len(self.surfaces[i]), size=n_near)]
+            sigma = np.where(rng.random(n_near) < 0.5, 0.003, 0.01)[:, None]
+            near = base + rng.normal(size=base.shape) * sigma
+            q = np.vstack([uniform, near])
+            occ = self.instances[i].occupancy(q)
+            dist = self.trees[i].query(q)[0]
+            sdf = np.clip(np.where(occ, -dist, dist), -cfg.sdf_truncation_m, cfg.sdf_truncation_m)
+            R = random_rotation(rng)
+            s = rng.uniform(*cfg.scale_jitter)
+            t = rng.uniform(-0.3, 0.3, size=3)
+            clouds.append(s * cloud @ R.T + t)
+            queries.append(s * q @ R.T + t)
+            labels.append(occ)
+            sdfs.append(s * sdf)
+        f32 = torch.float32
+        return (
+            torch.tensor(np.stack(clouds), dtype=f32),
+            torch.tensor(np.stack(queries), dtype=f32),
+            torch.tensor(np.stack(labels), dtype=f32),
+            torch.tensor(np.stack(sdfs), dtype=f32),
+        )
+
+
+def _lr_at(step: int, cfg: TrainConfig) -> float:
+    """Cosine decay from lr to lr_final."""
+    frac = min(step / max(cfg.steps, 1), 1.0)
+    return cfg.lr_final + 0.5 * (cfg.lr - cfg.lr_final) * (1 + np.cos(np.pi * frac))
+
+
+def train(cfg: TrainConfig, run_dir: Path, instances: list | None = None, progress: bool = True) -> NDFModel:
+    """Train (or resume) an NDF for ``cfg.category``; checkpoints go to ``run_dir/checkpoint.pt``.
+
+    Resuming restores model, optimiser, step and random state, so an interrupted run continues
+    where it stopped and produces the same weights as an uninterrupted one would up to float noise.
+    """
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    torch.manual_seed(cfg.seed)
+    rng = np.random.default_rng(cfg.seed)
+    if instances is None:
+        from nodtamp.shapes import get_family
+
+        instances = get_family(cfg.category).train_instances()
+    data = OccupancyDataset(instances, cfg, rng)
+    model = NDFModel(cfg.model)
+    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
+    step, elapsed = 0, 0.0
+    ckpt_path = run_dir / "checkpoint.pt"
+    if ckpt_path.exists():
+        ckpt = torch.load(ckpt_path, weights_only=False)
+        model.load_state_dict(ckpt["model"])
+        opt.load_state_dict(ckpt["optimizer"])
+        step, elapsed = ckpt["step"], ckpt["elapsed_s"]
+        rng.bit_generator.state = ckpt["rng"]
+        torch.set_rng_state(ckpt["torch_rng"])
+    log = (run_dir / "log.jsonl").open("a")
+    model.train()
+    bar = tqdm(total=cfg.steps, initial=step, desc=f"train-ndf {cfg.category}", disable=not progress)
+    t_start = time.time() - elapsed
+    loss_avg, acc_avg, bce_avg = None, None, None
+    while step < cfg.steps:
+        clouds, queries, labels, sdf = data.sample_batch(rng)
+        for group in opt.param_groups:
+            group["lr"] = _lr_at(step, cfg)
+        logits, sdf_pred = model(clouds, queries)
+        bce = torch.nn.functional.binary_cross_entropy_with_logits(logits, labels)
+        loss = bce
+        # L1 on the truncated signed distance, in units of the truncation so both terms are O(1).
+        loss = loss + cfg.sdf_weight * (sdf_pred - sdf).abs().mean() / cfg.sdf_truncation_m
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        step += 1
+        acc = ((logits > 0).float() == labels).float().mean().item()
+        loss_avg = loss.item() if loss_avg is None else 0.98 * loss_avg + 0.02 * loss.item()
+        acc_avg = acc if acc_avg is None else 0.98 * acc_avg + 0.02 * acc
+        bce_avg = bce.item() if bce_avg is None else 0.98 * bce_avg + 0.02 * bce.item()
+        bar.update(1)
+        bar.set_postfix(loss=f"{loss_avg:.4f}", bce=f"{bce_avg:.4f}", acc=f"{acc_avg:.4f}")
+        if step % cfg.checkpoint_every == 0 or step == cfg.steps:
+            elapsed = time.time() - t_start
+            torch.save(
+                {
+                    "model": model.state_dict(),
+                    "optimizer": opt.state_dict(),
+                    "step": step,
+                    "elapsed_s": elapsed,
+                    "rng": rng.bit_generator.state,
+                    "torch_rng": torch.get_rng_state(),
+                    "train_config": _config_dict(cfg),
+                },
+                ckpt_path,
+            )
+            log.write(json.dumps({"step": step, "loss": loss_avg, "bce": bce_avg, "acc": acc_avg,
+                                  "elapsed_s": elapsed}) + "\n")
+            log.flush()
+    bar.close()
+    log.close()
+    model.eval()
+    return model
+
+
+def _config_dict(cfg: TrainConfig) -> dict:
+    d = asdict(cfg)
+    d["scale_jitter"] = list(cfg.scale_jitter)
+    return d
+
+
+def export_weights(model: NDFModel, cfg: TrainConfig, run_dir: Path, out_dir: Path = WEIGHTS_DIR,
+                   extra: dict | None = None) -> Path:
+    """Write ``<category>.pt`` (state dict + architecture) and ``<category>.json`` (how it was made)."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    path = out_dir / f"{cfg.category}.pt"
+    torch.save({"config": cfg.model.to_dict(), "state_dict": model.state_dict()}, path)
+    ckpt = torch.load(Path(run_dir) / "checkpoint.pt", weights_only=False)
+    meta = {
+        "category": cfg.category,
+        "train_config": _config_dict(cfg),
+        "steps": ckpt["step"],
+        "train_time_s": round(ckpt["elapsed_s"], 1),
+        "torch": torch.__version__,
+        "threads": torch.get_num_threads(),
+        "sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
+        "command": f"nodtamp train-ndf --category {cfg.category} --steps {cfg.steps}",
+    }
+    meta.update(extra or {})
+    (out_dir / f"{cfg.category}.json").write_text(json.dumps(meta, indent=2) + "\n")
+    return path
+
+
+_MODEL_CACHE: dict[tuple[str, str], NDFModel] = {}
+
+
+def available_categories(weights_dir: Path = WEIGHTS_DIR) -> list[str]:
+    return sorted(p.stem for p in Path(weights_dir).glob("*.pt"))
+
+
+def load_model(category: str, weights_dir: Path = WEIGHTS_DIR) -> NDFModel:
+    """The shipped (or given) trained NDF for a category, in eval mode; cached per process."""
+    from nodtamp.errors import UnknownNameError
+
+    path = Path(weights_dir) / f"{category}.pt"
+    key = (category, str(path))
+    if key in _MODEL_CACHE:
+        return _MODEL_CACHE[key]
+    if not path.exists():
+        raise UnknownNameError("NDF category", category, available_categories(weights_dir))
+    blob = torch.load(path, weights_only=False)
+    model = NDFModel(NDFConfig(**blob["config"]))
+    model.load_state_dict(blob["state_dict"])
+    model.eval()
+    for p in model.parameters():
+        p.requires_grad_(False)
+    _MODEL_CACHE[key] = model
+    return model

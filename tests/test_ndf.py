@@ -1,0 +1,153 @@
+"""NDF: equivariance, descriptor shapes, optimiser, shipped weights, training/resume, bad inputs."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from nodtamp.errors import InvalidInputError, UnknownNameError
+from nodtamp.geometry import make_pose, pose_distance, random_pose, random_rotation
+from nodtamp.ndf import (
+    DescriptorField,
+    NDFConfig,
+    NDFModel,
+    adapt_trajectory,
+    descriptor,
+    gripper_query_points,
+    load_model,
+    ndf_optimize,
+)
+from nodtamp.ndf.benchmark import grasp_error, surface_cloud
+from nodtamp.ndf.evaluation import occupancy_iou_report
+from nodtamp.ndf.layers import VNLeakyReLU, VNLinearLeakyReLU
+from nodtamp.ndf.training import WEIGHTS_DIR, TrainConfig, partial_view, train
+from nodtamp.shapes import get_family
+
+
+@pytest.fixture(scope="module")
+def small_model() -> NDFModel:
+    torch.manual_seed(0)
+    return NDFModel(NDFConfig(latent_channels=16, encoder_channels=16, edge_channels=8, hidden=32)).eval()
+
+
+@pytest.fixture(scope="module")
+def mug_model() -> NDFModel:
+    return load_model("mug")
+
+
+@pytest.fixture(scope="module")
+def demo_mug():
+    return get_family("mug").demo_instance()
+
+
+def _rot(seed: int) -> torch.Tensor:
+    return torch.tensor(random_rotation(np.random.default_rng(seed)), dtype=torch.float32)
+
+
+def test_vn_layers_are_rotation_equivariant():
+    torch.manual_seed(0)
+    x = torch.randn(4, 10, 8, 3)
+    R = _rot(1)
+    for layer in (VNLeakyReLU(8), VNLinearLeakyReLU(8, 5).eval()):
+        assert torch.allclose(layer(x @ R.T), layer(x) @ R.T, atol=1e-5)
+
+
+def test_encoder_equivariant_and_descriptor_invariant(small_model):
+    rng = np.random.default_rng(0)
+    P = torch.tensor(rng.normal(size=(300, 3)) * 0.05, dtype=torch.float32)
+    R, t = _rot(2), torch.tensor([0.3, -0.1, 0.2])
+    with torch.no_grad():
+        z0 = small_model.encode(P).latent
+        z1 = small_model.encode(P @ R.T + t).latent
+    assert torch.allclose(z1, z0 @ R.T, atol=1e-4)
+    T = random_pose(rng, 0.05)
+    g = make_pose(R.double().numpy(), t.double().numpy())
+    qp = gripper_query_points(50)
+    d0 = descriptor(small_model, P.numpy(), T, qp)
+    d1 = descriptor(small_model, (P @ R.T + t).numpy(), g @ T, qp)
+    assert np.linalg.norm(d1 - d0) / np.linalg.norm(d0) < 1e-4
+
+
+def test_descriptor_shapes_and_norm(small_model):
+    P = np.random.default_rng(0).normal(size=(200, 3)) * 0.05
+    field = DescriptorField.build(small_model, P, gripper_query_points(40))
+    z = field(torch.tensor(random_pose(np.random.default_rng(1), 0.05, size=5), dtype=torch.float32))
+    assert z.shape == (5, 40 * small_model.descriptor_dim) == (5, field.dim)
+    assert torch.allclose(z.norm(dim=-1), torch.ones(5), atol=1e-5)
+
+
+def test_bad_inputs_raise_clear_errors(small_model):
+    qp = gripper_query_points(10)
+    with pytest.raises(InvalidInputError, match="points"):
+        descriptor(small_model, np.zeros((0, 3)), np.eye(4), qp)
+    with pytest.raises(InvalidInputError, match="NaN"):
+        descriptor(small_model, np.full((50, 3), np.nan), np.eye(4), qp)
+    with pytest.raises(InvalidInputError, match="shape"):
+        descriptor(small_model, np.zeros((50, 2)), np.eye(4), qp)
+    with pytest.raises(InvalidInputError, match="query_points"):
+        descriptor(small_model, np.random.rand(50, 3), np.eye(4), np.zeros((10, 2)))
+    P = np.random.rand(50, 3)
+    with pytest.raises(InvalidInputError, match="target_z"):
+        ndf_optimize(small_model, P, np.zeros(7), qp, n_starts=2, iters=1)
+    with pytest.raises(UnknownNameError, match="batched"):
+        adapt_trajectory(small_model, P, np.zeros((2, 10 * small_model.descriptor_dim)), qp, mode="fast")
+    with pytest.raises(UnknownNameError, match="teapot.*valid choices"):
+        load_model("teapot")
+
+
+def test_partial_view_is_a_visible_subset():
+    rng = np.random.default_rng(0)
+    sphere = rng.normal(size=(2000, 3))
+    sphere /= np.linalg.norm(sphere, axis=1, keepdims=True)
+    view = partial_view(sphere, rng, n_cameras=1)
+    assert 0.2 * len(sphere) < len(view) < 0.8 * len(sphere)
+
+
+def test_training_checkpoints_and_resumes(tmp_path):
+    mugs = get_family("mug").train_instances()[:2]
+    cfg = TrainConfig(category="mug", steps=2, batch_size=2, cloud_points=64, query_points=64,
+                      surface_samples=512, views_per_instance=2, checkpoint_every=1,
+                      model=NDFConfig(latent_channels=8, encoder_channels=8, edge_channels=4, hidden=16))
+    train(cfg, tmp_path, instances=mugs, progress=False)
+    assert torch.load(tmp_path / "checkpoint.pt", weights_only=False)["step"] == 2
+    cfg4 = TrainConfig(**{**cfg.__dict__, "steps": 4})
+    train(cfg4, tmp_path, instances=mugs, progress=False)
+    log = [json.loads(line) for line in (tmp_path / "log.jsonl").read_text().splitlines()]
+    assert [entry["step"] for entry in log] == [1, 2, 3, 4]  # resumed at 2, not restarted
+
+
+def test_shipped_weights_reproduce_recorded_iou(mug_model):
+    meta = json.loads((WEIGHTS_DIR / "mug.json").read_text())
+    report = occupancy_iou_report(mug_model, "mug", seed=0)
+    assert abs(report["iou_full"] - meta["iou"]["iou_full"]) < 0.02
+    assert report["iou_full"] > 0.7
+
+
+def test_optimizer_recovers_a_rigid_transform_of_the_same_cloud(mug_model, demo_mug):
+    rng = np.random.default_rng(3)
+    qp = gripper_query_points()
+    P = surface_cloud(demo_mug, np.eye(4), 1024, rng)
+    T_grasp = demo_mug.frame("handle_grasp")
+    z = descriptor(mug_model, P, T_grasp, qp)
+    g = random_pose(rng, 0.3)
+    res = ndf_optimize(mug_model, P @ g[:3, :3].T + g[:3, 3], z, qp, n_starts=16, iters=300, rng=rng)
+    mm, deg = grasp_error(res.best_pose, g @ T_grasp)
+    assert mm <= 3.0 and deg <= 3.0, (mm, deg)
+
+
+def test_batched_trajectory_follows_a_moved_cloud(mug_model, demo_mug):
+    rng = np.random.default_rng(4)
+    qp = gripper_query_points()
+    P = surface_cloud(demo_mug, np.eye(4), 1024, rng)
+    from nodtamp.ndf.benchmark import approach_trajectory
+
+    traj = approach_trajectory(demo_mug.frame("handle_grasp"), n=6, back_off=0.04)
+    Z = descriptor(mug_model, P, traj, qp)
+    g = random_pose(rng, 0.3)
+    res = adapt_trajectory(mug_model, P @ g[:3, :3].T + g[:3, 3], Z, qp, demo_poses=traj, rng=rng)
+    dt, _ = pose_distance(res.poses, g @ traj)
+    assert res.poses.shape == (6, 4, 4)
+    assert np.max(dt) < 0.01, dt
