@@ -1,4 +1,4 @@
-"""The ``nodtamp`` command line: demo, train-ndf, bench."""
+"""The ``nodtamp`` command line: demo, train-ndf, bench, record-demos."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from pathlib import Path
 from nodtamp.errors import NodTampError
 
 CATEGORIES = ("mug", "bowl", "bin", "cabinet", "stand", "frame", "tool")
-BENCHES = ("ndf",)
+BENCHES = ("ndf", "sim")
 
 
 def _cmd_train_ndf(args: argparse.Namespace) -> int:
@@ -37,6 +37,18 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         from nodtamp.ndf.benchmark import run_ndf_benchmark
 
         run_ndf_benchmark(json_path=args.json, seed=args.seed, quick=args.quick)
+    elif args.what == "sim":
+        from nodtamp.sim_bench import run_sim_benchmark
+
+        run_sim_benchmark(json_path=args.json, seeds=3 if args.quick else args.seeds)
+    return 0
+
+
+def _cmd_record_demos(args: argparse.Namespace) -> int:
+    from nodtamp.demos import record_demos
+
+    for path in record_demos(Path(args.out), args.seed, names=args.names, gui=args.gui):
+        print(f"wrote {path}")
     return 0
 
 
@@ -66,7 +78,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", default=None, help="also write the figures to this JSON file")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--quick", action="store_true", help="fewer trials (smoke test), not for reported figures")
+    p.add_argument("--seeds", type=int, default=20, help="sim: replay seeds per demo")
     p.set_defaults(func=_cmd_bench)
+
+    p = sub.add_parser("record-demos", help="record the scripted tabletop demonstrations in PyBullet")
+    p.add_argument("--out", default="domains/tabletop/demos")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--names", nargs="*", default=None, help="subset of demos (default: all)")
+    p.add_argument("--gui", action="store_true")
+    p.set_defaults(func=_cmd_record_demos)
 
     p = sub.add_parser("demo", help="the main job: the most complete pipeline that exists")
     p.add_argument("--out", default="demo_out")

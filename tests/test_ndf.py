@@ -151,3 +151,18 @@ def test_batched_trajectory_follows_a_moved_cloud(mug_model, demo_mug):
     dt, _ = pose_distance(res.poses, g @ traj)
     assert res.poses.shape == (6, 4, 4)
     assert np.max(dt) < 0.01, dt
+
+
+def test_benchmark_pieces_run_and_score(small_model):
+    """The bench's transfer and speed pieces run end to end (tiny model, few iterations)."""
+    from nodtamp.ndf.benchmark import frame_in_stand, placement_transfer, trajectory_speed
+    from nodtamp.shapes.toolhang import demo_toolhang, toolhang_set
+
+    rng = np.random.default_rng(0)
+    d = demo_toolhang()
+    tests = [toolhang_set(i, split="test") for i in range(2)]
+    out = placement_transfer(small_model, (d[1], d[0]), [(s[1], s[0]) for s in tests], frame_in_stand,
+                             rng, n_starts=4, iters=4, label="frame_in_stand", progress=False)
+    assert set(out) >= {"median_mm", "max_mm", "median_deg", "max_deg"} and len(out["per_trial_mm"]) == 2
+    speed = trajectory_speed(small_model, rng, n_poses=3, n_starts=4, iters=4, refine_iters=2)
+    assert speed["batched_s"] > 0 and speed["sequential_s"] > 0 and speed["ratio"] > 0

@@ -149,7 +149,8 @@ def approach_trajectory(T_world_grasp: np.ndarray, n: int = 20, back_off: float 
     return np.stack([T_world_grasp @ _tz(-back_off * (1 - i / (n - 1))) for i in range(n)])
 
 
-def trajectory_speed(model, rng: np.random.Generator, n_poses: int = 20) -> dict:
+def trajectory_speed(model, rng: np.random.Generator, n_poses: int = 20, n_starts: int = 16, iters: int = 300,
+                     refine_iters: int = 150) -> dict:
     """Batched vs sequential adaptation of a 20-pose handle approach to a held-out mug."""
     from nodtamp.shapes import get_family
 
@@ -167,11 +168,16 @@ def trajectory_speed(model, rng: np.random.Generator, n_poses: int = 20) -> dict
     gt = approach_trajectory(T_world_mug @ mug.frame("handle_grasp"), n_poses)
     out = {}
     for mode in ("batched", "sequential"):
-        res = adapt_trajectory(model, P, Z, qp, demo_poses=demo_traj, mode=mode, rng=np.random.default_rng(1))
+        res = adapt_trajectory(model, P, Z, qp, demo_poses=demo_traj, mode=mode, rng=np.random.default_rng(1),
+                               n_starts=n_starts, iters=iters, refine_iters=refine_iters)
         err = np.mean(pose_distance(res.poses, gt)[0]) * 1000
         out[f"{mode}_s"] = res.seconds
+        out[f"{mode}_localize_s"] = res.localize_seconds
         out[f"{mode}_err_mm"] = float(err)
     out["ratio"] = out["sequential_s"] / out["batched_s"]
+    # The random-start localisation is the same work in both modes; this ratio is the adaptation alone.
+    out["adapt_only_ratio"] = (out["sequential_s"] - out["sequential_localize_s"]) / max(
+        out["batched_s"] - out["batched_localize_s"], 1e-9)
     return out
 
 
@@ -207,7 +213,7 @@ def run_ndf_benchmark(json_path: str | Path | None = None, seed: int = 0, quick:
         d = demo_toolhang()
         tests = [toolhang_set(i, split="test") for i in range(9)]
         transfer["frame_in_stand"] = placement_transfer(
-            load_model("stand"), (d.frame, d.stand), [(s.frame, s.stand) for s in tests], frame_in_stand,
+            load_model("stand"), (d[1], d[0]), [(s[1], s[0]) for s in tests], frame_in_stand,
             rng, n_starts, iters, "frame_in_stand", progress)
     else:
         transfer["frame_in_stand"] = None
@@ -236,5 +242,5 @@ def format_table(f: dict) -> str:
     s = f["speed"]
     lines.append(f"20-pose trajectory: batched {s['batched_s']:.2f} s ({s['batched_err_mm']:.1f} mm), "
                  f"sequential {s['sequential_s']:.2f} s ({s['sequential_err_mm']:.1f} mm), "
-                 f"ratio {s['ratio']:.1f}x")
+                 f"ratio {s['ratio']:.1f}x (adaptation after localisation: {s['adapt_only_ratio']:.1f}x)")
     return "\n".join(lines)

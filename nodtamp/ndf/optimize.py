@@ -51,12 +51,17 @@ class OptimizeResult:
 
 @dataclass(frozen=True)
 class TrajectoryResult:
-    """An adapted trajectory: poses (K, 4, 4) T_world_query, losses (K,), seconds taken."""
+    """An adapted trajectory: poses (K, 4, 4) T_world_query, losses (K,), seconds taken.
+
+    localize_seconds is the part spent on the random-start solve that both modes share (the key
+    pose for ``batched``, the first pose for ``sequential``); the rest is adapting the trajectory.
+    """
 
     poses: np.ndarray
     losses: np.ndarray
     seconds: float
     mode: str
+    localize_seconds: float = 0.0
 
 
 def _check_targets(target_z: np.ndarray | torch.Tensor, dim: int, batch: int) -> torch.Tensor:
@@ -215,6 +220,7 @@ def adapt_trajectory(model: NDFModel, cloud: np.ndarray, target_zs: np.ndarray, 
     if mode == "batched":
         key = key_index % K
         T_key = solve_from_random_starts(key)
+        t_localized = time.perf_counter()
         if demo_poses is None:
             init = np.tile(T_key, (K, 1, 1))
         else:
@@ -223,10 +229,12 @@ def adapt_trajectory(model: NDFModel, cloud: np.ndarray, target_zs: np.ndarray, 
     else:
         out_poses, out_losses = [], []
         prev = solve_from_random_starts(0)
+        t_localized = time.perf_counter()
         for k in range(K):
             p, l = optimize_poses(field, Z[k : k + 1], prev[None], refine_iters, rotation=rotation)
             prev = p[0]
             out_poses.append(p[0])
             out_losses.append(l[0])
         poses, losses = np.stack(out_poses), np.array(out_losses)
-    return TrajectoryResult(poses=poses, losses=losses, seconds=time.perf_counter() - t_start, mode=mode)
+    return TrajectoryResult(poses=poses, losses=losses, seconds=time.perf_counter() - t_start, mode=mode,
+                            localize_seconds=t_localized - t_start)

@@ -159,6 +159,9 @@ def train(cfg: TrainConfig, run_dir: Path, instances: list | None = None, progre
     Resuming restores model, optimiser, step and random state, so an interrupted run continues
     where it stopped and produces the same weights as an uninterrupted one would up to float noise.
     """
+    for name in ("steps", "batch_size", "cloud_points", "query_points"):
+        if getattr(cfg, name) < 1:
+            raise InvalidInputError(f"TrainConfig.{name}", getattr(cfg, name), "an integer >= 1")
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(cfg.seed)

@@ -1,0 +1,169 @@
+"""``PyBulletBackend``: the ``nodtamp.backend.Backend`` protocol over a PyBullet world with a Panda."""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from nodtamp.backend import Observation, Outcome, Step, StepReport
+from nodtamp.errors import InvalidInputError
+from nodtamp.geometry import pos_quat_xyzw_from_pose
+from nodtamp.perception import CameraSpec, render_pybullet
+from nodtamp.sim.controller import Controller
+from nodtamp.sim.grasp import GraspManager
+from nodtamp.sim.robot import PandaRobot
+from nodtamp.sim.world import World
+
+__all__ = ["GoalReport", "PyBulletBackend", "tabletop_cameras"]
+
+
+@dataclass(frozen=True)
+class GoalReport:
+    """A goal check: ``success`` and ground-truth ``details`` (for reporting)."""
+
+    success: bool
+    details: Mapping[str, Any] = field(default_factory=dict)
+    message: str = ""
+
+
+GoalFn = Callable[["PyBulletBackend"], GoalReport]
+
+
+def tabletop_cameras(
+    target: Sequence[float] = (0.52, 0.0, 0.06),
+    distance: float = 1.0,
+    width: int = 320,
+    height: int = 240,
+    fov_y_deg: float = 50.0,
+) -> tuple[CameraSpec, ...]:
+    """Four cameras looking at ``target`` from ``distance`` metres: ``front`` (beyond the table, facing
+    the robot), ``left`` and ``right`` (40 deg elevation) and ``back`` (over the robot, 65 deg).
+    Azimuths are measured about +z from the world +x axis; together they see the table region
+    x in [0.25, 0.8], y in [-0.4, 0.4] m."""
+    t = np.asarray(target, dtype=float)
+    cams = []
+    for name, az_deg, el_deg in (
+        ("front", 0.0, 40.0),
+        ("left", 100.0, 40.0),
+        ("right", -100.0, 40.0),
+        ("back", 180.0, 65.0),
+    ):
+        az, el = np.radians(az_deg), np.radians(el_deg)
+        eye = t + distance * np.array([np.cos(az) * np.cos(el), np.sin(az) * np.cos(el), np.sin(el)])
+        cams.append(CameraSpec.looking_at(name, eye, t, width, height, fov_y_deg))
+    return tuple(cams)
+
+
+class PyBulletBackend:
+    """Observe / execute in PyBullet.
+
+    Args:
+        world: the world (default: a new ``World(gui=gui, mesh_cache_dir=...)`` with an empty table).
+        robot: the Panda (default: a new one at the origin in ``world``).
+        cameras: cameras rendered by :meth:`observe` (default :func:`tabletop_cameras`).
+        goal: ground-truth goal check run by :meth:`execute` after the steps and settling (a task's
+            success predicate); without one, success means every step completed.
+        control_hz: controller rate (physics runs at the world's time step).
+        settle_s: seconds simulated after the steps (arm holding still) before the goal is judged.
+    """
+
+    def __init__(
+        self,
+        world: World | None = None,
+        robot: PandaRobot | None = None,
+        cameras: Sequence[CameraSpec] | None = None,
+        goal: GoalFn | None = None,
+        *,
+        control_hz: float = 20.0,
+        settle_s: float = 1.0,
+        gui: bool = False,
+        mesh_cache_dir: str | os.PathLike[str] | None = None,
+    ):
+        self.world = world if world is not None else World(gui=gui, mesh_cache_dir=mesh_cache_dir)
+        self.robot = robot if robot is not None else PandaRobot(self.world)
+        if self.robot.world is not self.world:
+            raise InvalidInputError("robot", "a robot of another world", "a PandaRobot created in `world`")
+        self.cameras = tuple(cameras) if cameras is not None else tabletop_cameras()
+        self.goal = goal
+        self.settle_s = settle_s
+        self.grasp = GraspManager(self.world, self.robot)
+        self.controller = Controller(self.world, self.robot, self.grasp, control_hz=control_hz)
+        self.timings: dict[str, list[float]] = {"render_s": [], "control_step_s": []}
+
+    @property
+    def client(self) -> int:
+        return self.world.client
+
+    def close(self) -> None:
+        self.world.close()
+
+    def __enter__(self) -> PyBulletBackend:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # ----------------------------------------------------------------------------------------- observe
+
+    def observe(self) -> Observation:
+        """Render every camera; masks map each object name to its body id (the segmentation id)."""
+        t0 = time.perf_counter()
+        frames = tuple(render_pybullet(self.client, cam) for cam in self.cameras)
+        self.timings["render_s"].append(time.perf_counter() - t0)
+        masks = {name: (obj.body_id,) for name, obj in self.world.objects.items()}
+        categories = {name: obj.category for name, obj in self.world.objects.items()}
+        return Observation(
+            frames=frames,
+            masks=masks,
+            joint_positions=self.robot.joint_positions(),
+            gripper_width=self.robot.gripper_width(),
+            T_world_ee=self.robot.T_world_ee(),
+            categories=categories,
+        )
+
+    # ----------------------------------------------------------------------------------------- execute
+
+    def execute(
+        self, steps: Sequence[Step], *, check_goal: bool = True, settle_s: float | None = None
+    ) -> Outcome:
+        """Run ``steps`` in order (stopping at the first aborted one), hold still ``settle_s`` seconds
+        (default: the backend's), then judge the goal (if any and ``check_goal``)."""
+        settle_s = self.settle_s if settle_s is None else settle_s
+        reports: list[StepReport] = []
+        messages: list[str] = []
+        t0 = time.perf_counter()
+        n0 = self.controller.step_index
+        for i, step in enumerate(steps):
+            rep = self.controller.execute(step)
+            reports.append(rep)
+            if not rep.completed:
+                messages.append(f"step {i} ({rep.kind}) aborted: {rep.message}")
+                break
+        if settle_s > 0:
+            self.controller.hold(settle_s)
+        n_ctrl = max(1, self.controller.step_index - n0)
+        self.timings["control_step_s"].append((time.perf_counter() - t0) / n_ctrl)
+        completed = all(r.completed for r in reports)
+        info: dict[str, Any] = {
+            "object_poses": {n: _pose_record(T) for n, T in self.world.object_poses().items()},
+            "held_object": self.grasp.held_name,
+            "grasp_events": list(self.grasp.events),
+        }
+        success = completed
+        if self.goal is not None and check_goal:
+            report = self.goal(self)
+            info["goal"] = dict(report.details)
+            if report.message:
+                messages.append(report.message)
+            success = completed and report.success
+        return Outcome(success, tuple(messages), tuple(reports), info)
+
+
+def _pose_record(T: np.ndarray) -> dict[str, list[float]]:
+    pos, quat = pos_quat_xyzw_from_pose(T)
+    return {"position": pos.round(5).tolist(), "quat_xyzw": quat.round(5).tolist()}

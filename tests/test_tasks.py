@@ -1,0 +1,182 @@
+"""Tasks: registry, seeded layouts in their reset ranges, scene round trips and the success predicates."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from nodtamp.errors import InvalidInputError, UnknownNameError
+from nodtamp.geometry import make_pose
+from nodtamp.shapes import Cabinet, get_family
+from nodtamp.tasks import TASKS, Scene, get_task
+from nodtamp.tasks.mug_insertion import mug_cabinet_pose
+from nodtamp.tasks.task import rot_z
+from nodtamp.tasks.tool_hang import frame_stand_pose, tool_hook_pose
+
+
+def test_registry_and_unknown_task():
+    assert set(TASKS) == {"MugPicking", "MugInsertion", "TableClear", "TableClearHard", "ToolHang"}
+    assert get_task("ToolHang").name == "ToolHang"
+    with pytest.raises(
+        UnknownNameError, match=r"unknown task 'MugStacking'; valid choices: .*'MugInsertion'"
+    ):
+        get_task("MugStacking")
+
+
+def test_held_out_test_instances():
+    task = get_task("MugPicking")
+    mugs = [s["mug"] for s in task.test_instances()]
+    assert len(mugs) == 9
+    assert all(m != get_family("mug").demo_instance() for m in mugs)
+    sets = get_task("MugInsertion").test_instances()
+    assert all(
+        isinstance(s["cabinet"], Cabinet) and s["cabinet"].interior_height <= s["mug"].height + 0.015 + 1e-9
+        for s in sets
+    )
+
+
+@pytest.mark.parametrize("name", ["MugInsertion", "ToolHang"])
+def test_make_scene_is_seeded_and_in_range(name):
+    task = get_task(name)
+    a, b, c = task.make_scene(3), task.make_scene(3), task.make_scene(4)
+    for oa, ob in zip(a.objects, b.objects, strict=True):
+        np.testing.assert_array_equal(oa.T_world_obj, ob.T_world_obj)
+    assert any(
+        not np.allclose(oa.T_world_obj, oc.T_world_obj) for oa, oc in zip(a.objects, c.objects, strict=True)
+    )
+    for o in a.objects:
+        rng = task.reset_ranges[o.name]
+        x, y = o.T_world_obj[:2, 3]
+        if name == "ToolHang" and o.name == "frame":
+            continue  # its origin is offset from the placed point by the lying pose
+        assert rng.x[0] <= x <= rng.x[1] and rng.y[0] <= y <= rng.y[1]
+    assert a.objects[0].instance == task.test_instances()[3][a.objects[0].name]
+
+
+def test_make_scene_overrides_and_errors():
+    task = get_task("MugInsertion")
+    mug = get_family("mug").test_instances()[5]
+    sc = task.make_scene(0, mug=mug)
+    assert sc.object("mug").instance == mug
+    assert sc.object("cabinet").instance == Cabinet.for_mug(mug)  # rebuilt to fit the given mug
+    with pytest.raises(UnknownNameError, match="'bowl'"):
+        task.make_scene(0, bowl=mug)
+    with pytest.raises(InvalidInputError, match="cabinet"):
+        task.make_scene(0, mug=mug, cabinet=get_family("bin").demo_instance())
+    with pytest.raises(UnknownNameError, match="split"):
+        task.make_scene(0, split="train")
+
+
+def test_scene_json_round_trip():
+    sc = get_task("TableClearHard").make_scene(2)
+    back = Scene.from_dict(json.loads(json.dumps(sc.to_dict())))
+    assert back.goal == sc.goal and back.names == sc.names
+    for a, b in zip(sc.objects, back.objects, strict=True):
+        assert a.instance == b.instance
+        np.testing.assert_allclose(a.T_world_obj, b.T_world_obj, atol=1e-9)
+
+
+@pytest.fixture(scope="module")
+def insertion():
+    task = get_task("MugInsertion")
+    scene = task.make_scene(0, split="demo")
+    b = task.make_backend(scene)
+    yield task, scene, b
+    b.close()
+
+
+def test_mug_on_table_is_not_inserted(insertion):
+    task, scene, b = insertion
+    ok, details = task.check_success(b.world, b.robot, scene)
+    assert not ok and not details["in mug cabinet"]["holds"]
+
+
+def test_mug_in_cabinet_accepted_and_fallen_mug_rejected(insertion):
+    task, scene, b = insertion
+    w = b.world
+    mug, cab = scene.object("mug").instance, scene.object("cabinet").instance
+    T_goal = mug_cabinet_pose(mug, cab, w.get_pose("cabinet"))
+    T_goal[2, 3] += 0.003
+    with w.saved_state():
+        w.set_pose("mug", T_goal)
+        w.settle()
+        ok, details = task.check_success(w, b.robot, scene)
+        assert ok, details
+    with w.saved_state():
+        # Lying on its side inside the cabinet (it "fell over").
+        lying = T_goal @ make_pose(np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]]), [0.0, 0.0, mug.top_radius])
+        w.set_pose("mug", lying)
+        w.settle()
+        ok, details = task.check_success(w, b.robot, scene)
+        assert not ok and details["in mug cabinet"]["tilt_deg"] > 45
+
+
+def test_bin_and_pick_predicates():
+    task = get_task("TableClear")
+    scene = task.make_scene(1)
+    with task.make_backend(scene) as b:
+        w = b.world
+        ok, details = task.check_success(w, b.robot, scene)
+        assert not ok and not details["in mug_0 bin_0"]["holds"]  # mugs start on the table
+        T_bin = w.get_pose("bin_0")
+        w.set_pose("mug_0", T_bin @ make_pose(None, [0.0, 0.0, 0.03]))
+        w.settle()
+        _, details = task.check_success(w, b.robot, scene)
+        assert details["in mug_0 bin_0"]["holds"] and not details["in mug_1 bin_1"]["holds"]
+    pick = get_task("MugPicking")
+    sc = pick.make_scene(0)
+    with pick.make_backend(sc) as b:
+        w = b.world
+        w.set_pose(
+            "mug",
+            w.get_pose("mug")
+            @ make_pose(rot_z(0.0) @ np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]]), [0.0, 0.0, 0.05]),
+        )
+        w.settle()
+        assert not pick.check_success(w, b.robot, sc)[0]  # fallen over on the table, not held
+
+
+def test_toolhang_predicates():
+    task = get_task("ToolHang")
+    scene = task.make_scene(0, split="demo")
+    with task.make_backend(scene) as b:
+        w = b.world
+        stand, frame, tool = (scene.object(n).instance for n in ("stand", "frame", "tool"))
+        ok, details = task.check_success(w, b.robot, scene)
+        assert not ok and not details["in frame stand"]["holds"] and not details["on tool frame"]["holds"]
+        w.set_pose("frame", frame_stand_pose(frame, stand, w.get_pose("stand")))
+        w.settle(max_s=2.0)
+        _, details = task.check_success(w, b.robot, scene)
+        assert details["in frame stand"]["holds"], details
+        # Ring resting on the hook arm: hung.
+        low = -(tool.ring_inner_radius - frame.arm_radius) + 0.001
+        w.set_pose("tool", tool_hook_pose(tool, frame, w.get_pose("frame"), 0.0, low))
+        w.settle(max_s=2.0)
+        ok, details = task.check_success(w, b.robot, scene)
+        assert ok, details
+        # A tool on the floor is not hung.
+        w.set_pose("tool", make_pose(None, [1.2, 0.0, -0.69]))
+        w.settle()
+        ok, details = task.check_success(w, b.robot, scene)
+        assert not ok and details["on tool frame"]["on_table_or_floor"]
+        assert math.isinf(details["on tool frame"]["arm_axis_radial_in_ring_m"])
+
+
+def test_cabinet_admits_a_handle_grasp_but_not_a_rim_grasp():
+    """TableClearHard's premise: at the stowed pose a hand on the handle clears the cabinet, a hand on the
+    rim (top-down) hits it."""
+    task = get_task("MugInsertion")
+    scene = task.make_scene(0, split="demo")
+    with task.make_backend(scene) as b:
+        mug, cab = scene.object("mug").instance, scene.object("cabinet").instance
+        cabinet_id = b.world.object("cabinet").body_id
+        T_goal = mug_cabinet_pose(mug, cab, b.world.get_pose("cabinet"))
+        kin = b.robot.kinematics
+        q_handle = kin.solve(T_goal @ mug.frame("handle_grasp"))
+        assert q_handle is not None
+        assert b.robot.collisions(q_handle, obstacles=[cabinet_id]) == []
+        q_rim = kin.solve(T_goal @ mug.frame("rim_grasp"))
+        assert q_rim is None or b.robot.collisions(q_rim, obstacles=[cabinet_id])
