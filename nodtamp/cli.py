@@ -14,20 +14,26 @@ BENCHES = ("ndf", "sim")
 
 
 def _cmd_train_ndf(args: argparse.Namespace) -> int:
+    import dataclasses
+
     import torch
 
-    from nodtamp.ndf.evaluation import occupancy_iou_report
+    from nodtamp.ndf.evaluation import calibrate_iso_level, occupancy_iou_report
     from nodtamp.ndf.training import TrainConfig, export_weights, train
+    from nodtamp.shapes import get_family
 
     if args.threads:
         torch.set_num_threads(args.threads)
     cfg = TrainConfig(category=args.category, steps=args.steps, seed=args.seed)
     run_dir = Path(args.run_dir or f"runs/ndf-{args.category}")
     model = train(cfg, run_dir)
+    level, scores = calibrate_iso_level(model, get_family(args.category).train_instances()[:6])
+    model.cfg = dataclasses.replace(model.cfg, iso_level_m=level)
     iou = occupancy_iou_report(model, args.category)
-    print(json.dumps(iou, indent=2))
+    print(json.dumps({"iso_level_m": level, "train_iou_by_level": scores, **iou}, indent=2))
     if not args.no_export:
-        path = export_weights(model, cfg, run_dir, extra={"iou": iou})
+        path = export_weights(model, cfg, run_dir, extra={"iou": iou, "iso_level_m": level,
+                                                          "train_iou_by_level": scores})
         print(f"wrote {path}")
     return 0
 

@@ -30,6 +30,34 @@ def occupancy_iou(model: NDFModel, instance, cloud_obj: np.ndarray, rng: np.rand
     return float(np.logical_and(pred, gt).sum() / max(union, 1))
 
 
+def calibrate_iso_level(model: NDFModel, instances: list, seed: int = 0,
+                        levels_m: np.ndarray | None = None) -> tuple[float, dict]:
+    """The predicted-distance level (metres) that maximises mean IoU on ``instances`` (training shapes).
+
+    Returns (best level, {level: mean IoU}). Held-out shapes are never used here.
+    """
+    import dataclasses
+
+    levels = np.linspace(-0.002, 0.006, 9) if levels_m is None else np.asarray(levels_m)
+    rng = np.random.default_rng(seed)
+    clouds = []
+    for inst in instances:
+        surface = np.asarray(inst.mesh().sample(4096, seed=int(rng.integers(2**31))))
+        clouds.append(surface[rng.choice(len(surface), 1024, replace=False)])
+    original = model.cfg
+    scores = {}
+    try:
+        for level in levels:
+            model.cfg = dataclasses.replace(original, iso_level_m=float(level))
+            r = np.random.default_rng(seed)  # same poses and queries for every level
+            scores[float(level)] = float(np.mean([occupancy_iou(model, i, c, r, n_query=20000)
+                                                  for i, c in zip(instances, clouds, strict=True)]))
+    finally:
+        model.cfg = original
+    best = max(scores, key=scores.get)
+    return best, scores
+
+
 def occupancy_iou_report(model: NDFModel, category: str, seed: int = 0, n_points: int = 1024) -> dict:
     """Mean IoU over the category's held-out instances: ``{"iou_full", "iou_partial", "per_instance"}``."""
     from nodtamp.shapes import get_family

@@ -29,6 +29,9 @@ class NDFConfig:
     k: neighbours for the local edge features.
     coord_scale: metres -> network units (objects of ~0.1 m become ~1).
     fourier_scale: frequency (per network unit) of the sinusoidal embedding of the query invariants.
+    iso_level_m: the predicted-distance level taken as the surface for occupancy, calibrated on
+        training shapes after training (a field still blurrier than a 4 mm wall puts its best
+        level slightly above zero).
     """
 
     latent_channels: int = 64
@@ -41,6 +44,7 @@ class NDFConfig:
     coord_scale: float = 10.0
     fourier_scale: float = 5.0
     occupancy_temperature_m: float = 0.002
+    iso_level_m: float = 0.0
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -188,7 +192,7 @@ class NDFModel(nn.Module):
 
     def occupancy_logits(self, enc: EncodedCloud, query: torch.Tensor) -> torch.Tensor:
         """Logits (B, Q) of occupancy at query points (B, Q, 3) or (Q, 3), metres, world frame."""
-        return -self.signed_distance(enc, query) / self.cfg.occupancy_temperature_m
+        return (self.cfg.iso_level_m - self.signed_distance(enc, query)) / self.cfg.occupancy_temperature_m
 
     def point_descriptors(self, enc: EncodedCloud, query: torch.Tensor) -> torch.Tensor:
         """Per-point descriptors (B, Q, D), each L2-normalised; query (B, Q, 3) metres, world frame."""

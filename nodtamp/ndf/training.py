@@ -157,7 +157,7 @@ def train(cfg: TrainConfig, run_dir: Path, instances: list | None = None, progre
     """Train (or resume) an NDF for ``cfg.category``; checkpoints go to ``run_dir/checkpoint.pt``.
 
     Resuming restores model, optimiser, step and random state, so an interrupted run continues
-    where it stopped and produces the same weights as an uninterrupted one would up to float noise.
+    where it stopped on the same sample bank (surfaces and partial views have their own seed).
     """
     for name in ("steps", "batch_size", "cloud_points", "query_points"):
         if getattr(cfg, name) < 1:
@@ -166,11 +166,6 @@ def train(cfg: TrainConfig, run_dir: Path, instances: list | None = None, progre
     run_dir.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
-    if instances is None:
-        from nodtamp.shapes import get_family
-
-        instances = get_family(cfg.category).train_instances()
-    data = OccupancyDataset(instances, cfg, rng)
     model = NDFModel(cfg.model)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     step, elapsed = 0, 0.0
@@ -182,6 +177,15 @@ def train(cfg: TrainConfig, run_dir: Path, instances: list | None = None, progre
         step, elapsed = ckpt["step"], ckpt["elapsed_s"]
         rng.bit_generator.state = ckpt["rng"]
         torch.set_rng_state(ckpt["torch_rng"])
+    if step >= cfg.steps:  # finished run: nothing to sample or train
+        model.eval()
+        return model
+    if instances is None:
+        from nodtamp.shapes import get_family
+
+        instances = get_family(cfg.category).train_instances()
+    # The sample bank has its own seed so a resumed run sees the same surfaces and views.
+    data = OccupancyDataset(instances, cfg, np.random.default_rng([cfg.seed, 1]))
     log = (run_dir / "log.jsonl").open("a")
     model.train()
     bar = tqdm(total=cfg.steps, initial=step, desc=f"train-ndf {cfg.category}", disable=not progress)
@@ -241,7 +245,7 @@ def export_weights(model: NDFModel, cfg: TrainConfig, run_dir: Path, out_dir: Pa
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     path = out_dir / f"{cfg.category}.pt"
-    torch.save({"config": cfg.model.to_dict(), "state_dict": model.state_dict()}, path)
+    torch.save({"config": model.cfg.to_dict(), "state_dict": model.state_dict()}, path)
     ckpt = torch.load(Path(run_dir) / "checkpoint.pt", weights_only=False)
     meta = {
         "category": cfg.category,
