@@ -385,7 +385,7 @@ def test_export_obj_round_trips(tmp_path) -> None:
 
 
 def test_collision_obj_is_cached(tmp_path) -> None:
-    frame = FAMILIES["frame"].demo_instance()  # VHACD on a small object (~1 s)
+    frame = FAMILIES["mug"].demo_instance()  # VHACD (mugs are the family without exact hulls), ~1 s
     start = time.perf_counter()
     path = frame.collision_obj(tmp_path)
     first_s = time.perf_counter() - start
@@ -397,8 +397,24 @@ def test_collision_obj_is_cached(tmp_path) -> None:
     assert time.perf_counter() - start < 0.05 < first_s
     hulls = load_convex_hulls(path)
     assert len(hulls) >= 1 and all(h.is_convex for h in hulls)
-    # the hulls cover the object (peg, arm and tip)
+    # the hulls cover the object (body and handle)
     points, normals = surface_points(frame, 500)
+    covered = np.zeros(len(points), dtype=bool)
+    for hull in hulls:
+        covered |= hull.contains(points - 0.001 * normals)
+    assert covered.mean() > 0.95
+
+
+def test_exact_collision_keeps_the_tool_ring_open(tmp_path) -> None:
+    tool = FAMILIES["tool"].demo_instance()
+    hulls = load_convex_hulls(tool.collision_obj(tmp_path))
+    centre = tool.frame("ring")[:3, 3]
+    r_free = tool.ring_inner_radius - 0.001  # just inside the ring's hole
+    probes = centre + r_free * np.array([[np.cos(a), np.sin(a), 0.0] for a in np.linspace(0, 2 * np.pi, 24)])
+    probes = np.vstack([centre, probes])
+    assert not any(h.contains(probes).any() for h in hulls)
+    # and the hulls still cover the tool's surface
+    points, normals = surface_points(tool, 500)
     covered = np.zeros(len(points), dtype=bool)
     for hull in hulls:
         covered |= hull.contains(points - 0.001 * normals)

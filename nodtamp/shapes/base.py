@@ -338,8 +338,8 @@ class ShapeInstance(ABC):
     def collision_obj(self, cache_dir: str | os.PathLike[str] | None = None) -> Path:
         """Path of an OBJ convex decomposition of this object, one ``o`` block per convex hull.
 
-        Objects with an exact decomposition (``_convex_parts``: bin, cabinet, stand, bowl) write their
-        hulls directly; the others (mug, frame, tool) run ``pybullet.vhacd`` on the visual mesh. Cached as
+        Objects with an exact decomposition (``_convex_parts``: bin, cabinet, stand, bowl, frame, tool)
+        write their hulls directly; mugs run ``pybullet.vhacd`` on the visual mesh. Cached as
         ``<cache_dir>/<category>-<collision_hash>-collision.obj`` and reused when the file exists;
         ``cache_dir`` defaults to ``default_cache_dir()``.
         """

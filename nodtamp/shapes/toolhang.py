@@ -39,6 +39,19 @@ RING_CLEARANCE = 0.008  # minimum tool ring inner radius - frame arm radius
 ARM_DROP = 0.001
 # The tip is thinner than the arm so its base disk lies strictly inside the arm (no tangent contact).
 TIP_RADIUS_FRAC = 0.8
+RING_SECTORS = 20  # torus sectors in the tool's exact collision decomposition
+TUBE_POINTS = 8  # vertices of each sector's tube cross-section
+
+
+def _cylinder(p0: np.ndarray, p1: np.ndarray, radius: float, n: int = 16) -> np.ndarray:
+    """Points of a circumscribed n-gon prism around the segment p0-p1 (its hull contains the cylinder)."""
+    axis = (p1 - p0) / np.linalg.norm(p1 - p0)
+    u = np.cross(axis, [1.0, 0.0, 0.0] if abs(axis[0]) < 0.9 else [0.0, 1.0, 0.0])
+    u /= np.linalg.norm(u)
+    v = np.cross(axis, u)
+    a = np.linspace(0, 2 * np.pi, n, endpoint=False)  # circumscribed: the prism contains the cylinder
+    ring = (radius / np.cos(np.pi / n)) * (np.cos(a)[:, None] * u + np.sin(a)[:, None] * v)
+    return np.concatenate([p0 + ring, p1 + ring])
 FRAME_GRASP_HEIGHT_FRAC = 0.6
 HOOK_POINT_FRAC = 0.7
 # Angular sectors of the stand's exact decomposition around the hole; the collision hole is the inscribed
@@ -229,6 +242,20 @@ class HangFrame(ShapeInstance):
         )
         return peg | arm | tip
 
+    def _convex_parts(self) -> list[np.ndarray]:
+        """Peg, hook arm and tip as three circumscribed prisms: VHACD's hulls bulged ~1 mm, a large
+        share of the 2-3 mm the tool's ring has around the hook's tip."""
+        z = self.arm_z
+        return [
+            _cylinder(np.zeros(3), np.array([0.0, 0.0, self.peg_length]), self.peg_radius),
+            _cylinder(np.array([0.0, 0.0, z]), np.array([self.arm_length, 0.0, z]), self.arm_radius),
+            _cylinder(
+                np.array([self.tip_x, 0.0, z]),
+                np.array([self.tip_x, 0.0, z + self.tip_height]),
+                TIP_RADIUS_FRAC * self.arm_radius,
+            ),
+        ]
+
     def frames(self) -> dict[str, np.ndarray]:
         """Frames ``T_obj_frame``:
 
@@ -307,6 +334,30 @@ class Tool(ShapeInstance):
             p[:, 0], p[:, 1], p[:, 2] - self.ring_bar_radius, self.ring_major_radius, self.ring_bar_radius
         )
         return ring | in_box(p, *self._handle_box())
+
+    def _convex_parts(self) -> list[np.ndarray]:
+        """Exact decomposition: 20 convex torus sectors + the handle box. VHACD's 5 hulls filled the
+        ring's hole out to ~10 mm from the centre (the hole is >= 13.5 mm), so the ring could never
+        pass over the hook's tip. The tube section is an octagon circumscribing the circle with a flat
+        face towards the centre, so the hole keeps its radius within the sectors' chord (~0.2 mm)."""
+        R, r, zc = self.ring_major_radius, self.ring_bar_radius, self.ring_bar_radius
+        # The tube's cross-section is an octagon circumscribing the circle with a flat face towards the ring's
+        # centre, so the hole keeps its radius (within the sectors' chord, 0.2 mm) while each hull stays small.
+        phi = np.pi + np.pi / TUBE_POINTS + np.linspace(0, 2 * np.pi, TUBE_POINTS, endpoint=False)
+        r_poly = r / np.cos(np.pi / TUBE_POINTS)
+        parts = []
+        thetas = np.linspace(0, 2 * np.pi, RING_SECTORS + 1)
+        for t0, t1 in zip(thetas[:-1], thetas[1:], strict=True):
+            pts = []
+            for t in (t0, t1):
+                radial = R + r_poly * np.cos(phi)
+                pts.append(np.stack([radial * np.cos(t), radial * np.sin(t), zc + r_poly * np.sin(phi)], 1))
+            parts.append(np.concatenate(pts))
+        (lo, hi) = self._handle_box()
+        parts.append(
+            np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+        )
+        return parts
 
     def frames(self) -> dict[str, np.ndarray]:
         """Frames ``T_obj_frame``:

@@ -6,11 +6,11 @@ z = -``TABLE_HEIGHT``. Every PyBullet call names ``physicsClientId=self.client``
 live side by side in one process without touching each other.
 
 Objects are ``nodtamp.shapes`` instances: the visual shape is the exact mesh (``export_obj``), the
-collision shape the cached convex decomposition (``collision_obj``: exact hulls for bins, cabinets and
-stands, VHACD for mugs and frames; tools use ``nodtamp.sim.collision``'s exact torus sectors because
-VHACD fills the ring's hole). Masses come from the mesh volume times a per-category
-density; the inertial frame sits at the mesh's centre of mass (PyBullet reports body poses at that
-frame, so :meth:`World.get_pose` converts back to the object frame of ``nodtamp.shapes``).
+collision shape the cached convex decomposition (``collision_obj``: exact hulls for bins, cabinets,
+stands, bowls, hook frames and tools, whose ring hole VHACD fills; VHACD for mugs). Masses come from
+the mesh volume times a per-category density; the inertial frame sits at the mesh's centre of mass
+(PyBullet reports body poses at that frame, so :meth:`World.get_pose` converts back to the object
+frame of ``nodtamp.shapes``).
 """
 
 from __future__ import annotations
@@ -29,7 +29,6 @@ from nodtamp.backend import check_pose_array
 from nodtamp.errors import InvalidInputError, UnknownNameError
 from nodtamp.geometry import invert_pose, pos_quat_xyzw_from_pose, pose_from_pos_quat_xyzw
 from nodtamp.shapes import ShapeInstance, default_cache_dir
-from nodtamp.sim.collision import sim_collision_obj
 
 __all__ = [
     "CATEGORY_DENSITY",
@@ -212,7 +211,7 @@ class World:
             com = np.asarray(mesh.center_mass, dtype=float)
         c = self.client
         visual_path = instance.export_obj(self.mesh_cache_dir)
-        collision_path = sim_collision_obj(instance, self.mesh_cache_dir)
+        collision_path = instance.collision_obj(self.mesh_cache_dir)
         col = p.createCollisionShape(p.GEOM_MESH, fileName=str(collision_path), physicsClientId=c)
         vis = p.createVisualShape(
             p.GEOM_MESH,
