@@ -10,7 +10,7 @@ from pathlib import Path
 from nodtamp.errors import NodTampError
 
 CATEGORIES = ("mug", "bowl", "bin", "cabinet", "stand", "frame", "tool")
-BENCHES = ("ndf", "sim")
+BENCHES = ("ndf", "sim", "skills")
 
 
 def _cmd_train_ndf(args: argparse.Namespace) -> int:
@@ -43,10 +43,36 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         from nodtamp.ndf.benchmark import run_ndf_benchmark
 
         run_ndf_benchmark(json_path=args.json, seed=args.seed, quick=args.quick)
+    elif args.what == "skills":
+        from nodtamp.skills_bench import run_skills_benchmark
+
+        run_skills_benchmark(json_path=args.json)
     elif args.what == "sim":
         from nodtamp.sim_bench import run_sim_benchmark
 
         run_sim_benchmark(json_path=args.json, seeds=3 if args.quick else args.seeds)
+    return 0
+
+
+def _cmd_add_demo(args: argparse.Namespace) -> int:
+    """Copy a recorded demo (.npz + .json) into DOMAIN/demos and extract (and cache) its skills."""
+    import shutil
+
+    from nodtamp.errors import InvalidInputError
+    from nodtamp.skills import SkillLibrary
+
+    src = Path(args.file)
+    pair = [src.with_suffix(".npz"), src.with_suffix(".json")]
+    missing = [str(p) for p in pair if not p.exists()]
+    if missing:
+        raise InvalidInputError("demo file", ", ".join(missing) + " missing", "a <demo>.npz with its <demo>.json")
+    dest_dir = Path(args.domain) / "demos"
+    dest_dir.mkdir(parents=True, exist_ok=True)
+    for p in pair:
+        shutil.copy2(p, dest_dir / p.name)
+    library = SkillLibrary.from_domain(args.domain, strict=False)
+    for skill in library.add_demo(dest_dir / pair[0].name):
+        print(f"added skill {skill.name} ({skill.mode}) from {pair[0].name}")
     return 0
 
 
@@ -86,6 +112,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true", help="fewer trials (smoke test), not for reported figures")
     p.add_argument("--seeds", type=int, default=20, help="sim: replay seeds per demo")
     p.set_defaults(func=_cmd_bench)
+
+    p = sub.add_parser("add-demo", help="extend a domain with the skills of a recorded demo")
+    p.add_argument("domain", help="domain folder, e.g. domains/tabletop")
+    p.add_argument("file", help="the demo's .npz (its .json beside it)")
+    p.set_defaults(func=_cmd_add_demo)
 
     p = sub.add_parser("record-demos", help="record the scripted tabletop demonstrations in PyBullet")
     p.add_argument("--out", default="domains/tabletop/demos")
