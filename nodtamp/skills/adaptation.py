@@ -1,0 +1,265 @@
+"""Skill adaptation (paper Sec. 4.1 and appendix Algorithm 1 "Trajectory adaptation").
+
+Inputs are what a robot perceives: the segmented point clouds of the skill's objects (the same
+observation for every skill of a plan) and the accumulated constraints ``c_acc`` of the skills adapted
+before; never meshes, semantic frames or object poses.
+
+* hand-object (pick): the feature trajectory is solved against the observed object's cloud; the poses
+  are the TCP set-points. Afterwards ``c_acc[(o, "gripper")] = T_obj_ee``: the adapted grasp (last pose)
+  in the object's reference frame, the centroid frame of its observed cloud (the appendix's intermediate
+  object frame: identity rotation at the cloud's mean).
+* object-object (place / insert / hang of held o' on target o): ``z_q`` places the query frame on the
+  observed o' (``ndf_optimize`` on P_o'), which gives ``T_obj_q`` in o''s reference frame; each pose of
+  the feature trajectory is solved against P_o (query frame poses ``T_world_q[i]``); the held-object
+  constraint turns them into TCP poses, ``T_world_ee[i] = T_world_q[i] @ inv(T_obj_q) @ T_obj_ee``.
+  The constraint ``(o', "gripper")`` is removed afterwards.
+
+Trajectories are solved in one batch by default (``mode="batched"``: the key pose -- the last one, where
+the contact is made -- from random starts, the demo trajectory moved rigidly onto it as the initial
+guess, all poses refined together); ``mode="sequential"`` is the paper's warm-started pose-by-pose
+optimisation.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from nodtamp.errors import InvalidInputError, NodTampError, UnknownNameError
+from nodtamp.geometry import invert_pose
+from nodtamp.ndf import adapt_trajectory, ndf_optimize
+from nodtamp.ndf.descriptor import centroid_frame
+from nodtamp.ndf.optimize import TRAJECTORY_MODES
+from nodtamp.perception import PointCloud
+from nodtamp.skills.segmentation import HAND_OBJECT
+from nodtamp.skills.skill import GRIPPER, ModelProvider, Skill, default_model_provider, resolve_model
+
+__all__ = [
+    "AdaptSettings",
+    "AdaptationError",
+    "AdaptedSkill",
+    "adapt_sequence",
+    "adapt_skill",
+    "grasp_relation",
+]
+
+ConstraintState = dict[tuple[str, str], np.ndarray]
+
+
+class AdaptationError(NodTampError):
+    """A skill cannot be adapted in this state (e.g. an object-object skill without a held object)."""
+
+
+@dataclass(frozen=True)
+class AdaptSettings:
+    """ndf-optimize settings: ``mode`` batched / sequential; random starts, iterations of the random-start
+    solves and of the trajectory refinement; ``seed`` for the random starts.
+    """
+
+    mode: str = "batched"
+    n_starts: int = 16
+    iters: int = 300
+    refine_iters: int = 150
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.mode not in TRAJECTORY_MODES:
+            raise UnknownNameError("trajectory mode", self.mode, TRAJECTORY_MODES)
+        for k in ("n_starts", "iters", "refine_iters"):
+            if int(getattr(self, k)) < 1:
+                raise InvalidInputError(k, getattr(self, k), "an integer >= 1")
+
+
+@dataclass(frozen=True, eq=False)
+class AdaptedSkill:
+    """One adapted skill.
+
+    Fields:
+        skill: the demo skill; bindings: skill parameter -> scene object name.
+        T_world_ee: (K, 4, 4) TCP set-points; losses: (K,) final descriptor distances of the trajectory.
+        T_world_query: (K, 4, 4) object-object: the adapted query frame trajectory (on the held object).
+        T_world_query0: (4, 4) object-object: the query frame on the observed held object (from z_q);
+            query_loss its descriptor distance.
+        T_ee_query: (4, 4) object-object: the query frame in the TCP frame the held constraint implies.
+        constraints: the accumulated constraints after this skill (``(object, "gripper") -> T_obj_ee``).
+        seconds: wall time; mode: batched / sequential.
+    """
+
+    skill: Skill
+    bindings: dict[str, str]
+    T_world_ee: np.ndarray
+    losses: np.ndarray
+    constraints: ConstraintState
+    seconds: float
+    mode: str
+    T_world_query: np.ndarray | None = None
+    T_world_query0: np.ndarray | None = None
+    T_ee_query: np.ndarray | None = None
+    query_loss: float | None = None
+    meta: dict = field(default_factory=dict)
+
+    @property
+    def T_world_grasp(self) -> np.ndarray:
+        """The last TCP pose (the grasp of a pick, the release pose of a place)."""
+        return self.T_world_ee[-1]
+
+
+def _points(clouds: Mapping[str, PointCloud | np.ndarray], name: str) -> np.ndarray:
+    if name not in clouds:
+        raise UnknownNameError("observed object", name, clouds)
+    c = clouds[name]
+    pts = np.asarray(c.points if isinstance(c, PointCloud) else c, dtype=float)
+    if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) < 8:
+        raise InvalidInputError(f"cloud of {name!r}", f"shape {pts.shape}", "(N >= 8, 3) points")
+    return pts
+
+
+def _bind(skill: Skill, bindings: Mapping[str, str] | None) -> dict[str, str]:
+    b = {p: p for p in skill.params}
+    if bindings:
+        unknown = set(bindings) - set(skill.params)
+        if unknown:
+            raise UnknownNameError(f"parameter of skill {skill.label!r}", sorted(unknown)[0], skill.params)
+        b.update(bindings)
+    return b
+
+
+def _clean(T: np.ndarray) -> np.ndarray:
+    """Poses from the float32 optimiser with their rotations projected back onto SO(3) (float64)."""
+    T = np.array(T, dtype=float)
+    U, _, Vt = np.linalg.svd(T[..., :3, :3])
+    d = np.sign(np.linalg.det(U @ Vt))
+    U[..., :, 2] *= d[..., None]
+    T[..., :3, :3] = U @ Vt
+    T[..., 3, :] = (0.0, 0.0, 0.0, 1.0)
+    return T
+
+
+def _solve_trajectory(
+    model,
+    cloud: np.ndarray,
+    Z: np.ndarray,
+    query_points: np.ndarray,
+    demo_poses: np.ndarray,
+    settings: AdaptSettings,
+    rng: np.random.Generator,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Feature trajectory Z (K, Q*D) -> poses (K, 4, 4), losses (K,) on ``cloud``."""
+    res = adapt_trajectory(
+        model,
+        cloud,
+        Z,
+        query_points,
+        demo_poses=demo_poses,
+        mode=settings.mode,
+        n_starts=settings.n_starts,
+        iters=settings.iters,
+        refine_iters=settings.refine_iters,
+        rng=rng,
+    )
+    return res.poses, res.losses
+
+
+def grasp_relation(T_world_ee: np.ndarray, cloud: np.ndarray) -> np.ndarray:
+    """``T_obj_ee``: a TCP pose in the reference frame (centroid frame) of an observed object cloud."""
+    return invert_pose(centroid_frame(cloud)) @ np.asarray(T_world_ee, dtype=float)
+
+
+def adapt_skill(
+    skill: Skill,
+    clouds: Mapping[str, PointCloud | np.ndarray],
+    bindings: Mapping[str, str] | None = None,
+    constraints: Mapping[tuple[str, str], np.ndarray] | None = None,
+    *,
+    model_provider: ModelProvider | None = None,
+    settings: AdaptSettings | None = None,
+    rng: np.random.Generator | None = None,
+) -> AdaptedSkill:
+    """Algorithm 1 for one skill (see the module docstring).
+
+    Args:
+        skill: a demo skill from the library.
+        clouds: observed object name -> PointCloud (or (N, 3) world-frame points).
+        bindings: skill parameter -> observed object name (default: the same names).
+        constraints: accumulated constraints of the skills adapted before (not modified; the updated
+            state is ``AdaptedSkill.constraints``). An object-object skill needs ``(held, "gripper")``.
+        model_provider: category -> NDFModel (default ``nodtamp.ndf.load_model``).
+        settings: ``AdaptSettings``; rng: random starts (default from ``settings.seed``).
+    """
+    t0 = time.perf_counter()
+    settings = settings or AdaptSettings()
+    provider = model_provider or default_model_provider
+    rng = rng if rng is not None else np.random.default_rng(settings.seed)
+    b = _bind(skill, bindings)
+    c_acc: ConstraintState = {k: np.array(v, dtype=float) for k, v in (constraints or {}).items()}
+
+    if skill.mode == HAND_OBJECT:
+        obj = b[skill.params[0]]
+        P = _points(clouds, obj)
+        model = resolve_model(provider, skill.feature_category, skill.label)
+        poses, losses = _solve_trajectory(
+            model, P, skill.features, skill.query_points, skill.traj, settings, rng
+        )
+        poses = _clean(poses)
+        c_acc[(obj, GRIPPER)] = grasp_relation(poses[-1], P)
+        return AdaptedSkill(skill, b, poses, losses, c_acc, time.perf_counter() - t0, settings.mode)
+
+    held, target = b[skill.params[0]], b[skill.params[1]]
+    if (held, GRIPPER) not in c_acc:
+        raise AdaptationError(
+            f"skill {skill.label!r} needs {held!r} in the hand: no ({held!r}, 'gripper') constraint among "
+            f"{sorted(c_acc)}; adapt its pick first"
+        )
+    T_obj_ee = c_acc.pop((held, GRIPPER))
+    P_h, P_t = _points(clouds, held), _points(clouds, target)
+    model_h = resolve_model(provider, skill.categories[skill.params[0]], skill.label)
+    model_t = resolve_model(provider, skill.feature_category, skill.label)
+    q = ndf_optimize(
+        model_h,
+        P_h,
+        skill.z_q,
+        skill.query_points_q,
+        n_starts=settings.n_starts,
+        iters=settings.iters,
+        rng=rng,
+    )
+    T_world_q0 = _clean(q.best_pose)
+    T_obj_q = invert_pose(centroid_frame(P_h)) @ T_world_q0
+    T_ee_q = invert_pose(T_obj_ee) @ T_obj_q
+    poses, losses = _solve_trajectory(
+        model_t, P_t, skill.features, skill.query_points, skill.T_world_query, settings, rng
+    )
+    T_world_query = _clean(poses)
+    T_world_ee = T_world_query @ invert_pose(T_ee_q)
+    return AdaptedSkill(
+        skill,
+        b,
+        T_world_ee,
+        losses,
+        c_acc,
+        time.perf_counter() - t0,
+        settings.mode,
+        T_world_query=T_world_query,
+        T_world_query0=T_world_q0,
+        T_ee_query=T_ee_q,
+        query_loss=q.best_loss,
+    )
+
+
+def adapt_sequence(
+    steps: Iterable[tuple[Skill, Mapping[str, str] | None]],
+    clouds: Mapping[str, PointCloud | np.ndarray],
+    constraints: Mapping[tuple[str, str], np.ndarray] | None = None,
+    **kwargs,
+) -> list[AdaptedSkill]:
+    """Adapt a chain of (skill, bindings), threading the accumulated constraints (e.g. pick -> insert)."""
+    out: list[AdaptedSkill] = []
+    state = dict(constraints or {})
+    for skill, bindings in steps:
+        a = adapt_skill(skill, clouds, bindings, state, **kwargs)
+        state = a.constraints
+        out.append(a)
+    return out

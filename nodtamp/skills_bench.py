@@ -1,0 +1,274 @@
+"""Skills benchmark: adaptation of the demo skills, checked against the simulator.
+
+Figures (JSON keys):
+
+* ``rigid_copy.max_mm`` / ``rigid_copy.max_deg``: the demo scene moved rigidly (yaw 40 deg, 14 cm shift):
+  largest TCP pose error of the adapted ``mug_handle_pick`` and ``mug_rim_pick`` (and the
+  ``mug_cabinet_insert`` after the handle pick when cabinet weights exist) against the demo trajectory
+  moved by the same transform (``rigid_copy.skills`` lists which were measured).
+* ``handle_pick.end_error_mm`` / ``end_error_deg``: the adapted ``mug_handle_pick`` on each held-out mug
+  (MugPicking test scenes, seeds 0..8 = the 9 held-out mugs), final TCP pose against the ground-truth
+  handle grasp frame (mean; ``per_trial`` has each); ``handle_pick.lifted`` / ``trials``: executed in
+  PyBullet (joint move to the first pose, the adapted set-points, close, lift 15 cm): the mug held
+  >= 5 cm above the table (the task's goal).
+* ``insert.success`` / ``insert.trials``: MugInsertion test scenes: adapted handle pick, lift, then the
+  adapted ``mug_cabinet_insert`` (approached from 12 cm back along its own direction), release, retreat;
+  goal checked.
+
+Ground truth is read here only to judge (handle frames, success predicates); adaptation sees the
+segmented clouds of one observation.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["run_skills_benchmark"]
+
+DEMO_DIR = Path("domains/tabletop/demos")
+A_RIGID_YAW, A_RIGID_SHIFT = 0.7, (0.08, -0.12, 0.0)
+
+
+def _joint_move(backend: Any, T_goal: np.ndarray, duration_s: float = 2.5):
+    from nodtamp.backend import JointPath
+
+    kin = backend.robot.kinematics
+    q0 = backend.controller.q_target.copy()
+    res = kin.ik(T_goal, q0, n_random=30, rng=np.random.default_rng(0))
+    if not res.success:
+        return None
+    n = max(2, int(math.ceil(duration_s * backend.controller.control_hz)))
+    tau = np.arange(1, n + 1) / n
+    s = (10 * tau**3 - 15 * tau**4 + 6 * tau**5)[:, None]
+    return JointPath(q0 + (res.q - q0) * s)
+
+
+def _line(T0: np.ndarray, T1: np.ndarray, duration_s: float, hz: float):
+    from nodtamp.backend import EESetpoints
+    from nodtamp.geometry import interpolate_poses
+
+    n = max(2, int(math.ceil(duration_s * hz)))
+    return EESetpoints(interpolate_poses(T0, T1, np.arange(1, n + 1) / n))
+
+
+def _lifted(T: np.ndarray, dz: float) -> np.ndarray:
+    T = np.array(T, dtype=float)
+    T[2, 3] += dz
+    return T
+
+
+def _back(T: np.ndarray, d: float) -> np.ndarray:
+    T = np.array(T, dtype=float)
+    T[:3, 3] -= d * T[:3, 2]
+    return T
+
+
+def _pick_steps(backend: Any, poses: np.ndarray, lift_m: float = 0.15) -> list[Any] | None:
+    from nodtamp.backend import EESetpoints, GripperCommand
+
+    hz = backend.controller.control_hz
+    pre = _back(poses[0], 0.05)
+    move = _joint_move(backend, pre)
+    if move is None:
+        return None
+    return [
+        move,
+        _line(pre, poses[0], 1.0, hz),
+        EESetpoints(poses),
+        GripperCommand(True, 40.0, 0.8),
+        _line(poses[-1], _lifted(poses[-1], lift_m), 1.5, hz),
+    ]
+
+
+def _rigid_copy(provider: Any, settings: Any) -> dict[str, Any]:
+    from nodtamp.errors import UnknownNameError
+    from nodtamp.geometry import make_pose, pose_distance
+    from nodtamp.perception import PointCloud
+    from nodtamp.skills import adapt_sequence, extract_skill, read_demo, segment_demo
+    from nodtamp.tasks.task import rot_z
+
+    A = make_pose(rot_z(A_RIGID_YAW), np.array(A_RIGID_SHIFT))
+    worst_mm, worst_deg, measured = 0.0, 0.0, {}
+    for name in ("mug_handle_cabinet", "mug_rim_bin"):
+        demo = read_demo(DEMO_DIR / f"{name}.npz")
+        segs = segment_demo(demo)
+        try:
+            skills = [extract_skill(demo, s, provider) for s in segs]
+        except UnknownNameError:  # no weights for the insert/place target: the pick alone
+            skills = [extract_skill(demo, segs[0], provider)]
+        clouds = {
+            n: PointCloud(n, c.category, c.points @ A[:3, :3].T + A[:3, 3]) for n, c in demo.clouds.items()
+        }
+        for a, s in zip(
+            adapt_sequence([(s, None) for s in skills], clouds, model_provider=provider, settings=settings),
+            skills,
+            strict=True,
+        ):
+            dt, dr = pose_distance(a.T_world_ee, A @ s.traj)
+            mm, deg = float(dt.max() * 1000), float(np.degrees(dr.max()))
+            measured[s.label] = {"max_mm": mm, "max_deg": deg, "seconds": a.seconds}
+            worst_mm, worst_deg = max(worst_mm, mm), max(worst_deg, deg)
+    return {"max_mm": worst_mm, "max_deg": worst_deg, "skills": measured}
+
+
+def _handle_pick(provider: Any, settings: Any, seeds: range) -> dict[str, Any]:
+    from nodtamp.ndf.benchmark import grasp_error
+    from nodtamp.perception import segment_point_clouds
+    from nodtamp.skills import adapt_skill, extract_skill, read_demo, segment_demo
+    from nodtamp.tasks import get_task
+
+    demo = read_demo(DEMO_DIR / "mug_handle_cabinet.npz")
+    pick = extract_skill(demo, segment_demo(demo)[0], provider)
+    task = get_task("MugPicking")
+    trials = []
+    for seed in seeds:
+        scene = task.make_scene(seed, split="test")
+        with task.make_backend(scene) as b:
+            clouds = segment_point_clouds(b.observe(), 2000, rng=seed)
+            a = adapt_skill(pick, clouds, model_provider=provider, settings=settings)
+            # Ground truth, to judge only.
+            mug = scene.object("mug").instance
+            G = b.world.get_pose("mug") @ mug.frame("handle_grasp")
+            mm, deg = grasp_error(a.T_world_grasp, G)  # angle up to the gripper's half-turn symmetry
+            steps = _pick_steps(b, a.T_world_ee)
+            out = b.execute(steps) if steps is not None else None
+            trials.append(
+                {
+                    "seed": seed,
+                    "mug": mug.name,
+                    "end_error_mm": mm,
+                    "end_error_deg": deg,
+                    "lifted": bool(out is not None and out.success),
+                    "messages": list(out.messages) if out is not None else ["grasp approach unreachable"],
+                    "adapt_seconds": a.seconds,
+                    "loss": float(a.losses[-1]),
+                }
+            )
+        t = trials[-1]
+        print(
+            f"handle pick seed {seed} ({t['mug']}): {t['end_error_mm']:.1f} mm {t['end_error_deg']:.1f} deg "
+            f"lifted={t['lifted']}"
+        )
+    return {
+        "end_error_mm": float(np.mean([t["end_error_mm"] for t in trials])),
+        "end_error_deg": float(np.mean([t["end_error_deg"] for t in trials])),
+        "lifted": sum(t["lifted"] for t in trials),
+        "trials": len(trials),
+        "per_trial": trials,
+    }
+
+
+def _insert(provider: Any, settings: Any, seeds: range) -> dict[str, Any]:
+    from nodtamp.backend import EESetpoints, GripperCommand
+    from nodtamp.perception import segment_point_clouds
+    from nodtamp.skills import adapt_sequence, extract_skill, read_demo, segment_demo
+    from nodtamp.tasks import get_task
+
+    demo = read_demo(DEMO_DIR / "mug_handle_cabinet.npz")
+    pick, ins = (extract_skill(demo, s, provider) for s in segment_demo(demo))
+    task = get_task("MugInsertion")
+    ok, per = 0, []
+    for seed in seeds:
+        scene = task.make_scene(seed, split="test")
+        with task.make_backend(scene) as b:
+            clouds = segment_point_clouds(b.observe(), 2000, rng=seed)
+            a_pick, a_ins = adapt_sequence(
+                [(pick, None), (ins, None)], clouds, model_provider=provider, settings=settings
+            )
+            steps = _pick_steps(b, a_pick.T_world_ee)
+            out = b.execute(steps, check_goal=False, settle_s=0.0) if steps is not None else None
+            success, msg = False, "pick approach unreachable"
+            if out is not None and out.completed:
+                hz = b.controller.control_hz
+                P = a_ins.T_world_ee
+                # Approach along the skill's own direction, 12 cm back from its first pose.
+                d = P[0][:3, 3] - P[-1][:3, 3]
+                d = d / np.linalg.norm(d) if np.linalg.norm(d) > 1e-3 else -P[0][:3, 2]
+                pre = P[0].copy()
+                pre[:3, 3] += 0.12 * d
+                move = _joint_move(b, _lifted(pre, 0.08), 3.0)
+                if move is not None:
+                    rest = [
+                        move,
+                        _line(_lifted(pre, 0.08), pre, 1.5, hz),
+                        _line(pre, P[0], 1.5, hz),
+                        EESetpoints(P),
+                        GripperCommand(False, 40.0, 0.8),
+                        _line(P[-1], _back(P[-1], 0.10), 2.0, hz),
+                    ]
+                    res = b.execute(rest)
+                    success, msg = bool(res.success), "; ".join(res.messages)
+                else:
+                    msg = "insert approach unreachable"
+            elif out is not None:
+                msg = "; ".join(out.messages)
+        ok += success
+        per.append({"seed": seed, "success": success, "message": msg})
+        print(f"insert seed {seed}: success={success} {msg}")
+    return {"success": ok, "trials": len(per), "per_trial": per}
+
+
+def run_skills_benchmark(
+    json_path: str | os.PathLike[str] | None = None,
+    *,
+    model_provider: Any = None,
+    pick_seeds: int = 9,
+    insert_seeds: int = 9,
+    settings: Any = None,
+) -> dict[str, Any]:
+    """Measure the figures above; writes them to ``json_path`` (if given) as they come and returns them.
+
+    Sections whose NDF weights are missing are recorded as ``{"skipped": reason}``.
+    """
+    import torch
+
+    from nodtamp.errors import UnknownNameError
+    from nodtamp.skills import AdaptSettings, default_model_provider
+
+    torch.set_num_threads(1)
+    provider = model_provider or default_model_provider
+    settings = settings or AdaptSettings()
+    results: dict[str, Any] = {}
+
+    def save() -> None:
+        if json_path is not None:
+            Path(json_path).write_text(json.dumps(results, indent=1) + "\n")
+
+    sections = (
+        ("rigid_copy", lambda: _rigid_copy(provider, settings)),
+        ("handle_pick", lambda: _handle_pick(provider, settings, range(pick_seeds))),
+        ("insert", lambda: _insert(provider, settings, range(insert_seeds))),
+    )
+    for key, fn in sections:
+        t0 = time.perf_counter()
+        try:
+            results[key] = fn()
+        except UnknownNameError as e:
+            results[key] = {"skipped": str(e)}
+        results[key]["seconds"] = time.perf_counter() - t0
+        print(key, {k: v for k, v in results[key].items() if k not in ("per_trial", "skills")})
+        save()
+    return results
+
+
+def main(argv: list[str] | None = None) -> None:
+    """``python -m nodtamp.skills_bench [out.json] [--pick-seeds N] [--insert-seeds N]``."""
+    import argparse
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("json_path", nargs="?", default=None)
+    ap.add_argument("--pick-seeds", type=int, default=9)
+    ap.add_argument("--insert-seeds", type=int, default=9)
+    a = ap.parse_args(argv)
+    run_skills_benchmark(a.json_path, pick_seeds=a.pick_seeds, insert_seeds=a.insert_seeds)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,350 @@
+"""Skills: segmentation of the shipped demos, bad demo files, skill records, the feature cache, adaptation."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import re
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from nodtamp.errors import DemoFormatError, InvalidInputError, UnknownNameError
+from nodtamp.geometry import invert_pose, make_pose, pose_distance
+from nodtamp.ndf import NDFConfig, NDFModel, descriptor, gripper_query_points, load_model
+from nodtamp.ndf.training import WEIGHTS_DIR
+from nodtamp.perception import PointCloud
+from nodtamp.skills import (
+    GRIPPER,
+    HAND_OBJECT,
+    OBJECT_OBJECT,
+    AdaptationError,
+    AdaptSettings,
+    Constraint,
+    Skill,
+    SkillConfig,
+    SkillLibrary,
+    adapt_sequence,
+    adapt_skill,
+    extract_skill,
+    read_demo,
+    segment_demo,
+)
+from nodtamp.tasks.task import rot_z
+
+torch.set_num_threads(1)
+
+DEMO_DIR = Path(__file__).resolve().parents[1] / "domains" / "tabletop" / "demos"
+EXPECTED = {
+    "mug_handle_cabinet": [
+        ("pick", "mug_handle_pick", HAND_OBJECT, ("mug",)),
+        ("insert", "mug_cabinet_insert", OBJECT_OBJECT, ("mug", "cabinet")),
+    ],
+    "mug_rim_bin": [
+        ("pick", "mug_rim_pick", HAND_OBJECT, ("mug",)),
+        ("place", "mug_bin_place", OBJECT_OBJECT, ("mug", "bin")),
+    ],
+    "frame_stand": [
+        ("pick", "frame_pick", HAND_OBJECT, ("frame",)),
+        ("insert", "frame_stand_insert", OBJECT_OBJECT, ("frame", "stand")),
+    ],
+    "tool_hang": [
+        ("pick", "tool_pick", HAND_OBJECT, ("tool",)),
+        ("hang", "tool_hang", OBJECT_OBJECT, ("tool", "frame")),
+    ],
+}
+# A rigid move of the whole scene: yaw 40 degrees and a shift on the table.
+A_RIGID = make_pose(rot_z(0.7), np.array([0.08, -0.12, 0.0]))
+
+
+@pytest.fixture(scope="module")
+def small_model() -> NDFModel:
+    torch.manual_seed(0)
+    return NDFModel(NDFConfig(latent_channels=16, encoder_channels=16, edge_channels=8, hidden=32)).eval()
+
+
+@pytest.fixture(scope="module")
+def demos():
+    return {name: read_demo(DEMO_DIR / f"{name}.npz") for name in EXPECTED}
+
+
+def _copy_demo(name: str, out: Path) -> Path:
+    out.mkdir(parents=True, exist_ok=True)
+    for ext in (".npz", ".json"):
+        shutil.copy(DEMO_DIR / f"{name}{ext}", out / f"{name}{ext}")
+    return out / f"{name}.npz"
+
+
+def _moved_clouds(demo, A: np.ndarray) -> dict[str, PointCloud]:
+    return {n: PointCloud(n, c.category, c.points @ A[:3, :3].T + A[:3, 3]) for n, c in demo.clouds.items()}
+
+
+# ----------------------------------------------------------------------------------------------- segmentation
+
+
+@pytest.mark.parametrize("name", list(EXPECTED))
+def test_segmentation_of_shipped_demos(demos, name):
+    demo = demos[name]
+    segs = segment_demo(demo)
+    got = [(s.name, s.label, s.mode, s.objects) for s in segs]
+    assert got == EXPECTED[name]
+    closed = demo.steps.gripper_closed
+    for s, label in zip(segs, demo.skills, strict=True):
+        assert len(s) == 20 and s.end == s.switch == label["end"]
+        assert closed[s.end] != closed[s.end - 1]  # the segment ends at a gripper switch
+    pick, place = segs
+    assert place.grasp_row == pick.switch
+    # Untrimmed and a longer horizon.
+    full = segment_demo(demo, horizon=None)
+    assert [(s.start, s.end) for s in full] == [(0, pick.end), (pick.end, place.end)]
+    assert len(segment_demo(demo, horizon=50)[0]) == 50
+
+
+def test_segmentation_does_not_need_the_demonstrator_labels(demos):
+    for name, expected in EXPECTED.items():
+        segs = segment_demo(dataclasses.replace(demos[name], skills=()))
+        assert [(s.name, s.mode, s.objects) for s in segs] == [(e[0], e[2], e[3]) for e in expected]
+        assert segs[0].label == f"{name}_0_pick"
+
+
+def _rewrite(src: Path, out: Path, *, arrays=None, drop_arrays=(), meta=None, drop_meta=()) -> Path:
+    out.mkdir(parents=True, exist_ok=True)
+    with np.load(src.with_suffix(".npz")) as z:
+        data = {k: z[k] for k in z.files if k not in drop_arrays}
+    data.update(arrays or {})
+    np.savez(out / src.with_suffix(".npz").name, **data)
+    m = json.loads(src.with_suffix(".json").read_text())
+    for k in drop_meta:
+        m.pop(k)
+    m.update(meta or {})
+    (out / src.with_suffix(".json").name).write_text(json.dumps(m))
+    return out / src.with_suffix(".npz").name
+
+
+def test_bad_demo_files_fail_clearly(tmp_path):
+    src = DEMO_DIR / "mug_rim_bin.npz"
+    with np.load(src) as z:
+        T = len(z["time_s"])
+        fc = z["finger_contacts"]
+    cases = {
+        "missing_field": (dict(drop_meta=("object_names",)), "object_names"),
+        "missing_array": (dict(drop_arrays=("gripper_closed",)), "gripper_closed"),
+        "bad_shape": (dict(arrays={"finger_contacts": fc[:, :, :1]}), "finger_contacts"),
+        "no_switch": (dict(arrays={"gripper_closed": np.zeros(T, dtype=bool)}), "never switches"),
+        "no_cloud": (dict(drop_arrays=("cloud/bin",)), "cloud"),
+        "empty_grasp": (dict(arrays={"finger_contacts": np.zeros_like(fc)}), "touch no object"),
+    }
+    for case, (kw, needle) in cases.items():
+        path = _rewrite(src, tmp_path / case, **kw)
+        with pytest.raises(DemoFormatError) as e:
+            segment_demo(read_demo(path), path=str(path))
+        msg = str(e.value)
+        assert needle in msg and str(tmp_path / case) in msg, (case, msg)
+    with pytest.raises(DemoFormatError, match="not found"):
+        read_demo(tmp_path / "nothing_here.npz")
+    with pytest.raises(InvalidInputError):
+        segment_demo(read_demo(src), horizon=0)
+
+
+# ----------------------------------------------------------------------------------------------- skills
+
+
+def test_skill_records(demos, small_model):
+    demo = demos["mug_handle_cabinet"]
+    pick_seg, ins_seg = segment_demo(demo)
+    pick = extract_skill(demo, pick_seg, lambda c: small_model)
+    ins = extract_skill(demo, ins_seg, lambda c: small_model)
+    assert isinstance(pick, Skill) and dataclasses.is_dataclass(pick)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        pick.name = "x"  # type: ignore[misc]
+    D = small_model.descriptor_dim
+    assert pick.traj.shape == (20, 4, 4) and pick.features.shape == (20, 200 * D)
+    np.testing.assert_allclose(pick.traj, demo.steps.T_world_ee[pick_seg.start : pick_seg.end])
+    z = descriptor(small_model, np.array(demo.clouds["mug"].points), pick.traj, gripper_query_points(200))
+    np.testing.assert_allclose(pick.features, z, atol=1e-6)
+    assert pick.pre == () and [c.pair for c in pick.eff] == [(GRIPPER, "mug")]
+    assert ins.params == ("mug", "cabinet") and ins.held == "mug" and ins.target == "cabinet"
+    assert [c.pair for c in ins.pre] == [(GRIPPER, "mug")] and [c.pair for c in ins.eff] == [
+        ("mug", "cabinet")
+    ]
+    assert ins.removes == ((GRIPPER, "mug"),)
+    # The insert needs exactly the grasp its own demo's pick made.
+    assert ins.pre[0].distance(pick.eff[0]) < 1e-4
+    # The query frame: centroid frame of the mug's cloud at grasp time, carried rigidly by the hand.
+    mean = demo.clouds["mug"].points.astype(float).mean(0)
+    np.testing.assert_allclose(ins.T_world_query0[:3, 3], mean, atol=1e-5)
+    np.testing.assert_allclose(ins.T_world_query, ins.traj @ ins.T_ee_query, atol=1e-12)
+    np.testing.assert_allclose(
+        ins.T_ee_query, invert_pose(demo.steps.T_world_ee[ins_seg.grasp_row - 1]) @ ins.T_world_query0
+    )
+    zq = descriptor(small_model, np.array(demo.clouds["mug"].points), ins.T_world_query0, ins.query_points_q)
+    np.testing.assert_allclose(ins.z_q, zq, atol=1e-6)
+    with pytest.raises(InvalidInputError):
+        Constraint(("a", "b"), np.zeros(3), "mug").distance(Constraint(("a", "b"), np.zeros(3), "bin"))
+
+
+def test_missing_weights_name_the_available_categories(tmp_path):
+    demo_dir = tmp_path / "dom" / "demos"
+    _copy_demo("mug_rim_bin", demo_dir)
+    no_weights = tmp_path / "weights"
+    no_weights.mkdir()
+    with pytest.raises(
+        UnknownNameError, match=r"NDF category with trained weights.*'(bin|mug)'.*valid choices"
+    ):
+        SkillLibrary.from_domain(tmp_path / "dom", model_provider=lambda c: load_model(c, no_weights))
+    lib = SkillLibrary.from_domain(
+        tmp_path / "dom", model_provider=lambda c: load_model(c, no_weights), strict=False
+    )
+    assert len(lib) == 0 and "mug_rim_bin" in lib.skipped
+
+
+def test_library_cache_is_reused_and_invalidated(tmp_path, small_model):
+    dom = tmp_path / "dom"
+    _copy_demo("mug_rim_bin", dom / "demos")
+    _copy_demo("tool_hang", dom / "demos")
+    cache = dom / ".cache" / "skills"
+
+    def provider(c):
+        return small_model
+
+    lib = SkillLibrary.from_domain(dom, model_provider=provider)
+    assert lib.stats == {"hits": 0, "misses": 2}
+    by_name = lib.skills_by_name()
+    assert {k: [s.label for s in v] for k, v in by_name.items()} == {
+        "pick": ["mug_rim_pick", "tool_pick"],
+        "place": ["mug_bin_place"],
+        "hang": ["tool_hang"],
+    }
+    assert (cache / ".gitignore").read_text().strip().endswith("*")
+    assert len(list(cache.glob("*.npz"))) == 2
+
+    again = SkillLibrary.from_domain(dom, model_provider=provider)
+    assert again.stats == {"hits": 2, "misses": 0}
+    for a, b in zip(lib, again, strict=True):
+        assert a.label == b.label
+        np.testing.assert_array_equal(a.features, b.features)
+        if a.z_q is not None:
+            np.testing.assert_array_equal(a.z_q, b.z_q)
+            np.testing.assert_array_equal(a.T_ee_query, b.T_ee_query)
+
+    # A changed demo file recomputes that demo only and replaces its cache entry.
+    js = dom / "demos" / "mug_rim_bin.json"
+    js.write_text(js.read_text().replace('"noise_scale": 1.0', '"noise_scale": 1.01'))
+    changed = SkillLibrary.from_domain(dom, model_provider=provider)
+    assert changed.stats == {"hits": 1, "misses": 1}
+    assert len(list(cache.glob("mug_rim_bin.*.npz"))) == 1
+
+    # New weights for a category recompute the demos that use it.
+    torch.manual_seed(1)
+    other = NDFModel(small_model.cfg).eval()
+    retrained = SkillLibrary.from_domain(dom, model_provider=lambda c: other if c == "mug" else small_model)
+    assert retrained.stats == {"hits": 1, "misses": 1}
+
+    # Other extraction settings are other features.
+    longer = SkillLibrary.from_domain(dom, model_provider=provider, config=SkillConfig(horizon=30))
+    assert longer.stats == {"hits": 0, "misses": 2} and len(longer.skill("tool_hang").traj) == 30
+
+    # add_demo extends a library; re-adding replaces, does not duplicate.
+    lib2 = SkillLibrary(model_provider=provider, cache_dir=cache)
+    lib2.add_demo(_copy_demo("mug_handle_cabinet", tmp_path / "extra"))
+    lib2.add_demo(tmp_path / "extra" / "mug_handle_cabinet.json")
+    assert [s.label for s in lib2] == ["mug_handle_pick", "mug_cabinet_insert"]
+    assert lib2.skill("mug_cabinet_insert").name == "insert"
+    with pytest.raises(UnknownNameError):
+        lib2.skill("nope")
+
+
+# ----------------------------------------------------------------------------------------------- adaptation
+
+
+def test_adaptation_mechanics(demos, small_model):
+    demo = demos["mug_handle_cabinet"]
+    pick, ins = (extract_skill(demo, s, lambda c: small_model) for s in segment_demo(demo))
+    clouds = {"mug_1": demo.clouds["mug"], "cab": demo.clouds["cabinet"].points}
+    kw = dict(
+        model_provider=lambda c: small_model, settings=AdaptSettings(n_starts=2, iters=4, refine_iters=2)
+    )
+    with pytest.raises(AdaptationError, match="adapt its pick first"):
+        adapt_skill(ins, clouds, {"mug": "mug_1", "cabinet": "cab"}, **kw)
+    with pytest.raises(UnknownNameError):
+        adapt_skill(pick, clouds, {"cup": "mug_1"}, **kw)
+    with pytest.raises(UnknownNameError):
+        adapt_skill(pick, clouds, None, **kw)  # no observed object named "mug"
+    a_pick, a_ins = adapt_sequence(
+        [(pick, {"mug": "mug_1"}), (ins, {"mug": "mug_1", "cabinet": "cab"})], clouds, **kw
+    )
+    assert a_pick.T_world_ee.shape == (20, 4, 4) and a_pick.losses.shape == (20,)
+    assert set(a_pick.constraints) == {("mug_1", GRIPPER)}
+    T_obj_ee = a_pick.constraints[("mug_1", GRIPPER)]
+    np.testing.assert_allclose(
+        T_obj_ee[:3, 3], a_pick.T_world_grasp[:3, 3] - demo.clouds["mug"].points.astype(float).mean(0)
+    )
+    assert a_ins.constraints == {}
+    # TCP = query frame composed with the held-object constraint.
+    np.testing.assert_allclose(a_ins.T_world_ee @ a_ins.T_ee_query, a_ins.T_world_query, atol=1e-9)
+    mug_ref = make_pose(None, demo.clouds["mug"].points.astype(float).mean(0))
+    np.testing.assert_allclose(
+        T_obj_ee @ a_ins.T_ee_query, invert_pose(mug_ref) @ a_ins.T_world_query0, atol=1e-9
+    )
+    seq = adapt_skill(
+        pick,
+        clouds,
+        {"mug": "mug_1"},
+        model_provider=kw["model_provider"],
+        settings=AdaptSettings(mode="sequential", n_starts=2, iters=4, refine_iters=2),
+    )
+    assert seq.mode == "sequential" and seq.T_world_ee.shape == (20, 4, 4)
+    with pytest.raises(UnknownNameError):
+        AdaptSettings(mode="parallel")
+
+
+def test_skills_code_reads_no_ground_truth():
+    """Planner-facing skill code uses clouds and robot state only (no object poses, meshes, frames)."""
+    root = Path(__file__).resolve().parents[1] / "nodtamp" / "skills"
+    banned = re.compile(r"\.(T_world_obj|held_object|scene|instance|frame\(|get_pose|object_poses)\b")
+    for f in ("segmentation.py", "skill.py", "adaptation.py", "library.py"):
+        hits = banned.findall((root / f).read_text())
+        assert not hits, (f, hits)
+
+
+# ----------------------------------------------------------------------------------------------- trained NDFs
+
+
+def _require_weights(*categories: str) -> None:
+    for c in categories:
+        if not (WEIGHTS_DIR / f"{c}.pt").exists():
+            pytest.skip(
+                f"trained NDF weights {WEIGHTS_DIR / (c + '.pt')} are absent (train with nodtamp train-ndf)"
+            )
+
+
+def _rigid_errors(adapted: np.ndarray, expected: np.ndarray) -> tuple[float, float]:
+    dt, dr = pose_distance(adapted, expected)
+    return float(np.max(dt)) * 1000, float(np.degrees(np.max(dr)))
+
+
+@pytest.mark.parametrize("name", ["mug_handle_cabinet", "mug_rim_bin"])
+def test_rigid_copy_gives_back_the_moved_pick(demos, name):
+    _require_weights("mug")
+    demo = demos[name]
+    pick = extract_skill(demo, segment_demo(demo)[0], load_model)
+    a = adapt_skill(pick, _moved_clouds(demo, A_RIGID), settings=AdaptSettings(n_starts=16, iters=200))
+    mm, deg = _rigid_errors(a.T_world_ee, A_RIGID @ pick.traj)
+    assert mm <= 5.0 and deg <= 5.0, (mm, deg)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("mode", ["batched", "sequential"])
+def test_rigid_copy_gives_back_the_moved_insert(demos, mode):
+    _require_weights("mug", "cabinet")
+    demo = demos["mug_handle_cabinet"]
+    skills = [extract_skill(demo, s, load_model) for s in segment_demo(demo)]
+    out = adapt_sequence(
+        [(s, None) for s in skills], _moved_clouds(demo, A_RIGID), settings=AdaptSettings(mode=mode)
+    )
+    for a, s in zip(out, skills, strict=True):
+        mm, deg = _rigid_errors(a.T_world_ee, A_RIGID @ s.traj)
+        assert mm <= 5.0 and deg <= 5.0, (s.label, mm, deg)
