@@ -55,10 +55,20 @@ def grasp_error(T_pred: np.ndarray, T_gt: np.ndarray, symmetric: bool = True) ->
     return float(dt * 1000), float(np.degrees(da))
 
 
-def _summary(errors: list[tuple[float, float]]) -> dict:
+def axis_tilt_deg(T_pred: np.ndarray, T_gt: np.ndarray, axis: int = 2) -> float:
+    """Angle (deg) between the predicted and true directions of one body axis (e.g. a peg's axis)."""
+    c = float(np.clip(T_pred[:3, axis] @ T_gt[:3, axis], -1.0, 1.0))
+    return float(np.degrees(np.arccos(c)))
+
+
+def _summary(errors: list[tuple[float, float]], tilts: list[float] | None = None) -> dict:
     mm = np.array([e[0] for e in errors])
     deg = np.array([e[1] for e in errors])
-    return {
+    extra = {}
+    if tilts is not None:
+        extra = {"median_tilt_deg": float(np.median(tilts)), "max_tilt_deg": float(np.max(tilts)),
+                 "per_trial_tilt_deg": [round(float(x), 2) for x in tilts]}
+    return extra | {
         "median_mm": float(np.median(mm)),
         "max_mm": float(mm.max()),
         "median_deg": float(np.median(deg)),
@@ -106,13 +116,16 @@ def grasp_transfer(model, frame_name: str, rng: np.random.Generator, n_starts: i
 
 
 def placement_transfer(target_model, demo_pair, test_pairs, T_target_obj_fn, rng: np.random.Generator,
-                       n_starts: int, iters: int, label: str, progress: bool = True) -> dict:
+                       n_starts: int, iters: int, label: str, progress: bool = True,
+                       tilt_axis: int | None = None) -> dict:
     """Transfer an object-object relative pose (in-hand object placed on/in a target) to new targets.
 
     demo_pair / test_pairs: (in_hand_instance, target_instance); ``T_target_obj_fn(obj, target)``
     gives the ground-truth placement of the in-hand object in the target frame. The query points
     are the demo in-hand object's points near the target (its contact region), in the object's
     centroid frame; the result is scored as the pose of the demo object placed in the new target.
+    ``tilt_axis``: also report the angle of that body axis alone (a peg in a round hole has no
+    observable rotation about its own axis, so the full angle error says little there).
     """
     obj_d, tgt_d = demo_pair
     T_world_tgt = random_pose(rng, 0.3)
@@ -123,7 +136,7 @@ def placement_transfer(target_model, demo_pair, test_pairs, T_target_obj_fn, rng
     qp = object_query_points(contact_region_points(P_obj, P_tgt), T_world_q)
     z = descriptor(target_model, P_tgt, T_world_q, qp)
     T_q_obj = invert_pose(T_world_q) @ T_world_obj
-    errors = []
+    errors, tilts = [], []
     for _obj, tgt in tqdm(test_pairs, desc=f"transfer {label}", disable=not progress, leave=False):
         T_world_tgt = random_pose(rng, 0.3)
         P = surface_cloud(tgt, T_world_tgt, 2048, rng)
@@ -131,7 +144,9 @@ def placement_transfer(target_model, demo_pair, test_pairs, T_target_obj_fn, rng
         T_pred = res.best_pose @ T_q_obj
         T_gt = T_world_tgt @ T_target_obj_fn(obj_d, tgt)
         errors.append(grasp_error(T_pred, T_gt, symmetric=False))
-    return _summary(errors)
+        if tilt_axis is not None:
+            tilts.append(axis_tilt_deg(T_pred, T_gt, tilt_axis))
+    return _summary(errors, tilts if tilt_axis is not None else None)
 
 
 def mug_in_cabinet(obj, cabinet) -> np.ndarray:
@@ -214,7 +229,7 @@ def run_ndf_benchmark(json_path: str | Path | None = None, seed: int = 0, quick:
         tests = [toolhang_set(i, split="test") for i in range(9)]
         transfer["frame_in_stand"] = placement_transfer(
             load_model("stand"), (d[1], d[0]), [(s[1], s[0]) for s in tests], frame_in_stand,
-            rng, n_starts, iters, "frame_in_stand", progress)
+            rng, n_starts, iters, "frame_in_stand", progress, tilt_axis=2)
     else:
         transfer["frame_in_stand"] = None
     figures["transfer"] = transfer
@@ -237,8 +252,10 @@ def format_table(f: dict) -> str:
         if v is None:
             lines.append(f"  {k:<22} (no trained weights for this category)")
         else:
+            tilt = (f"   (axis tilt median {v['median_tilt_deg']:.1f}, max {v['max_tilt_deg']:.1f} deg)"
+                    if "median_tilt_deg" in v else "")
             lines.append(f"  {k:<22} {v['median_mm']:9.1f} {v['max_mm']:7.1f} {v['median_deg']:11.1f} "
-                         f"{v['max_deg']:8.1f}")
+                         f"{v['max_deg']:8.1f}{tilt}")
     s = f["speed"]
     lines.append(f"20-pose trajectory: batched {s['batched_s']:.2f} s ({s['batched_err_mm']:.1f} mm), "
                  f"sequential {s['sequential_s']:.2f} s ({s['sequential_err_mm']:.1f} mm), "
