@@ -32,7 +32,7 @@ import numpy as np
 
 from nodtamp.backend import EESetpoints, GripperCommand, JointPath, Outcome, Step
 from nodtamp.errors import DemoFormatError, InvalidInputError, UnknownNameError
-from nodtamp.geometry import axis_angle_to_matrix, interpolate_poses, invert_pose, make_pose
+from nodtamp.geometry import axis_angle_to_matrix, backed_off, interpolate_poses, invert_pose, lifted, make_pose
 from nodtamp.perception import PointCloud
 from nodtamp.sim.recorder import DemoRecorder, RecordedSteps
 from nodtamp.tasks.scene import Scene
@@ -183,19 +183,6 @@ class _Script:
         return invert_pose(self.backend.robot.T_world_ee()) @ self.backend.world.get_pose(name)
 
 
-def _lifted(T: np.ndarray, dz: float) -> np.ndarray:
-    T = np.array(T, dtype=float)
-    T[2, 3] += dz
-    return T
-
-
-def _back(T: np.ndarray, d: float) -> np.ndarray:
-    """Move back along the TCP approach axis by ``d`` metres."""
-    T = np.array(T, dtype=float)
-    T[:3, 3] -= d * T[:3, 2]
-    return T
-
-
 def _script_mug_handle_cabinet(backend: Any, scene: Scene, rng: np.random.Generator, noise: float) -> Outcome:
     from nodtamp.tasks.mug_insertion import mug_cabinet_pose, mug_cabinet_preinsert_offset
 
@@ -205,24 +192,24 @@ def _script_mug_handle_cabinet(backend: Any, scene: Scene, rng: np.random.Genera
     G = _perturb(
         world.get_pose("mug") @ mug.frame("handle_grasp"), rng, 0.0015 * noise, math.radians(1.0) * noise
     )
-    s.move_joint(_back(G, 0.10), 2.5)
+    s.move_joint(backed_off(G, 0.10), 2.5)
     s.move(G, 1.5, wobble_m=0.0)
     s.grip(True)
-    s.move(_lifted(G, 0.12), 1.5)
+    s.move(lifted(G, 0.12), 1.5)
     s.run()
     T_ee_mug = s.in_hand("mug")
     T_cab = world.get_pose("cabinet")
     T_goal = _perturb(mug_cabinet_pose(mug, cab, T_cab), rng, 0.001 * noise, math.radians(0.5) * noise)
-    T_goal = _lifted(T_goal, 0.004)  # let go just above the floor
+    T_goal = lifted(T_goal, 0.004)  # let go just above the floor
     pre = T_goal.copy()
     pre[:3, 3] += T_cab[:3, :3] @ mug_cabinet_preinsert_offset(mug, cab)
-    s.move_joint(_lifted(pre, 0.08) @ invert_pose(T_ee_mug), 3.0)
+    s.move_joint(lifted(pre, 0.08) @ invert_pose(T_ee_mug), 3.0)
     s.move(pre @ invert_pose(T_ee_mug), 1.5)
     s.move(T_goal @ invert_pose(T_ee_mug), 3.0, wobble_m=0.0)
     s.grip(False)
     G_release = T_goal @ invert_pose(T_ee_mug)
-    s.move(_back(G_release, 0.10), 2.0, wobble_m=0.0)
-    s.move(_lifted(_back(G_release, 0.10), 0.10), 1.5)
+    s.move(backed_off(G_release, 0.10), 2.0, wobble_m=0.0)
+    s.move(lifted(backed_off(G_release, 0.10), 0.10), 1.5)
     return s.run(final=True)
 
 
@@ -233,10 +220,10 @@ def _script_mug_rim_bin(backend: Any, scene: Scene, rng: np.random.Generator, no
     G = _perturb(
         world.get_pose("mug") @ mug.frame("rim_grasp"), rng, 0.0015 * noise, math.radians(1.0) * noise
     )
-    s.move_joint(_back(G, 0.10), 2.5)
+    s.move_joint(backed_off(G, 0.10), 2.5)
     s.move(G, 1.5, wobble_m=0.0)
     s.grip(True)
-    s.move(_lifted(G, 0.15), 1.5)
+    s.move(lifted(G, 0.15), 1.5)
     s.run()
     T_ee_mug = s.in_hand("mug")
     T_bin = world.get_pose("bin")
@@ -247,11 +234,11 @@ def _script_mug_rim_bin(backend: Any, scene: Scene, rng: np.random.Generator, no
 
     c = T_bin[:3, 3] + T_bin[:3, :3] @ np.array([0.0, 0.0, b.floor + 0.01])
     T_goal = _perturb(make_pose(rot_z(yaw), c), rng, 0.003 * noise, math.radians(1.0) * noise)
-    above = _lifted(T_goal, b.size_z + 0.05)
+    above = lifted(T_goal, b.size_z + 0.05)
     s.move_joint(above @ invert_pose(T_ee_mug), 3.0)
     s.move(T_goal @ invert_pose(T_ee_mug), 2.0, wobble_m=0.0)
     s.grip(False)
-    s.move(_lifted(T_goal @ invert_pose(T_ee_mug), 0.15), 2.0, wobble_m=0.0)
+    s.move(lifted(T_goal @ invert_pose(T_ee_mug), 0.15), 2.0, wobble_m=0.0)
     return s.run(final=True)
 
 
@@ -265,22 +252,22 @@ def _script_frame_stand(backend: Any, scene: Scene, rng: np.random.Generator, no
         world.get_pose("frame") @ frame_grasp_tcp(frame), rng, 0.0015 * noise, math.radians(1.0) * noise
     )
     G[2, 3] = max(G[2, 3], world.get_pose("frame")[2, 3] + 0.0025)  # never push the fingertips into the table
-    s.move_joint(_back(G, 0.10), 2.5)
+    s.move_joint(backed_off(G, 0.10), 2.5)
     s.move(G, 1.5, wobble_m=0.0)
     s.grip(True)
-    s.move(_lifted(G, 0.15), 1.5)
+    s.move(lifted(G, 0.15), 1.5)
     s.run()
     T_ee_frame = s.in_hand("frame")
     T_stand = world.get_pose("stand")
     T_in = _perturb(frame_stand_pose(frame, stand, T_stand), rng, 0.001 * noise, math.radians(0.5) * noise)
-    T_above = _lifted(T_in, 0.05 + 0.04)  # peg tip 4 cm above the hole's mouth
-    s.move_joint(_lifted(T_above, 0.05) @ invert_pose(T_ee_frame), 3.5)
+    T_above = lifted(T_in, 0.05 + 0.04)  # peg tip 4 cm above the hole's mouth
+    s.move_joint(lifted(T_above, 0.05) @ invert_pose(T_ee_frame), 3.5)
     s.move(T_above @ invert_pose(T_ee_frame), 1.5)
     s.move(T_in @ invert_pose(T_ee_frame), 3.0, wobble_m=0.0)
     s.grip(False)
     G_release = T_in @ invert_pose(T_ee_frame)
-    s.move(_back(G_release, 0.08), 1.5, wobble_m=0.0)
-    s.move(_lifted(_back(G_release, 0.08), 0.08), 1.5)
+    s.move(backed_off(G_release, 0.08), 1.5, wobble_m=0.0)
+    s.move(lifted(backed_off(G_release, 0.08), 0.08), 1.5)
     return s.run(final=True)
 
 
@@ -294,10 +281,10 @@ def _script_tool_hang(backend: Any, scene: Scene, rng: np.random.Generator, nois
         world.get_pose("tool") @ tool_grasp_tcp(tool), rng, 0.0015 * noise, math.radians(1.0) * noise
     )
     G[2, 3] = max(G[2, 3], 0.0098)
-    s.move_joint(_back(G, 0.10), 2.5)
+    s.move_joint(backed_off(G, 0.10), 2.5)
     s.move(G, 1.5, wobble_m=0.0)
     s.grip(True)
-    s.move(_lifted(G, 0.15), 1.5)
+    s.move(lifted(G, 0.15), 1.5)
     s.run()
     T_ee_tool = s.in_hand("tool")
     T_frame = world.get_pose("frame")  # as it settled in the stand
@@ -307,7 +294,7 @@ def _script_tool_hang(backend: Any, scene: Scene, rng: np.random.Generator, nois
         label: tool_hook_pose(tool, frame, T_frame, al, rz, tl) @ invert_pose(T_ee_tool)
         for label, al, rz, tl in hang_waypoints(tool, frame)
     }
-    s.move_joint(_lifted(ring["approach"], 0.06), 3.5)
+    s.move_joint(lifted(ring["approach"], 0.06), 3.5)
     s.move(ring["approach"], 1.5)
     s.move(ring["over"], 1.5, wobble_m=0.0)
     s.move(ring["lowered"], 1.0, wobble_m=0.0)
@@ -315,8 +302,8 @@ def _script_tool_hang(backend: Any, scene: Scene, rng: np.random.Generator, nois
     s.move(ring["square"], 1.5, wobble_m=0.0)
     s.move(ring["resting"], 1.0, wobble_m=0.0)
     s.grip(False)
-    s.move(_back(ring["resting"], 0.08), 1.5, wobble_m=0.0)
-    s.move(_lifted(_back(ring["resting"], 0.08), 0.06), 1.0)
+    s.move(backed_off(ring["resting"], 0.08), 1.5, wobble_m=0.0)
+    s.move(lifted(backed_off(ring["resting"], 0.08), 0.06), 1.0)
     return s.run(final=True)
 
 

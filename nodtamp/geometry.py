@@ -255,6 +255,20 @@ def interpolate_poses(T0: np.ndarray, T1: np.ndarray, s: float | np.ndarray) -> 
     return pose_from_pos_quat_xyzw(p, q)
 
 
+def lifted(T: np.ndarray, dz: float) -> np.ndarray:
+    """Pose (4, 4) moved by ``dz`` metres along the world (parent) z-axis, orientation kept."""
+    out = np.array(T, dtype=float)
+    out[2, 3] += dz
+    return out
+
+
+def backed_off(T: np.ndarray, distance: float) -> np.ndarray:
+    """Pose (4, 4) moved ``distance`` metres back along its own z-axis (a TCP's approach direction)."""
+    out = np.array(T, dtype=float)
+    out[:3, 3] -= distance * out[:3, 2]
+    return out
+
+
 def pose_distance(T_a: np.ndarray, T_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(translation distance in metres, rotation angle in radians) between poses (..., 4, 4)."""
     T_a, T_b = np.asarray(T_a, dtype=float), np.asarray(T_b, dtype=float)

@@ -30,6 +30,8 @@ from typing import Any
 
 import numpy as np
 
+from nodtamp.geometry import backed_off, lifted
+
 __all__ = ["run_skills_benchmark"]
 
 DEMO_DIR = Path("domains/tabletop/demos")
@@ -58,23 +60,11 @@ def _line(T0: np.ndarray, T1: np.ndarray, duration_s: float, hz: float):
     return EESetpoints(interpolate_poses(T0, T1, np.arange(1, n + 1) / n))
 
 
-def _lifted(T: np.ndarray, dz: float) -> np.ndarray:
-    T = np.array(T, dtype=float)
-    T[2, 3] += dz
-    return T
-
-
-def _back(T: np.ndarray, d: float) -> np.ndarray:
-    T = np.array(T, dtype=float)
-    T[:3, 3] -= d * T[:3, 2]
-    return T
-
-
 def _pick_steps(backend: Any, poses: np.ndarray, lift_m: float = 0.15) -> list[Any] | None:
     from nodtamp.backend import EESetpoints, GripperCommand
 
     hz = backend.controller.control_hz
-    pre = _back(poses[0], 0.05)
+    pre = backed_off(poses[0], 0.05)
     move = _joint_move(backend, pre)
     if move is None:
         return None
@@ -83,7 +73,7 @@ def _pick_steps(backend: Any, poses: np.ndarray, lift_m: float = 0.15) -> list[A
         _line(pre, poses[0], 1.0, hz),
         EESetpoints(poses),
         GripperCommand(True, 40.0, 0.8),
-        _line(poses[-1], _lifted(poses[-1], lift_m), 1.5, hz),
+        _line(poses[-1], lifted(poses[-1], lift_m), 1.5, hz),
     ]
 
 
@@ -193,15 +183,15 @@ def _insert(provider: Any, settings: Any, seeds: range) -> dict[str, Any]:
                 d = d / np.linalg.norm(d) if np.linalg.norm(d) > 1e-3 else -P[0][:3, 2]
                 pre = P[0].copy()
                 pre[:3, 3] += 0.12 * d
-                move = _joint_move(b, _lifted(pre, 0.08), 3.0)
+                move = _joint_move(b, lifted(pre, 0.08), 3.0)
                 if move is not None:
                     rest = [
                         move,
-                        _line(_lifted(pre, 0.08), pre, 1.5, hz),
+                        _line(lifted(pre, 0.08), pre, 1.5, hz),
                         _line(pre, P[0], 1.5, hz),
                         EESetpoints(P),
                         GripperCommand(False, 40.0, 0.8),
-                        _line(P[-1], _back(P[-1], 0.10), 2.0, hz),
+                        _line(P[-1], backed_off(P[-1], 0.10), 2.0, hz),
                     ]
                     res = b.execute(rest)
                     success, msg = bool(res.success), "; ".join(res.messages)

@@ -188,3 +188,11 @@ def test_bad_inputs_raise_clear_errors():
         g.Pose(np.diag([1.0, 1.0, -1.0, 1.0]))
     with pytest.raises(UnknownNameError, match="axis_angle"):
         g.pose_from_params_torch(torch.zeros(3), torch.zeros(4), "quaternion")
+
+
+@given(poses(), st.floats(-0.5, 0.5))
+def test_lifted_and_backed_off(T, d):
+    L = g.lifted(T, d)
+    assert np.allclose(L[:3, :3], T[:3, :3]) and np.allclose(L[:3, 3] - T[:3, 3], [0, 0, d])
+    B = g.backed_off(T, d)
+    assert np.allclose(B, g.compose(T, g.make_pose(t=np.array([0.0, 0.0, -d]))))
