@@ -178,6 +178,16 @@ class _Script:
         self.T = self.kin.fk(self.q)
         return out
 
+    def pick(self, G: np.ndarray, name: str, lift_m: float) -> np.ndarray:
+        """Approach grasp pose G from 10 cm back along its axis, close, lift ``lift_m``; returns the
+        measured ``T_ee_obj`` of object ``name`` in the hand."""
+        self.move_joint(backed_off(G, 0.10), 2.5)
+        self.move(G, 1.5, wobble_m=0.0)
+        self.grip(True)
+        self.move(lifted(G, lift_m), 1.5)
+        self.run()
+        return self.in_hand(name)
+
     def in_hand(self, name: str) -> np.ndarray:
         """Measured ``T_ee_obj``: where the object actually sits in the hand (the demonstrator looks)."""
         return invert_pose(self.backend.robot.T_world_ee()) @ self.backend.world.get_pose(name)
@@ -192,12 +202,7 @@ def _script_mug_handle_cabinet(backend: Any, scene: Scene, rng: np.random.Genera
     G = _perturb(
         world.get_pose("mug") @ mug.frame("handle_grasp"), rng, 0.0015 * noise, math.radians(1.0) * noise
     )
-    s.move_joint(backed_off(G, 0.10), 2.5)
-    s.move(G, 1.5, wobble_m=0.0)
-    s.grip(True)
-    s.move(lifted(G, 0.12), 1.5)
-    s.run()
-    T_ee_mug = s.in_hand("mug")
+    T_ee_mug = s.pick(G, "mug", lift_m=0.12)
     T_cab = world.get_pose("cabinet")
     T_goal = _perturb(mug_cabinet_pose(mug, cab, T_cab), rng, 0.001 * noise, math.radians(0.5) * noise)
     T_goal = lifted(T_goal, 0.004)  # let go just above the floor
@@ -220,12 +225,7 @@ def _script_mug_rim_bin(backend: Any, scene: Scene, rng: np.random.Generator, no
     G = _perturb(
         world.get_pose("mug") @ mug.frame("rim_grasp"), rng, 0.0015 * noise, math.radians(1.0) * noise
     )
-    s.move_joint(backed_off(G, 0.10), 2.5)
-    s.move(G, 1.5, wobble_m=0.0)
-    s.grip(True)
-    s.move(lifted(G, 0.15), 1.5)
-    s.run()
-    T_ee_mug = s.in_hand("mug")
+    T_ee_mug = s.pick(G, "mug", lift_m=0.15)
     T_bin = world.get_pose("bin")
     # Mug upright over the bin's centre, keeping its current yaw relative to the bin; base 1 cm above
     # the floor when let go.
@@ -252,12 +252,7 @@ def _script_frame_stand(backend: Any, scene: Scene, rng: np.random.Generator, no
         world.get_pose("frame") @ frame_grasp_tcp(frame), rng, 0.0015 * noise, math.radians(1.0) * noise
     )
     G[2, 3] = max(G[2, 3], world.get_pose("frame")[2, 3] + 0.0025)  # never push the fingertips into the table
-    s.move_joint(backed_off(G, 0.10), 2.5)
-    s.move(G, 1.5, wobble_m=0.0)
-    s.grip(True)
-    s.move(lifted(G, 0.15), 1.5)
-    s.run()
-    T_ee_frame = s.in_hand("frame")
+    T_ee_frame = s.pick(G, "frame", lift_m=0.15)
     T_stand = world.get_pose("stand")
     T_in = _perturb(frame_stand_pose(frame, stand, T_stand), rng, 0.001 * noise, math.radians(0.5) * noise)
     T_above = lifted(T_in, 0.05 + 0.04)  # peg tip 4 cm above the hole's mouth
@@ -281,12 +276,7 @@ def _script_tool_hang(backend: Any, scene: Scene, rng: np.random.Generator, nois
         world.get_pose("tool") @ tool_grasp_tcp(tool), rng, 0.0015 * noise, math.radians(1.0) * noise
     )
     G[2, 3] = max(G[2, 3], 0.0098)
-    s.move_joint(backed_off(G, 0.10), 2.5)
-    s.move(G, 1.5, wobble_m=0.0)
-    s.grip(True)
-    s.move(lifted(G, 0.15), 1.5)
-    s.run()
-    T_ee_tool = s.in_hand("tool")
+    T_ee_tool = s.pick(G, "tool", lift_m=0.15)
     T_frame = world.get_pose("frame")  # as it settled in the stand
     # Threading the ring over the hook's tip is the careful part: the demonstrator slows down and lines
     # the ring up with the arm (no extra noise), see ``hang_waypoints`` for the clearances.
