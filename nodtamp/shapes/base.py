@@ -407,6 +407,23 @@ def box_corners(lo: tuple[float, float, float], hi: tuple[float, float, float]) 
     return np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
 
 
+class BoxShell(ShapeInstance):
+    """An outer box minus a box cavity (bins, cabinets): subclasses give the two boxes."""
+
+    @abstractmethod
+    def _outer(self) -> tuple[tuple[float, float, float], tuple[float, float, float]]: ...
+
+    @abstractmethod
+    def _cavity(self) -> tuple[tuple[float, float, float], tuple[float, float, float]]: ...
+
+    def _solid(self) -> manifold3d.Manifold:
+        return m_box(*self._outer()) - m_box(*self._cavity())
+
+    def _inside(self, p: np.ndarray) -> np.ndarray:
+        # Closed outer box minus the cavity including its boundary: faces between them stay solid.
+        return in_box(p, *self._outer()) & ~in_box(p, *self._cavity())
+
+
 class Family(ABC):
     """A procedural family of one category: random samples plus fixed train / held-out test splits.
 

@@ -4,24 +4,21 @@ from __future__ import annotations
 
 import dataclasses
 
-import manifold3d
 import numpy as np
 
 from nodtamp.shapes.base import (
     CUT_EPS,
+    BoxShell,
     Family,
-    ShapeInstance,
     box_corners,
     check_positive,
-    in_box,
-    m_box,
     pose,
     require,
 )
 
 
 @dataclasses.dataclass(frozen=True)
-class Bin(ShapeInstance):
+class Bin(BoxShell):
     """An open box in its object frame: z up, base on z = 0, centred on x = y = 0.
 
     Outer size ``size_x`` x ``size_y`` x ``size_z``; side walls ``wall`` thick, floor ``floor`` thick, open
@@ -52,13 +49,6 @@ class Bin(ShapeInstance):
     def _cavity(self) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
         ix, iy = self.size_x / 2 - self.wall, self.size_y / 2 - self.wall
         return (-ix, -iy, self.floor), (ix, iy, self.size_z + CUT_EPS)
-
-    def _solid(self) -> manifold3d.Manifold:
-        return m_box(*self._outer()) - m_box(*self._cavity())
-
-    def _inside(self, p: np.ndarray) -> np.ndarray:
-        # Closed outer box minus the cavity including its boundary: faces between them stay solid.
-        return in_box(p, *self._outer()) & ~in_box(p, *self._cavity())
 
     def _convex_parts(self) -> list[np.ndarray]:
         # Floor plus four walls: exact, where VHACD leaves phantom hulls in the interior.

@@ -4,11 +4,10 @@ from __future__ import annotations
 
 import dataclasses
 
-import manifold3d
 import numpy as np
 
 from nodtamp.errors import InvalidInputError
-from nodtamp.shapes.base import CUT_EPS, Family, ShapeInstance, box_corners, grasp_pose, in_box, m_box, pose
+from nodtamp.shapes.base import CUT_EPS, BoxShell, Family, ShapeInstance, box_corners, grasp_pose, pose
 from nodtamp.shapes.mug import Mug, MugFamily, sample_mug
 
 # A top-down hand needs more than this above the mug, so a cabinet at most this much taller than its mug
@@ -20,7 +19,7 @@ SIDE_CLEARANCE = 0.015
 
 
 @dataclasses.dataclass(frozen=True)
-class Cabinet(ShapeInstance):
+class Cabinet(BoxShell):
     """A box open on its -x face, in its object frame: z up, base on z = 0, outer box centred on x = y = 0.
 
     Interior: ``interior_depth`` along x, ``interior_width`` along y, ``interior_height`` along z. Floor,
@@ -81,12 +80,6 @@ class Cabinet(ShapeInstance):
             half_w,
             t + self.interior_height,
         )
-
-    def _solid(self) -> manifold3d.Manifold:
-        return m_box(*self._outer()) - m_box(*self._cavity())
-
-    def _inside(self, p: np.ndarray) -> np.ndarray:
-        return in_box(p, *self._outer()) & ~in_box(p, *self._cavity())
 
     def _convex_parts(self) -> list[np.ndarray]:
         # Floor, top, back and two side walls: exact boxes.

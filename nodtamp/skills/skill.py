@@ -248,41 +248,21 @@ def build_skill(demo: Demo, seg: Segment, arrays: Mapping[str, np.ndarray]) -> S
     cats = {n: _category(demo, n) for n in seg.objects}
     clouds = {n: demo.clouds[n] for n in seg.objects}
     Z = np.asarray(arrays["features"], dtype=np.float32)
+    # Fields every skill has; the mode-specific constraints and query-frame data are added below.
+    common = dict(name=seg.name, params=seg.objects, traj=traj, mode=seg.mode, clouds=clouds, categories=cats,
+                  features=Z, query_points=np.asarray(arrays["query_points"]), label=seg.label, demo=seg.demo,
+                  segment=seg)
     if seg.mode == HAND_OBJECT:
         (obj,) = seg.objects
-        return Skill(
-            name=seg.name,
-            params=seg.objects,
-            pre=(),
-            eff=(Constraint((GRIPPER, obj), Z[-1], cats[obj]),),
-            traj=traj,
-            mode=seg.mode,
-            clouds=clouds,
-            categories=cats,
-            features=Z,
-            query_points=np.asarray(arrays["query_points"]),
-            feature_category=cats[obj],
-            label=seg.label,
-            demo=seg.demo,
-            segment=seg,
-        )
+        return Skill(**common, pre=(), eff=(Constraint((GRIPPER, obj), Z[-1], cats[obj]),),
+                     feature_category=cats[obj])
     held, target = seg.objects
     T_ee_q = np.asarray(arrays["T_ee_query"], dtype=float)
     return Skill(
-        name=seg.name,
-        params=seg.objects,
+        **common,
         pre=(Constraint((GRIPPER, held), np.asarray(arrays["z_grasp"], dtype=np.float32), cats[held]),),
         eff=(Constraint((held, target), Z[-1], cats[target]),),
-        traj=traj,
-        mode=seg.mode,
-        clouds=clouds,
-        categories=cats,
-        features=Z,
-        query_points=np.asarray(arrays["query_points"]),
         feature_category=cats[target],
-        label=seg.label,
-        demo=seg.demo,
-        segment=seg,
         removes=((GRIPPER, held),),
         z_q=np.asarray(arrays["z_q"], dtype=np.float32),
         query_points_q=np.asarray(arrays["query_points_q"]),
