@@ -212,6 +212,13 @@ def test_start_or_goal_in_collision_names_the_object(setup):
     assert res.message.startswith("start in collision with bin"), res.message
     res = scene.plan(qa, q_wall, attached=None)
     assert not res.success and res.message.startswith("goal in collision with bin"), res.message
+    # Several goals: the colliding one is skipped, the path reaches the other (goal_index says which).
+    _, qb = setup.across_bin()
+    res = scene.plan(qa, np.stack([q_wall, qb]), attached=None, seed=2)
+    assert res.success and res.goal_index == 1, res.message
+    np.testing.assert_array_equal(res.path[-1], qb)
+    res = scene.plan(qa, np.stack([q_wall, q_wall]), attached=None)
+    assert not res.success and res.message.startswith("all 2 goals in collision with bin"), res.message
     res = scene.straight_line(qa, q_wall, attached=None)
     assert not res.success and "bin" in res.message
     unchecked = scene.straight_line(qa, q_wall, check=False)
