@@ -76,6 +76,7 @@ from nodtamp.sim.world import World
 __all__ = [
     "DEFAULT_RESOLUTION_RAD",
     "DEFAULT_VOXEL_M",
+    "SCENE_ATTACHMENT",
     "TABLE",
     "Attachment",
     "CollisionPair",
