@@ -76,6 +76,29 @@ def _cmd_add_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_emit_domain(args: argparse.Namespace) -> int:
+    """Emit DOMAIN/domain.pddl + domain.json from the demos' skills and DOMAIN/symbolic.json."""
+    from nodtamp.planning.domain import (
+        DEFAULT_SYMBOL_THRESHOLD,
+        build_domain,
+        constraint_groups,
+        format_distance_table,
+        write_domain,
+    )
+    from nodtamp.skills import SkillLibrary
+
+    threshold = DEFAULT_SYMBOL_THRESHOLD if args.threshold is None else args.threshold
+    library = SkillLibrary.from_domain(args.domain)
+    domain = build_domain(args.domain, library=library, threshold=threshold)
+    for group in constraint_groups(library, threshold):
+        print(format_distance_table(group))
+    for sym in domain.symbols:
+        print(f"{sym.name}: " + ", ".join(f"{lab}.{kind}[{i}]" for lab, kind, i in sym.members))
+    for path in write_domain(domain):
+        print(f"wrote {path}")
+    return 0
+
+
 def _cmd_record_demos(args: argparse.Namespace) -> int:
     from nodtamp.demos import record_demos
 
@@ -117,6 +140,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("domain", help="domain folder, e.g. domains/tabletop")
     p.add_argument("file", help="the demo's .npz (its .json beside it)")
     p.set_defaults(func=_cmd_add_demo)
+
+    p = sub.add_parser("emit-domain", help="write DOMAIN/domain.pddl (+ domain.json) from its demos and symbolic.json")
+    p.add_argument("domain", help="domain folder, e.g. domains/tabletop")
+    p.add_argument("--threshold", type=float, default=None,
+                   help="constraint-symbol clustering threshold (NDF feature distance; default 0.6, see "
+                        "nodtamp.planning.domain)")
+    p.set_defaults(func=_cmd_emit_domain)
 
     p = sub.add_parser("record-demos", help="record the scripted tabletop demonstrations in PyBullet")
     p.add_argument("--out", default="domains/tabletop/demos")
