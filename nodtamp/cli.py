@@ -107,6 +107,39 @@ def _cmd_record_demos(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_solve(args: argparse.Namespace) -> int:
+    from nodtamp.solve import SolveSettings, Status, solve
+
+    if args.threads:
+        import torch
+
+        torch.set_num_threads(args.threads)
+    settings = SolveSettings(planner=args.planner, noise_sigma_m=args.noise_cm / 100.0)
+    sol = solve(args.problem, seed=args.seed, method=args.method, settings=settings)
+    print(f"status: {sol.status.value}")
+    for m in sol.messages:
+        print(f"  {m}")
+    print("skeleton: " + ", ".join(sol.skeleton))
+    print("chosen demos: " + ", ".join(sol.chosen_demos))
+    print("timings (s): " + ", ".join(f"{k} {v:.2f}" for k, v in sol.timings.items()))
+    outcome = None
+    try:
+        if sol.status is Status.SOLVED and not args.no_execute:
+            outcome = sol.execute(gif=args.gif)
+            print(f"executed: success={outcome.success} {'; '.join(outcome.messages)}")
+            if args.gif:
+                print(f"wrote {args.gif}")
+    finally:
+        sol.close()
+    if args.json:
+        d = sol.to_dict(outcome)
+        d.setdefault("success", False)
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(d, indent=1) + "\n")
+        print(f"wrote {args.json}")
+    return 0 if outcome is not None and outcome.success else 1
+
+
 def _cmd_demo(args: argparse.Namespace) -> int:
     from nodtamp.demo import run_demo
 
@@ -154,6 +187,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--names", nargs="*", default=None, help="subset of demos (default: all)")
     p.add_argument("--gui", action="store_true")
     p.set_defaults(func=_cmd_record_demos)
+
+    p = sub.add_parser("solve", help="plan a PDDL problem in its simulated scene, execute it, report success")
+    p.add_argument("problem", help="a problems/*.pddl file (its .scene.json beside it)")
+    p.add_argument("--seed", type=int, default=0, help="scene layout and held-out instances")
+    p.add_argument("--method", default="ours", help="ours, o-sr, o-mp, nsc, ndf+, mimicgen+")
+    p.add_argument("--planner", default="fast-downward", help="skeleton planner: fast-downward or symk")
+    p.add_argument("--noise-cm", type=float, default=0.0, help="camera depth noise sigma (cm)")
+    p.add_argument("--gif", default=None, help="write an animation of the execution here")
+    p.add_argument("--json", default=None, help="write status, success, skeleton, chosen_demos, timings")
+    p.add_argument("--no-execute", action="store_true", help="plan only")
+    p.add_argument("--threads", type=int, default=1,
+                   help="torch CPU threads (default 1: on 2 shared cores more threads stall; 0 = torch's choice)")
+    p.set_defaults(func=_cmd_solve)
 
     p = sub.add_parser("demo", help="the main job: the most complete pipeline that exists")
     p.add_argument("--out", default="demo_out")

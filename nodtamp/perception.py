@@ -38,6 +38,7 @@ __all__ = [
     "look_at",
     "opengl_projection_matrix",
     "opengl_view_matrix",
+    "register_clouds",
     "render_pybullet",
     "segment_point_clouds",
     "voxel_downsample",
@@ -342,3 +343,49 @@ def chamfer_distance(a: np.ndarray, b: np.ndarray) -> float:
 def clouds_by_name(clouds: Mapping[str, PointCloud]) -> dict[str, np.ndarray]:
     """name -> (N, 3) float32 points (plain arrays, e.g. to save with numpy)."""
     return {k: np.asarray(v.points) for k, v in clouds.items()}
+
+
+def register_clouds(
+    source: np.ndarray, target: np.ndarray, *, n_yaw: int = 8, iters: int = 30, n_points: int = 600, seed: int = 0
+) -> tuple[np.ndarray, float]:
+    """Rigid registration ``T_target_source`` (4, 4) of a source cloud (N, 3) onto a target cloud (M, 3).
+
+    Point-to-point ICP (Kabsch steps on nearest neighbours, symmetric: both directions' correspondences)
+    from ``n_yaw`` starts rotated about world z around the aligned means -- tabletop objects rest upright,
+    so their pose differs mostly by a yaw. Returns the best pose and its symmetric Chamfer distance
+    (metres). Used by the shape-agnostic baselines: a different shape only aligns approximately.
+    """
+    from scipy.spatial import cKDTree
+
+    src, tgt = np.asarray(source, dtype=float), np.asarray(target, dtype=float)
+    if src.ndim != 2 or src.shape[1] != 3 or tgt.ndim != 2 or tgt.shape[1] != 3 or len(src) < 3 or len(tgt) < 3:
+        raise InvalidInputError("register_clouds inputs", (src.shape, tgt.shape), "two (N >= 3, 3) point sets")
+    rng = np.random.default_rng(seed)
+    src = src[rng.choice(len(src), min(n_points, len(src)), replace=False)]
+    tgt = tgt[rng.choice(len(tgt), min(n_points, len(tgt)), replace=False)]
+    tree_t = cKDTree(tgt)
+    mu_s, mu_t = src.mean(0), tgt.mean(0)
+    best_T, best_d = np.eye(4), np.inf
+    for k in range(n_yaw):
+        a = 2 * np.pi * k / n_yaw
+        c, s = np.cos(a), np.sin(a)
+        R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        t = mu_t - R @ mu_s
+        for _ in range(iters):
+            moved = src @ R.T + t
+            _, i_st = tree_t.query(moved)
+            _, i_ts = cKDTree(moved).query(tgt)
+            A = np.concatenate([src, src[i_ts]])
+            B = np.concatenate([tgt[i_st], tgt])
+            ma, mb = A.mean(0), B.mean(0)
+            U, _, Vt = np.linalg.svd((A - ma).T @ (B - mb))
+            D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T))])
+            R = Vt.T @ D @ U.T
+            t = mb - R @ ma
+        moved = src @ R.T + t
+        d = 0.5 * (tree_t.query(moved)[0].mean() + cKDTree(moved).query(tgt)[0].mean())
+        if d < best_d:
+            best_d = d
+            best_T = np.eye(4)
+            best_T[:3, :3], best_T[:3, 3] = R, t
+    return best_T, float(best_d)

@@ -1,0 +1,540 @@
+"""``solve(problem)``: perceive -> skeleton -> streams/reasoning -> adaptation -> motion, and the ``Solution``.
+
+This module only orchestrates; the algorithms live in ``nodtamp.planning`` (skeletons, streams, the
+reasoner, motion), ``nodtamp.skills`` (adaptation, Alg. 1) and ``nodtamp.perception``.
+
+What the planner sees: the backend's ``observe()`` (RGB-D frames, masks, joint state), turned into
+segmented point clouds. Ground truth (the scene, meshes, poses) stays inside the backend, which judges
+success in ``Solution.execute()``.
+
+A plan is a list of backend steps per skeleton action:
+
+* pick: motion (transit) to a pre-grasp ``approach_m`` back along the skill's own approach direction,
+  a straight line onto the adapted trajectory's first pose, the adapted set-points, close, lift
+  ``lift_m`` straight up;
+* object-object (place / insert / hang): motion (transfer, the held object attached to the hand in the
+  planning scene) to the pre-pose, straight line in, the adapted set-points, open, retreat ``retreat_m``
+  back along the TCP approach axis (and up for a top-down release).
+
+Methods (the same pipeline with parts removed or replaced, for the paper's ablations and baselines):
+``reasoning`` ``"ucs"`` (ours) or ``"random"`` (o-sr); ``motion`` ``"rrt"`` (ours) or ``"linear"``
+(o-mp: joint-space straight lines, unchecked); ``adaptation`` ``"trajectory"`` (ours, the whole skill
+trajectory by ndf-optimize), ``"key_pose"`` (ndf+: only the final pose adapted, reached by a straight
+approach) or ``"replay"`` (mimicgen+: demo poses replayed in the object frame estimated by registering the
+demo cloud to the observed one, no shape adaptation).
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from nodtamp.errors import NodTampError, UnknownNameError
+from nodtamp.geometry import backed_off, interpolate_poses, invert_pose, lifted
+
+__all__ = ["Method", "METHODS", "Plan", "PlanStep", "Solution", "Status", "solve"]
+
+
+class Status(enum.Enum):
+    SOLVED = "SOLVED"
+    NO_SKELETON = "NO_SKELETON"
+    NO_BINDING = "NO_BINDING"
+    ADAPTATION_FAILED = "ADAPTATION_FAILED"
+    MOTION_FAILED = "MOTION_FAILED"
+    TIMEOUT = "TIMEOUT"
+
+
+# Finger opening the planning scene assumes while an object is held (the plan is open loop: the true
+# width is only known when executing) and when the hand is empty.
+HELD_GRIPPER_WIDTH_M = 0.02
+# ndf-optimize budget of solve (random starts, iterations, refinement iterations): a third of the
+# AdaptSettings defaults' time at the same grasp errors on the held-out mugs (measured, see docs).
+FAST_ADAPT = (8, 80, 40)
+OPEN_GRIPPER_WIDTH_M = 0.08
+
+REASONING = ("ucs", "random")
+MOTION = ("rrt", "linear")
+ADAPTATION = ("trajectory", "key_pose", "replay")
+
+
+@dataclass(frozen=True)
+class Method:
+    """A configuration of the pipeline (see the module docstring)."""
+
+    name: str = "ours"
+    reasoning: str = "ucs"
+    motion: str = "rrt"
+    adaptation: str = "trajectory"
+
+    def __post_init__(self) -> None:
+        for key, valid in (("reasoning", REASONING), ("motion", MOTION), ("adaptation", ADAPTATION)):
+            if getattr(self, key) not in valid:
+                raise UnknownNameError(f"method {key}", getattr(self, key), valid)
+
+
+METHODS: dict[str, Method] = {
+    "ours": Method("ours"),
+    "o-sr": Method("o-sr", reasoning="random"),
+    "o-mp": Method("o-mp", motion="linear"),
+    "nsc": Method("nsc", reasoning="random", motion="linear"),
+    "ndf+": Method("ndf+", adaptation="key_pose"),
+    "mimicgen+": Method("mimicgen+", adaptation="replay"),
+}
+
+
+def get_method(name: str | Method) -> Method:
+    if isinstance(name, Method):
+        return name
+    if name not in METHODS:
+        raise UnknownNameError("method", name, METHODS)
+    return METHODS[name]
+
+
+@dataclass(frozen=True, eq=False)
+class PlanStep:
+    """One skeleton action as planned: the ``action`` string (``pick mug_0``), the chosen demo skill's
+    ``label``, the adapted skill, its backend ``commands`` in order, and the motion-planning seconds."""
+
+    action: str
+    label: str
+    adapted: Any
+    commands: tuple[Any, ...]
+    motion_s: float = 0.0
+    info: Mapping[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True, eq=False)
+class Plan:
+    """The skeleton, the reasoner's binding (with its cost tables) and the planned steps."""
+
+    skeleton: Any
+    binding: Any
+    steps: tuple[PlanStep, ...]
+
+    @property
+    def commands(self) -> list[Any]:
+        return [c for s in self.steps for c in s.commands]
+
+
+@dataclass(frozen=True, eq=False)
+class Solution:
+    """The result of :func:`solve` (never None).
+
+    Fields: status; plan (None unless SOLVED, or the partial plan of the last failure); timings
+    (seconds per stage: perception, skeleton, reasoning, adaptation, motion, planning_total); messages
+    (what happened, in order); method; seed; backend (the world the plan was made in, for ``execute``).
+    """
+
+    status: Status
+    plan: Plan | None
+    timings: Mapping[str, float]
+    messages: tuple[str, ...]
+    method: Method
+    seed: int
+    problem: Any = None
+    backend: Any = None
+    info: Mapping[str, Any] = field(default_factory=dict)
+
+    @property
+    def skeleton(self) -> list[str]:
+        return [s.action for s in self.plan.steps] if self.plan is not None else []
+
+    @property
+    def chosen_demos(self) -> list[str]:
+        return [s.label for s in self.plan.steps] if self.plan is not None else []
+
+    def execute(self, *, gif: str | Path | None = None, gif_fps: float = 10.0) -> Any:
+        """Run the plan in the backend it was made in and judge the goal; returns the backend's ``Outcome``.
+        ``gif``: also write an animation of the execution there."""
+        if self.status is not Status.SOLVED or self.plan is None:
+            raise NodTampError(f"cannot execute a solution with status {self.status.value}: {self.messages[-1:]}")
+        if self.backend is None:
+            raise NodTampError("this solution has no backend to execute in (it was closed)")
+        rec = None
+        if gif is not None:
+            from nodtamp.sim.video import GifRecorder
+
+            rec = GifRecorder(self.backend, fps=gif_fps)
+        try:
+            return self.backend.execute(self.plan.commands)
+        finally:
+            if rec is not None:
+                rec.save(gif)
+
+    def close(self) -> None:
+        if self.backend is not None:
+            self.backend.close()
+
+    def to_dict(self, outcome: Any = None) -> dict[str, Any]:
+        d: dict[str, Any] = {
+            "status": self.status.value,
+            "method": self.method.name,
+            "seed": self.seed,
+            "skeleton": self.skeleton,
+            "chosen_demos": self.chosen_demos,
+            "timings": {k: round(float(v), 4) for k, v in self.timings.items()},
+            "messages": list(self.messages),
+        }
+        if self.plan is not None and self.plan.binding is not None:
+            d["binding_cost"] = float(self.plan.binding.cost)
+            d["cost_tables"] = [t.to_dict() for t in self.plan.binding.tables]
+        if outcome is not None:
+            d["success"] = bool(outcome.success)
+            d["outcome_messages"] = list(outcome.messages)
+        return d
+
+
+# ------------------------------------------------------------------------------------------- settings
+
+
+@dataclass(frozen=True)
+class SolveSettings:
+    """Knobs of :func:`solve` (defaults are the reported configuration).
+
+    n_points: points per perceived cloud; noise_sigma_m: depth noise of the cameras (metres);
+    planner / max_skeletons: task planner and how many skeletons to try; approach_m: pre-pose distance
+    before each skill segment; lift_m / retreat_m: after a pick / a release; motion_timeout_s: per
+    motion query; joint_speed_rad_s: of planned transit/transfer; adapt: ``AdaptSettings``.
+    """
+
+    n_points: int = 2000
+    noise_sigma_m: float = 0.0
+    planner: str = "fast-downward"
+    max_skeletons: int = 5
+    approach_m: float = 0.08
+    lift_m: float = 0.12
+    retreat_m: float = 0.10
+    motion_timeout_s: float = 10.0
+    joint_speed_rad_s: float = 0.8
+    adapt: Any = None
+    timeout_s: float = 600.0
+
+
+# ------------------------------------------------------------------------------------------- helpers
+
+
+def _line(T0: np.ndarray, T1: np.ndarray, step_m: float = 0.01) -> np.ndarray:
+    """(n, 4, 4) TCP set-points from T0 (excluded) to T1, about ``step_m`` apart."""
+    n = max(2, int(math.ceil(np.linalg.norm(T1[:3, 3] - T0[:3, 3]) / step_m)))
+    return interpolate_poses(T0, T1, np.arange(1, n + 1) / n)
+
+
+def _approach_pose(poses: np.ndarray, distance: float) -> np.ndarray:
+    """The first pose moved ``distance`` back along the trajectory's own direction (last -> first), or
+    along the approach axis when the trajectory barely moves."""
+    d = poses[0][:3, 3] - poses[-1][:3, 3]
+    if np.linalg.norm(d) < 0.01:
+        d = -poses[0][:3, 2]
+    T = poses[0].copy()
+    T[:3, 3] += distance * d / np.linalg.norm(d)
+    return T
+
+
+def _follow_ik(kin: Any, q: np.ndarray, poses: np.ndarray) -> np.ndarray | None:
+    """Joints after tracking ``poses`` from ``q`` the way the controller does (local IK, warm-started)."""
+    for T in poses:
+        res = kin.ik_local(T, q)
+        if not res.success:
+            res = kin.ik(T, q, n_random=8, max_joint_jump=0.6)
+        if not res.success:
+            return None
+        q = res.q
+    return q
+
+
+def _approach_distances(approach_m: float) -> list[float]:
+    """Pre-pose distances to try, farthest first (metres)."""
+    return [d for d in (approach_m, 0.05, 0.03, 0.015) if d <= approach_m] or [approach_m]
+
+
+def _ik_or_none(kin: Any, T: np.ndarray, q: np.ndarray, seed: int) -> np.ndarray | None:
+    res = kin.ik(T, q, n_random=20, rng=np.random.default_rng(seed))
+    return res.q if res.success else None
+
+
+def _retreat(T_release: np.ndarray, distance: float) -> np.ndarray:
+    """Back off along the approach axis; a top-down release (approach pointing down) also goes up."""
+    T = backed_off(T_release, distance)
+    if T_release[2, 2] < -0.7:
+        T = lifted(T_release, distance)
+    return T
+
+
+def _step_skills(domain: Any, library: Any, action: Any, use_symbols: bool) -> list[Any]:
+    """The library skills that can carry out a grounded action: the operator's demos whose grasp constraint
+    lies in the action's grasp symbol (with ``use_symbols``), else every demo of the operator."""
+    op = domain.operator(action.operator)
+    labels = op.labels
+    if use_symbols and action.symbols:
+        labels = domain.candidates(action.operator, action.symbols[-1])
+    by_label = {s.label: s for s in library}
+    return [by_label[lb] for lb in labels if lb in by_label]
+
+
+class _Timer:
+    def __init__(self) -> None:
+        self.t: dict[str, float] = {}
+
+    def add(self, key: str, seconds: float) -> None:
+        self.t[key] = self.t.get(key, 0.0) + seconds
+
+
+# ------------------------------------------------------------------------------------------- solve
+
+
+def solve(
+    problem: Any,
+    *,
+    seed: int = 0,
+    method: str | Method = "ours",
+    settings: SolveSettings | None = None,
+    library: Any = None,
+    backend: Any = None,
+    model_provider: Any = None,
+) -> Solution:
+    """Plan ``problem`` (a ``nodtamp.planning.Problem`` or a path to its PDDL file) in its scene drawn
+    with ``seed``.
+
+    Args:
+        method: a name in ``METHODS`` or a ``Method``.
+        settings: ``SolveSettings``.
+        library: a ``SkillLibrary`` (default: built from the problem's domain).
+        backend: an existing backend to observe and later execute in (default: the problem's simulated
+            scene for ``seed``).
+        model_provider: category -> NDF model (default: the shipped weights).
+
+    Returns a :class:`Solution`; planning failures are statuses, not exceptions.
+    """
+    from nodtamp.perception import segment_point_clouds
+    from nodtamp.planning.problem import load_problem
+    from nodtamp.skills import AdaptSettings, SkillLibrary
+
+    t_start = time.perf_counter()
+    method = get_method(method)
+    settings = settings or SolveSettings()
+    adapt_settings = settings.adapt or AdaptSettings(
+        n_starts=FAST_ADAPT[0], iters=FAST_ADAPT[1], refine_iters=FAST_ADAPT[2], seed=seed
+    )
+    if isinstance(problem, (str, Path)):
+        problem = load_problem(problem)
+    timer = _Timer()
+    messages: list[str] = []
+    if library is None:
+        library = SkillLibrary.from_domain(problem.domain_dir, model_provider=model_provider)
+    if backend is None:
+        backend = problem.make_backend(seed)
+
+    def finish(status: Status, plan: Plan | None = None, **info: Any) -> Solution:
+        timer.t["planning_total"] = time.perf_counter() - t_start
+        for k in ("perception", "skeleton", "reasoning", "adaptation", "motion"):
+            timer.t.setdefault(k, 0.0)
+        return Solution(status, plan, dict(timer.t), tuple(messages), method, int(seed), problem, backend, info)
+
+    # Perception.
+    t0 = time.perf_counter()
+    obs = backend.observe()
+    clouds = segment_point_clouds(
+        obs, settings.n_points, noise_sigma_m=settings.noise_sigma_m, rng=np.random.default_rng(seed)
+    )
+    q_start = np.asarray(obs.joint_positions, dtype=float)
+    timer.add("perception", time.perf_counter() - t0)
+
+    # Skeletons, bound lazily; what cannot be bound is blocked and the next skeleton is asked for.
+    from nodtamp.planning.reasoner import random_binding, solve_binding
+    from nodtamp.planning.skeleton import NoSkeletonError, SkeletonGenerator
+    from nodtamp.planning.streams import StepStream
+
+    t0 = time.perf_counter()
+    try:
+        gen = SkeletonGenerator(problem.domain, problem, planner=settings.planner)
+    except NoSkeletonError as e:
+        timer.add("skeleton", time.perf_counter() - t0)
+        messages.append(str(e))
+        return finish(Status.NO_SKELETON)
+    timer.add("skeleton", time.perf_counter() - t0)
+    rng = np.random.default_rng(seed)
+    last_status, last_plan = Status.NO_SKELETON, None
+    tried = 0
+    while tried < settings.max_skeletons:
+        if time.perf_counter() - t_start > settings.timeout_s:
+            messages.append(f"timeout after {settings.timeout_s:.0f} s")
+            return finish(Status.TIMEOUT, last_plan)
+        t0 = time.perf_counter()
+        try:
+            skeleton = gen.next()
+        except NoSkeletonError as e:
+            timer.add("skeleton", time.perf_counter() - t0)
+            messages.append(str(e))
+            break
+        timer.add("skeleton", time.perf_counter() - t0)
+        tried += 1
+        messages.append(f"skeleton {tried}: " + ", ".join(str(a) for a in skeleton.actions))
+
+        t0 = time.perf_counter()
+        streams, blocked = [], None
+        for action in skeleton.actions:
+            skills = _step_skills(problem.domain, library, action, use_symbols=method.reasoning == "ucs")
+            if not skills:
+                blocked = action
+                break
+            streams.append(StepStream(skills, action.objects))
+        binding = None
+        if blocked is None:
+            goal_refs = _goal_references(problem, library)
+            binding = (
+                solve_binding(streams, goal_refs) if method.reasoning == "ucs" else random_binding(streams, rng)
+            )
+        timer.add("reasoning", time.perf_counter() - t0)
+        if binding is None:
+            act = blocked or skeleton.actions[0]
+            messages.append(f"no demo binds {act}; blocked")
+            gen.block(act)
+            last_status = Status.NO_BINDING
+            continue
+        messages.append(
+            "binding: "
+            + ", ".join(f"{a} <- {c.label}" for a, c in zip(skeleton.actions, binding.candidates, strict=True))
+            + f" (cost {binding.cost:.3f})"
+        )
+
+        plan, status, failed_action = _plan_motions(
+            skeleton, binding, clouds, q_start, backend, method, settings, adapt_settings, model_provider,
+            timer, messages, seed,
+        )
+        if status is Status.SOLVED:
+            return finish(Status.SOLVED, plan)
+        last_status, last_plan = status, plan
+        if failed_action is not None:
+            gen.block(failed_action)
+    if last_status is Status.NO_SKELETON and not any("skeleton" in m for m in messages):
+        messages.append("no skeleton")
+    return finish(last_status, last_plan)
+
+
+def _goal_references(problem: Any, library: Any) -> dict[tuple[str, str], list[Any]]:
+    """Goal relation (obj, target) -> the library's effect constraints of demos that produced a relation
+    between objects of the same categories (the reasoner's goal term)."""
+    refs: dict[tuple[str, str], list[Any]] = {}
+    cats = problem.objects
+    for atom in problem.scene_goal:
+        if len(atom) != 3:
+            continue
+        _, a, b = atom
+        for s in library:
+            for c in s.eff:
+                if len(s.params) == 2 and (s.categories[s.params[0]], s.categories[s.params[1]]) == (
+                    cats.get(a),
+                    cats.get(b),
+                ):
+                    refs.setdefault((a, b), []).append(c)
+    return refs
+
+
+def _plan_motions(
+    skeleton: Any,
+    binding: Any,
+    clouds: Mapping[str, Any],
+    q_start: np.ndarray,
+    backend: Any,
+    method: Method,
+    settings: SolveSettings,
+    adapt_settings: Any,
+    model_provider: Any,
+    timer: _Timer,
+    messages: list[str],
+    seed: int,
+) -> tuple[Plan | None, Status, Any]:
+    """Adapt every chosen skill and join them with motion; returns (plan, status, action to block)."""
+    from nodtamp.backend import EESetpoints, GripperCommand
+    from nodtamp.planning.motion import PlanningScene, to_joint_path
+    from nodtamp.sim.kinematics import PandaKinematics
+    from nodtamp.skills import HAND_OBJECT, AdaptationError
+    from nodtamp.skills.baselines import adapt_with
+
+    kin = PandaKinematics()
+    steps: list[PlanStep] = []
+    state: dict = {}
+    t0 = time.perf_counter()
+    scene = PlanningScene(list(clouds.values()))
+    timer.add("motion", time.perf_counter() - t0)
+    q = q_start.copy()
+    try:
+        for action, cand in zip(skeleton.actions, binding.candidates, strict=True):
+            t0 = time.perf_counter()
+            try:
+                a = adapt_with(
+                    method.adaptation, cand.skill, clouds, cand.bindings, state,
+                    model_provider=model_provider, settings=adapt_settings,
+                )
+            except AdaptationError as e:
+                timer.add("adaptation", time.perf_counter() - t0)
+                messages.append(f"adaptation of {action} ({cand.label}) failed: {e}")
+                return Plan(skeleton, binding, tuple(steps)), Status.ADAPTATION_FAILED, action
+            timer.add("adaptation", time.perf_counter() - t0)
+            state = a.constraints
+            poses = a.T_world_ee
+            pick = cand.skill.mode == HAND_OBJECT
+            target = a.bindings[cand.skill.target]
+
+            t0 = time.perf_counter()
+            # Pre-poses from the configured distance inwards: one near a wall of another object may not
+            # leave room for the hand; the skill's own approach takes over from whichever is free.
+            res, pre = None, poses[0]
+            for dist in _approach_distances(settings.approach_m):
+                pre = _approach_pose(poses, dist)
+                if method.motion == "rrt":
+                    res = scene.plan_to_pose(q, pre, timeout_s=settings.motion_timeout_s, seed=seed)
+                else:
+                    q_pre = _ik_or_none(kin, pre, q, seed)
+                    res = None if q_pre is None else scene.straight_line(q, q_pre, check=False)
+                if res is not None and res.success:
+                    break
+            if res is None or not res.success:
+                timer.add("motion", time.perf_counter() - t0)
+                why = "no IK for the pre-pose" if res is None else res.message
+                messages.append(f"motion to {action} ({cand.label}) failed: {why}")
+                return Plan(skeleton, binding, tuple(steps)), Status.MOTION_FAILED, action
+            path = np.asarray(res.path, dtype=float)
+            joint_path = to_joint_path(path, settings.joint_speed_rad_s)
+            approach = _line(pre, poses[0])
+            after = lifted(poses[-1], settings.lift_m) if pick else _retreat(poses[-1], settings.retreat_m)
+            retreat = _line(poses[-1], after)
+            q_release = _follow_ik(kin, path[-1], np.concatenate([approach, poses]))
+            q_end = None if q_release is None else _follow_ik(kin, q_release, retreat)
+            if q_end is None:
+                timer.add("motion", time.perf_counter() - t0)
+                messages.append(f"the adapted set-points of {action} ({cand.label}) are out of reach")
+                return Plan(skeleton, binding, tuple(steps)), Status.MOTION_FAILED, action
+            commands = (
+                joint_path,
+                EESetpoints(approach),
+                EESetpoints(poses),
+                GripperCommand(pick, 40.0, 0.8),
+                EESetpoints(retreat),
+            )
+            # The planning scene follows the plan: a picked object rides in the hand, a released one stays
+            # where the plan let it go.
+            if pick:
+                scene.attach(target, T_ee_obj=invert_pose(poses[-1]))
+                scene.gripper_width = HELD_GRIPPER_WIDTH_M
+            else:
+                scene.detach(q_release=q_release)
+                scene.gripper_width = OPEN_GRIPPER_WIDTH_M
+            timer.add("motion", time.perf_counter() - t0)
+            steps.append(
+                PlanStep(
+                    str(action), cand.label, a, commands, time.perf_counter() - t0,
+                    {"motion_message": res.message, "target": target},
+                )
+            )
+            q = q_end
+    finally:
+        scene.close()
+    return Plan(skeleton, binding, tuple(steps)), Status.SOLVED, None
