@@ -140,6 +140,18 @@ def _cmd_solve(args: argparse.Namespace) -> int:
     return 0 if outcome is not None and outcome.success else 1
 
 
+def _cmd_eval(args: argparse.Namespace) -> int:
+    from nodtamp.evaluate import run_trials
+
+    out = args.out or f"results/{args.task}_{args.method}.jsonl"
+    rows = run_trials(
+        args.task, args.method, args.trials, out, seed=args.seed, workers=args.workers, noise_cm=args.noise_cm
+    )
+    ok = sum(r["success"] for r in rows)
+    print(f"{args.task} {args.method}: {ok}/{len(rows)} successful -> {out}")
+    return 0
+
+
 def _cmd_demo(args: argparse.Namespace) -> int:
     from nodtamp.demo import run_demo
 
@@ -200,6 +212,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--threads", type=int, default=1,
                    help="torch CPU threads (default 1: on 2 shared cores more threads stall; 0 = torch's choice)")
     p.set_defaults(func=_cmd_solve)
+
+    p = sub.add_parser("eval", help="run seeded trials of one method on one task, one JSON line per trial (resumes)")
+    p.add_argument("--task", required=True,
+                   help="MugPicking, MugInsertion, TableClear, TableClearHard, ToolHang or a problems/*.pddl")
+    p.add_argument("--method", default="ours", help="ours, o-sr, o-mp, nsc, ndf+, mimicgen+")
+    p.add_argument("--trials", type=int, default=20)
+    p.add_argument("--seed", type=int, default=0, help="first seed (trial i uses seed + i)")
+    p.add_argument("--workers", type=int, default=1, help="local worker processes")
+    p.add_argument("--noise-cm", type=float, default=0.0, help="camera depth noise sigma (cm)")
+    p.add_argument("--out", default=None, help="JSONL file (default results/TASK_METHOD.jsonl)")
+    p.set_defaults(func=_cmd_eval)
 
     p = sub.add_parser("demo", help="the main job: the most complete pipeline that exists")
     p.add_argument("--out", default="demo_out")

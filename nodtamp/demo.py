@@ -4,6 +4,9 @@
    collision decomposition) and draws a gallery of the demo mug beside the held-out mugs.
 2. With trained NDF weights: transfers the demo mug's handle grasp to each held-out mug from its
    point cloud alone (random pose), draws the result and prints the errors against ground truth.
+3. TableClearHard end to end: ``nodtamp.solve`` on ``problems/table_clear_hard.pddl`` (perception,
+   skeleton, reasoning, adaptation, motion), executed in PyBullet, with a GIF of the execution and the
+   solution's JSON (status, skeleton, chosen demos, timings, success).
 """
 
 from __future__ import annotations
@@ -110,7 +113,7 @@ def run_demo(out: Path) -> None:
 
     out = Path(out)
     (out / "meshes").mkdir(parents=True, exist_ok=True)
-    print("[1/2] procedural objects: exporting demo instances with VHACD collision meshes")
+    print("[1/3] procedural objects: exporting demo instances with VHACD collision meshes")
     for name, fam in FAMILIES.items():
         inst = fam.demo_instance()
         visual = inst.export_obj(out / "meshes")
@@ -118,8 +121,40 @@ def run_demo(out: Path) -> None:
         print(f"  {name:<8} watertight={inst.mesh().is_watertight}  {visual.name}  collision: {collision}")
     print(f"  gallery: {draw_gallery(out / 'shapes.png')}")
     if "mug" not in available_categories():
-        print("[2/2] no trained mug NDF shipped; run `nodtamp train-ndf --category mug` first")
+        print("[2/3] no trained mug NDF shipped; run `nodtamp train-ndf --category mug` first")
         return
-    print("[2/2] NDF grasp transfer: demo mug -> 9 held-out mugs (point clouds only)")
+    print("[2/3] NDF grasp transfer: demo mug -> 9 held-out mugs (point clouds only)")
     summary = grasp_transfer_demo(out)
     print(f"  median error {summary['median_mm']:.1f} mm; picture: {out / 'handle_grasp_transfer.png'}")
+    print(f"[3/3] TableClearHard end to end (seed {DEMO_SEED}): solve, execute, GIF")
+    table_clear_hard_demo(out, DEMO_SEED)
+
+
+# The layout `make demo` plans; see docs/RESULTS.md for how often each seed succeeds.
+DEMO_SEED = 2
+
+
+def table_clear_hard_demo(out: Path, seed: int = DEMO_SEED) -> dict:
+    """Solve and execute TableClearHard; writes table_clear_hard.gif and table_clear_hard.json."""
+    import torch
+
+    from nodtamp.solve import Status, solve
+
+    torch.set_num_threads(1)
+    sol = solve("problems/table_clear_hard.pddl", seed=seed)
+    print(f"  status {sol.status.value}; skeleton: {', '.join(sol.skeleton)}")
+    print(f"  chosen demos: {', '.join(sol.chosen_demos)}")
+    print("  planning timings (s): " + ", ".join(f"{k} {v:.1f}" for k, v in sol.timings.items()))
+    for m in sol.messages:
+        print(f"    {m}")
+    outcome = None
+    try:
+        if sol.status is Status.SOLVED:
+            outcome = sol.execute(gif=out / "table_clear_hard.gif")
+            print(f"  executed: success={outcome.success} ({'; '.join(outcome.messages)}); "
+                  f"animation: {out / 'table_clear_hard.gif'}")
+    finally:
+        sol.close()
+    d = sol.to_dict(outcome)
+    (out / "table_clear_hard.json").write_text(json.dumps(d, indent=1) + "\n")
+    return d

@@ -144,11 +144,13 @@ class Solution:
 
     @property
     def skeleton(self) -> list[str]:
-        return [s.action for s in self.plan.steps] if self.plan is not None else []
+        """The grounded actions of the (last tried) skeleton, e.g. ``["pick mug_0", "insert mug_0 cabinet"]``."""
+        return [str(a) for a in self.plan.skeleton.actions] if self.plan is not None else []
 
     @property
     def chosen_demos(self) -> list[str]:
-        return [s.label for s in self.plan.steps] if self.plan is not None else []
+        """The demo skill chosen for each skeleton step by the reasoner (same order)."""
+        return list(self.plan.binding.labels) if self.plan is not None and self.plan.binding is not None else []
 
     def execute(self, *, gif: str | Path | None = None, gif_fps: float = 10.0) -> Any:
         """Run the plan in the backend it was made in and judge the goal; returns the backend's ``Outcome``.

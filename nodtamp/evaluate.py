@@ -1,0 +1,178 @@
+"""Evaluation trials: one method on one task (or problem file) over seeded held-out scenes, as JSONL.
+
+``run_trials`` plans and executes ``trials`` scenes (seed ``seed + i`` -> held-out instance set
+``(seed + i) % 9`` and a layout drawn from the task's reset ranges), writes one JSON line per finished
+trial, and on a rerun skips the trials already in the file (resume). ``workers > 1`` runs trials in a
+local process pool; the result of a trial depends only on its seed, not on which worker ran it.
+
+A trial line: ``task``, ``problem``, ``method``, ``seed``, ``objects`` (name -> instance name), ``status``
+(the planner's), ``success`` (ground truth after execution), ``failure_stage`` (``skeleton``,
+``binding``, ``adaptation``, ``motion``, ``execution`` or null), ``skeleton``, ``chosen_demos``,
+``timings`` (planning stages, ``execution``, ``total``), ``noise_cm``, ``messages``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Any
+
+from nodtamp.errors import InvalidInputError, UnknownNameError
+
+__all__ = ["PROBLEM_OF_TASK", "problem_path", "read_results", "run_trial", "run_trials"]
+
+PROBLEM_OF_TASK = {
+    "MugPicking": "mug_picking.pddl",
+    "MugInsertion": "mug_insertion.pddl",
+    "TableClear": "table_clear.pddl",
+    "TableClearHard": "table_clear_hard.pddl",
+    "ToolHang": "tool_hang.pddl",
+}
+
+FAILURE_STAGE = {
+    "NO_SKELETON": "skeleton",
+    "NO_BINDING": "binding",
+    "ADAPTATION_FAILED": "adaptation",
+    "MOTION_FAILED": "motion",
+    "TIMEOUT": "timeout",
+}
+
+
+def problem_path(task: str, problems_dir: str | os.PathLike[str] = "problems") -> Path:
+    """The problem file of a benchmark task name, or ``task`` itself when it is a ``.pddl`` path."""
+    if str(task).endswith(".pddl"):
+        p = Path(task)
+    elif task in PROBLEM_OF_TASK:
+        p = Path(problems_dir) / PROBLEM_OF_TASK[task]
+    else:
+        raise UnknownNameError("task", task, list(PROBLEM_OF_TASK) + ["<path>.pddl"])
+    if not p.exists():
+        raise InvalidInputError("problem file", str(p), "an existing problems/*.pddl file")
+    return p
+
+
+def run_trial(task: str, method: str, seed: int, noise_cm: float = 0.0, gif: str | None = None) -> dict[str, Any]:
+    """Plan and execute one trial; never raises for planning or execution failures (they are recorded)."""
+    import torch
+
+    from nodtamp.planning.problem import load_problem
+    from nodtamp.solve import SolveSettings, Status, solve
+
+    torch.set_num_threads(1)  # trials run side by side on few cores
+    t0 = time.perf_counter()
+    problem = load_problem(problem_path(task))
+    from nodtamp.tasks.task import make_scene_backend
+
+    settings = SolveSettings(noise_sigma_m=noise_cm / 100.0)
+    scene = problem.make_scene(seed)
+    sol = solve(problem, seed=seed, method=method, settings=settings, backend=make_scene_backend(scene))
+    rec: dict[str, Any] = {
+        "task": task,
+        "problem": problem.name,
+        "method": sol.method.name,
+        "seed": int(seed),
+        "noise_cm": float(noise_cm),
+    }
+    try:
+        rec["objects"] = {o.name: o.instance.name for o in scene.objects}
+        outcome = None
+        t_exec = time.perf_counter()
+        if sol.status is Status.SOLVED:
+            outcome = sol.execute(gif=gif)
+        exec_s = time.perf_counter() - t_exec
+    finally:
+        sol.close()
+    d = sol.to_dict(outcome)
+    success = bool(outcome is not None and outcome.success)
+    stage = None if success else FAILURE_STAGE.get(sol.status.value, "execution")
+    rec.update(
+        status=d["status"],
+        success=success,
+        failure_stage=stage,
+        skeleton=d["skeleton"],
+        chosen_demos=d["chosen_demos"],
+        timings={**d["timings"], "execution": round(exec_s, 3), "total": round(time.perf_counter() - t0, 3)},
+        trajectory_poses=int(sum(len(s.adapted.T_world_ee) for s in sol.plan.steps)) if sol.plan else 0,
+        messages=d["messages"] + d.get("outcome_messages", []),
+        cost_tables=d.get("cost_tables", []),
+    )
+    return rec
+
+
+def read_results(path: str | os.PathLike[str]) -> list[dict[str, Any]]:
+    """The trial lines of a JSONL file (a truncated last line from an interrupted run is ignored)."""
+    p = Path(path)
+    if not p.exists():
+        return []
+    out = []
+    for line in p.read_text().splitlines():
+        try:
+            out.append(json.loads(line))
+        except json.JSONDecodeError:
+            continue
+    return out
+
+
+def _run(args: tuple[str, str, int, float]) -> dict[str, Any]:
+    return run_trial(*args)
+
+
+def run_trials(
+    task: str,
+    method: str,
+    trials: int,
+    out: str | os.PathLike[str],
+    *,
+    seed: int = 0,
+    workers: int = 1,
+    noise_cm: float = 0.0,
+    progress: bool = True,
+) -> list[dict[str, Any]]:
+    """Run the trials not yet in ``out`` (JSONL, appended as they finish); returns all of this cell's lines."""
+    from tqdm import tqdm
+
+    from nodtamp.solve import get_method
+
+    get_method(method)
+    problem_path(task)
+    if trials < 1 or workers < 1:
+        raise InvalidInputError("trials/workers", (trials, workers), "integers >= 1")
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+
+    def key(r: dict[str, Any]) -> tuple:
+        return (r["task"], r["method"], int(r["seed"]), float(r.get("noise_cm", 0.0)))
+
+    done = {key(r) for r in read_results(out)}
+    todo = [
+        (task, method, seed + i, float(noise_cm))
+        for i in range(trials)
+        if (task, method, seed + i, float(noise_cm)) not in done
+    ]
+    bar = tqdm(total=trials, initial=trials - len(todo), desc=f"{task} {method}", disable=not progress)
+    results: Iterable[dict[str, Any]]
+    if workers == 1:
+        results = (_run(a) for a in todo)
+        pool = None
+    else:
+        import multiprocessing as mp
+
+        pool = mp.get_context("spawn").Pool(workers)
+        results = pool.imap_unordered(_run, todo)
+    try:
+        with out.open("a") as f:
+            for r in results:
+                f.write(json.dumps(r) + "\n")
+                f.flush()
+                bar.update(1)
+                bar.set_postfix(success=r["success"], status=r["status"])
+    finally:
+        bar.close()
+        if pool is not None:
+            pool.close()
+            pool.join()
+    mine = {(task, method, seed + i, float(noise_cm)) for i in range(trials)}
+    return sorted((r for r in read_results(out) if key(r) in mine), key=lambda r: r["seed"])

@@ -1,0 +1,105 @@
+"""solve(problem): the whole pipeline on the shipped problems (real PyBullet, OMPL, unified-planning, NDFs)."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+
+import nodtamp
+from nodtamp.errors import UnknownNameError
+from nodtamp.solve import METHODS, Method, SolveSettings, Status, solve
+
+PROBLEMS = Path("problems")
+
+
+@pytest.fixture(scope="module")
+def library():
+    from nodtamp.skills import SkillLibrary
+
+    return SkillLibrary.from_domain("domains/tabletop")
+
+
+class ObserveOnly:
+    """A backend that offers only the protocol (observe / execute): planning must not need more."""
+
+    def __init__(self, inner):
+        self._inner = inner
+
+    def observe(self):
+        return self._inner.observe()
+
+    def execute(self, steps):
+        return self._inner.execute(steps)
+
+    def close(self):
+        self._inner.close()
+
+
+def test_unreachable_goal_names_the_missing_predicate(tmp_path, library):
+    text = (PROBLEMS / "table_clear_hard.pddl").read_text().replace("(in mug_1 bin)", "(on mug_1 bin)")
+    (tmp_path / "p.pddl").write_text(text)
+    shutil.copy(PROBLEMS / "table_clear_hard.scene.json", tmp_path / "p.scene.json")
+    problem = nodtamp.load_problem(tmp_path / "p.pddl", domain="domains/tabletop")
+    sol = solve(problem, seed=0, library=library)
+    try:
+        assert sol.status is Status.NO_SKELETON
+        assert sol.plan is None
+        assert any("(on mug_1 bin)" in m for m in sol.messages)
+        assert set(sol.timings) >= {"perception", "skeleton", "reasoning", "adaptation", "motion", "planning_total"}
+        with pytest.raises(nodtamp.NodTampError, match="NO_SKELETON"):
+            sol.execute()
+    finally:
+        sol.close()
+
+
+def test_methods_are_named():
+    assert set(METHODS) == {"ours", "o-sr", "o-mp", "nsc", "ndf+", "mimicgen+"}
+    with pytest.raises(UnknownNameError, match="valid choices"):
+        solve(PROBLEMS / "mug_picking.pddl", method="oracle")
+    with pytest.raises(UnknownNameError, match="ucs"):
+        Method("x", reasoning="greedy")
+
+
+# Seeds on which the shipped weights solve and execute each problem (found with `nodtamp eval`, see
+# docs/RESULTS.md for the rates over 20 seeds); the test checks the whole pipeline end to end.
+SOLVED_SEEDS = {
+    "mug_picking": 2,
+    "table_clear": 2,
+}
+
+
+@pytest.mark.parametrize("name", sorted(SOLVED_SEEDS))
+def test_problem_solves_and_executes(name, library, tmp_path):
+    problem = nodtamp.load_problem(PROBLEMS / f"{name}.pddl")
+    seed = SOLVED_SEEDS[name]
+    backend = ObserveOnly(problem.make_backend(seed))
+    sol = solve(problem, seed=seed, library=library, backend=backend)
+    try:
+        assert sol.status is Status.SOLVED, sol.messages
+        assert len(sol.chosen_demos) == len(sol.skeleton) == len(sol.plan.steps)
+        out = sol.execute()
+        assert out.success, out.messages
+        d = sol.to_dict(out)
+        json.dumps(d)
+        assert d["success"] is True and d["status"] == "SOLVED"
+    finally:
+        sol.close()
+
+
+def test_table_clear_hard_pairs_handle_with_cabinet_and_rim_with_bin(library):
+    """The reasoner's choice (not only success): every seed binds the handle grasp to the cabinet."""
+    problem = nodtamp.load_problem(PROBLEMS / "table_clear_hard.pddl")
+    settings = SolveSettings(max_skeletons=1)
+    for seed in (0, 1):
+        sol = solve(problem, seed=seed, library=library, settings=settings)
+        try:
+            pairs = dict(zip(sol.skeleton, sol.chosen_demos, strict=True))
+            assert pairs["pick mug_0"] == "mug_handle_pick"
+            assert pairs["insert mug_0 cabinet"] == "mug_cabinet_insert"
+            assert pairs["pick mug_1"] == "mug_rim_pick"
+            assert pairs["place mug_1 bin"] == "mug_bin_place"
+        finally:
+            sol.close()
