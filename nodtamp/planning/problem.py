@@ -379,7 +379,7 @@ def parse_problem(
     obj_line: dict[str, int] = {}
     for oname, tname, line in typed_list(sections[":objects"].items[1:], path, var=False):
         if tname not in dom.categories:
-            valid_t = ", ".join(dom.categories)
+            valid_t = ", ".join(sorted(dom.categories))
             raise PDDLError(path, line, tname, f"unknown object type for {oname!r}; valid types: {valid_t}")
         if oname in objects:
             raise PDDLError(path, line, oname, "object declared twice")

@@ -5,7 +5,9 @@
 * ``planner="symk"`` (default): SymK top-k (``AnytimePlanner(name="symk", params={"number_of_plans": k,
   "loopless": True})``); the k plans of one call are handed out in order, and when they are used up
   the planner is called again with twice the k (already handed-out skeletons are skipped), until it
-  returns fewer plans than asked for;
+  returns fewer plans than asked for. Each replanning first asks Fast Downward (lama-first) whether any
+  plan exists: SymK 1.6's top-k search does not stop on unsolvable tasks that the translator cannot
+  prune (it runs into its timeout), Fast Downward proves them unsolvable in a fraction of a second;
 * ``planner="fast-downward"`` (or ``"fast-downward-opt"``): one plan per ``OneshotPlanner`` call; a new
   one only comes after ``block``.
 
@@ -31,7 +33,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from nodtamp.errors import InvalidInputError, NodTampError, UnknownNameError
-from nodtamp.planning.domain import SymbolicDomain, UPDomain
+from nodtamp.planning.domain import HOLDING, SymbolicDomain, UPDomain
 from nodtamp.planning.problem import Atom, Problem
 
 __all__ = [
@@ -46,7 +48,7 @@ __all__ = [
 ]
 
 PLANNERS = ("symk", "fast-downward", "fast-downward-opt")
-MAX_K = 4096
+MAX_K = 1024
 
 
 @dataclass(frozen=True)
@@ -271,11 +273,15 @@ def _why(
     rel, *args = goal
     cats = tuple(g.objects.get(a, "?") for a in args)
     adders = [op for op in domain.operators if op.relation == rel]
+
+    def added_types(op: Any) -> tuple[str, ...]:  # argument types of the atom the operator adds
+        return (op.categories[0], op.grasp_type) if op.relation == HOLDING else op.categories
+
     fitting = [
         op
         for op in adders
-        if len(op.categories) >= len(args)
-        and all(domain.is_subtype(c, oc) for c, oc in zip(cats, op.categories, strict=False))
+        if len(added_types(op)) >= len(args)
+        and all(domain.is_subtype(c, t) for c, t in zip(cats, added_types(op), strict=False))
     ]
     head = f"goal {_fmt(goal)}"
     if not adders:
@@ -401,6 +407,7 @@ class SkeletonGenerator:
         self._given: set[tuple[GroundAction, ...]] = set()
         self._exhausted = False
         self._k_next = self.k
+        self._note = ""
         self._ops = {op.name: op for op in domain.operators}
         r = relaxed_reachability(domain, problem, up=self.up)
         if not r.ok:
@@ -469,39 +476,68 @@ class SkeletonGenerator:
         return p
 
     def _replan(self) -> bool:
-        """Call the planner; queue the skeletons; False when it found nothing new (exhausted)."""
+        """Call the planner; queue the new skeletons; False when it found nothing new (exhausted)."""
         problem = self.up_problem()
-        env = self.up.env
         t0 = time.perf_counter()
-        plans: list[Skeleton] = []
-        asked = self._k_next
-        if self.planner == "symk":
-            with env.factory.AnytimePlanner(name="symk", params={"number_of_plans": asked, "loopless": True}) as pl:
-                for res in pl.get_solutions(problem, timeout=self.timeout_s):
-                    if res.plan is not None:
-                        sk = self._to_skeleton(res.plan)
-                        if sk not in plans:
-                            plans.append(sk)
-        else:
-            with env.factory.OneshotPlanner(name=self.planner) as pl:
-                res = pl.solve(problem, timeout=self.timeout_s)
-                if res.plan is not None:
-                    plans.append(self._to_skeleton(res.plan))
+        try:
+            if self.planner == "symk":
+                return self._replan_symk(problem)
+            plan, status = self._oneshot(problem, self.planner)
+            self._exhausted = True  # one plan per set of blocked actions; block() re-opens
+            if plan is None:
+                self._note = f"{self.planner}: {status}"
+                return False
+            new = [plan] if plan.actions not in self._given else []
+            self._queue.extend(new)
+            return bool(new)
+        finally:
+            self.stats["planner_s"] += time.perf_counter() - t0
+
+    def _oneshot(self, problem: Any, name: str) -> tuple[Skeleton | None, str]:
         self.stats["calls"] += 1
-        self.stats["planner_s"] += time.perf_counter() - t0
-        new = [s for s in plans if s.actions not in self._given]
-        self._queue.extend(new)
-        if self.planner == "symk":
-            if len(plans) < asked:
-                self._exhausted = True  # the planner returned every plan there is
-            elif not new:
-                self._k_next = min(MAX_K, asked * 2)
-                if asked >= MAX_K:
-                    self._exhausted = True
-                return self._replan() if not self._exhausted else False
-        else:
-            self._exhausted = True  # one plan per blocked set; block() re-opens
-        return bool(new)
+        with self.up.env.factory.OneshotPlanner(name=name) as pl:
+            res = pl.solve(problem, timeout=self.timeout_s)
+        return (None if res.plan is None else self._to_skeleton(res.plan)), res.status.name
+
+    def _replan_symk(self, problem: Any) -> bool:
+        # SymK's top-k search can run until its timeout on unsolvable tasks the translator does not
+        # prune, so Fast Downward (lama-first, fractions of a second) first proves or disproves a plan.
+        probe, status = self._oneshot(problem, "fast-downward")
+        if probe is None:
+            self._exhausted = True
+            self._note = f"fast-downward: {status}"
+            return False
+        while True:
+            asked = self._k_next
+            plans: list[Skeleton] = []
+            complete = True
+            self.stats["calls"] += 1
+            try:
+                params = {"number_of_plans": asked, "loopless": True}
+                with self.up.env.factory.AnytimePlanner(name="symk", params=params) as pl:
+                    for res in pl.get_solutions(problem, timeout=self.timeout_s):
+                        if res.status.name == "TIMEOUT":
+                            complete = False
+                        if res.plan is not None:
+                            sk = self._to_skeleton(res.plan)
+                            if sk not in plans:
+                                plans.append(sk)
+            except Exception as e:  # noqa: BLE001 -- a crashed or killed SymK run: keep what it gave
+                complete = False
+                self._note = f"symk stopped: {type(e).__name__}: {str(e).splitlines()[0][:200]}"
+            if not plans:
+                plans = [probe]
+                complete = False
+            new = [s for s in plans if s.actions not in self._given]
+            self._queue.extend(new)
+            if new:
+                if len(plans) < asked:
+                    self._exhausted = True  # SymK returned every plan there is (or was stopped)
+                return True
+            if len(plans) < asked or not complete or asked >= MAX_K:
+                self._exhausted = True
+                return False
+            self._k_next = min(MAX_K, asked * 2)
 
     def _to_skeleton(self, plan: Any) -> Skeleton:
         acts = []
@@ -527,4 +563,6 @@ class SkeletonGenerator:
         )
         if self.planner != "symk":
             msg += f" ({self.planner} gives one skeleton per set of blocked actions; use planner='symk' for top-k)"
+        if self._note:
+            msg += f" [{self._note}]"
         return NoSkeletonError(self.problem.name, msg, (), (), self.blocked)

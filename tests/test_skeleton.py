@@ -1,0 +1,166 @@
+"""Skeletons from real unified-planning planners (SymK top-k, Fast Downward), blocking, explanations."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import pytest
+
+from nodtamp.errors import NodTampError, UnknownNameError
+from nodtamp.planning.domain import candidate_labels, load_domain
+from nodtamp.planning.problem import SceneSpec, load_problem, parse_problem
+from nodtamp.planning.skeleton import (
+    GroundAction,
+    NoSkeletonError,
+    Skeleton,
+    SkeletonGenerator,
+    explain_unreachable,
+    relaxed_reachability,
+)
+
+ROOT = Path(__file__).resolve().parents[1]
+PROBLEMS = ROOT / "problems"
+
+TCH = """(define (problem tch_variant)
+  (:domain tabletop)
+  (:objects mug_0 mug_1 - mug cabinet - cabinet bin - bin)
+  (:init {init})
+  (:goal (and {goal})))
+"""
+
+
+@pytest.fixture(scope="module")
+def domain():
+    return load_domain(ROOT / "domains" / "tabletop")
+
+
+@pytest.fixture(scope="module")
+def tch(domain):
+    return load_problem(PROBLEMS / "table_clear_hard.pddl", domain=domain)
+
+
+def _variant(domain, goal, init="(handempty)"):
+    spec = SceneSpec.load(PROBLEMS / "table_clear_hard.scene.json")
+    return parse_problem(TCH.format(init=init, goal=goal), "variant.pddl", spec, domain)
+
+
+def test_ground_action_string_form():
+    a = GroundAction("insert-mug-cabinet", "insert", ("mug_0", "cabinet"), ("g_mug_0",))
+    assert str(a) == "insert mug_0 cabinet"
+    assert a.pddl == "(insert-mug-cabinet mug_0 cabinet g_mug_0)"
+    assert str(Skeleton((GroundAction("pick-mug", "pick", ("mug_0",), ("g_mug_0",)), a))) == (
+        "pick mug_0\ninsert mug_0 cabinet"
+    )
+
+
+def test_table_clear_hard_pairs_handle_with_cabinet_and_rim_with_bin(domain, tch):
+    t0 = time.perf_counter()
+    gen = SkeletonGenerator(domain, tch)
+    sk = gen.next()
+    dt = time.perf_counter() - t0
+    print(f"\ntable_clear_hard: first skeleton in {dt:.2f} s (planner {gen.stats['planner_s']:.2f} s):\n{sk}")
+    assert dt < 20.0
+    handle = domain.symbol_of("mug_handle_pick", "eff")
+    rim = domain.symbol_of("mug_rim_pick", "eff")
+    assert len(sk) == 4
+    steps = {str(a): a for a in sk}
+    assert set(steps) == {"pick mug_0", "insert mug_0 cabinet", "pick mug_1", "place mug_1 bin"}
+    assert steps["pick mug_0"].symbols == steps["insert mug_0 cabinet"].symbols == (handle,)
+    assert steps["pick mug_1"].symbols == steps["place mug_1 bin"].symbols == (rim,)
+    order = [str(a) for a in sk]
+    assert order.index("pick mug_0") + 1 == order.index("insert mug_0 cabinet")
+    assert order.index("pick mug_1") + 1 == order.index("place mug_1 bin")
+    assert candidate_labels(domain, steps["pick mug_0"]) == ("mug_handle_pick",)
+    assert candidate_labels(domain, steps["pick mug_1"]) == ("mug_rim_pick",)
+
+
+def test_fast_downward_gives_the_same_pairing(domain, tch):
+    sk = SkeletonGenerator(domain, tch, planner="fast-downward").next()
+    handle = domain.symbol_of("mug_handle_pick", "eff")
+    assert {a.operator: a.symbols for a in sk if a.objects[0] == "mug_0"} == {
+        "pick-mug": (handle,),
+        "insert-mug-cabinet": (handle,),
+    }
+
+
+def test_tool_hang_inserts_the_frame_before_hanging(domain):
+    p = load_problem(PROBLEMS / "tool_hang.pddl", domain=domain)
+    sk = SkeletonGenerator(domain, p).next()
+    order = [str(a) for a in sk]
+    assert order == ["pick frame", "insert frame stand", "pick tool", "hang tool frame"]
+
+
+def test_blocking_yields_a_different_skeleton(domain):
+    p = load_problem(PROBLEMS / "mug_picking.pddl", domain=domain)
+    for planner in ("symk", "fast-downward"):
+        gen = SkeletonGenerator(domain, p, planner=planner)
+        first = gen.next()
+        assert [str(a) for a in first] == ["pick mug"]
+        gen.block(first[0])
+        second = gen.next()
+        assert [str(a) for a in second] == ["pick mug"] and second[0].symbols != first[0].symbols
+        assert not second.contains(first[0])
+        gen.block(second[0])
+        with pytest.raises(NoSkeletonError, match=r"goal \(holding mug\).*blocked") as e:
+            gen.next()
+        assert e.value.unreachable == (("holding", "mug"),) and len(e.value.blocked) == 2
+        assert gen.blocked == [first[0], second[0]]
+
+
+def test_top_k_gives_several_best_first(domain):
+    p = load_problem(PROBLEMS / "three_mugs.pddl", domain=domain)
+    gen = SkeletonGenerator(domain, p, planner="symk", k=8)
+    sks = list(gen)
+    assert len(sks) == 6  # the three pick-place pairs in every order
+    assert len({s.actions for s in sks}) == 6 and all(len(s) == 6 for s in sks)
+    assert gen.stats["calls"] == 2  # the Fast Downward probe and one SymK call (fewer than k: every plan there is)
+    with pytest.raises(NoSkeletonError, match="no further skeleton"):
+        gen.next()
+
+
+def test_blocked_action_leaves_the_queue(domain):
+    p = load_problem(PROBLEMS / "table_clear.pddl", domain=domain)
+    gen = SkeletonGenerator(domain, p)
+    first = gen.next()
+    gen.block(first[-1])  # every skeleton needs this action: nothing is left
+    with pytest.raises(NoSkeletonError, match=r"blocked actions: \(place-mug-bin"):
+        gen.next()
+
+
+def test_unreachable_goal_names_the_missing_predicate(domain):
+    p = _variant(domain, "(on mug_0 bin) (in mug_1 bin)")
+    with pytest.raises(NoSkeletonError) as e:
+        SkeletonGenerator(domain, p)
+    msg = str(e.value)
+    print("\n" + msg)
+    assert "goal (on mug_0 bin)" in msg and "no operator adds 'on' for (mug, bin)" in msg
+    assert "hang-tool-frame (tool, frame)" in msg
+    assert e.value.unreachable == (("on", "mug_0", "bin"),)
+    assert isinstance(e.value, NodTampError)
+    assert explain_unreachable(domain, p) == str(e.value).split("\n  blocked")[0]
+
+
+def test_unreachable_because_of_a_precondition(domain):
+    p = _variant(domain, "(holding mug_0 g_mug_0)", init="")  # no (handempty): the hand never frees
+    r = relaxed_reachability(domain, p)
+    assert not r.ok and r.unreachable == (("holding", "mug_0", "g_mug_0"),)
+    assert "(pick-mug mug_0 g_mug_0) needs (handempty), never reached" in r.reasons[0]
+
+
+def test_planner_exhaustion_is_an_error_not_a_hang(domain):
+    # mug_0 starts in the bin; objects inside something are not picked again, so it never reaches the cabinet
+    # (the delete relaxation cannot see that: the generator starts, the planner finds nothing).
+    p = _variant(domain, "(in mug_0 cabinet)", init="(handempty) (in mug_0 bin)")
+    gen = SkeletonGenerator(domain, p)
+    with pytest.raises(NoSkeletonError, match="no further skeleton.*0 skeleton"):
+        gen.next()
+    assert list(SkeletonGenerator(domain, p)) == []
+
+
+def test_bad_arguments(domain, tch):
+    with pytest.raises(UnknownNameError, match="fast-downward"):
+        SkeletonGenerator(domain, tch, planner="lama")
+    gen = SkeletonGenerator(domain, tch, planner="fast-downward")
+    with pytest.raises(UnknownNameError, match="pick-mug"):
+        gen.block(GroundAction("pick-bowl", "pick", ("bowl",), ()))
