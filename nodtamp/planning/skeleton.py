@@ -8,8 +8,9 @@
   returns fewer plans than asked for. Each replanning first asks Fast Downward (lama-first) whether any
   plan exists: SymK 1.6's top-k search does not stop on unsolvable tasks that the translator cannot
   prune (it runs into its timeout), Fast Downward proves them unsolvable in a fraction of a second;
-* ``planner="fast-downward"`` (or ``"fast-downward-opt"``): one plan per ``OneshotPlanner`` call; a new
-  one only comes after ``block``.
+* ``planner="fast-downward"`` (lama-first): one plan per ``OneshotPlanner`` call; a new one only comes
+  after ``block``. (up-fast-downward 1.0's ``fast-downward-opt`` builds a helper action in the global
+  unified-planning environment and fails on problems of any other one, so it is not offered.)
 
 ``block(action)`` forbids a grounded action from then on: the static fact ``(blocked-<operator> args)``
 joins the problem's init (every operator's precondition has ``(not (blocked-<operator> ...))``), queued
@@ -47,7 +48,7 @@ __all__ = [
     "relaxed_reachability",
 ]
 
-PLANNERS = ("symk", "fast-downward", "fast-downward-opt")
+PLANNERS = ("symk", "fast-downward")
 MAX_K = 1024
 
 
@@ -378,7 +379,7 @@ class SkeletonGenerator:
     Args:
         domain: the ``SymbolicDomain`` (usually ``problem.domain``).
         problem: a ``Problem``.
-        planner: ``"symk"`` (top-k), ``"fast-downward"`` (lama-first) or ``"fast-downward-opt"``.
+        planner: ``"symk"`` (top-k, default) or ``"fast-downward"`` (lama-first).
         k: plans per SymK call (doubled whenever a call brings nothing new).
         timeout_s: per planner call (None: no limit).
 
