@@ -251,6 +251,14 @@ def _follow_ik(kin: Any, q: np.ndarray, poses: np.ndarray) -> np.ndarray | None:
     return q
 
 
+def _moved_cloud(cloud: Any, T: np.ndarray) -> Any:
+    """A PointCloud moved rigidly by T (4, 4) (the plan carried its object from grasp to release)."""
+    from nodtamp.perception import PointCloud
+
+    pts = np.asarray(cloud.points, dtype=float) @ T[:3, :3].T + T[:3, 3]
+    return PointCloud(cloud.name, cloud.category, pts.astype(np.float32))
+
+
 def _approach_distances(approach_m: float) -> list[float]:
     """Pre-pose distances to try, farthest first (metres)."""
     return [d for d in (approach_m, 0.05, 0.03, 0.015) if d <= approach_m] or [approach_m]
@@ -467,6 +475,10 @@ def _plan_motions(
     scene = PlanningScene(list(clouds.values()))
     timer.add("motion", time.perf_counter() - t0)
     q = q_start.copy()
+    # The planner's belief of where each object is: the observed clouds, moved as the plan moves them
+    # (a frame put into the stand is where the next skill -- hanging the tool on it -- must look).
+    clouds = dict(clouds)
+    T_world_ee_grasp: np.ndarray | None = None
     try:
         for action, cand in zip(skeleton.actions, binding.candidates, strict=True):
             t0 = time.perf_counter()
@@ -498,6 +510,10 @@ def _plan_motions(
                     res = None if q_pre is None else scene.straight_line(q, q_pre, check=False)
                 if res is not None and res.success:
                     break
+            if method.motion == "rrt" and (res is None or not res.success) and "goal" in (res.message if res else ""):
+                # Last resort: the held object's (voxel-conservative) model grazes the target at the pre-pose.
+                pre = _approach_pose(poses, settings.approach_m)
+                res = scene.plan_to_pose(q, pre, ignore=(target,), timeout_s=settings.motion_timeout_s, seed=seed)
             if res is None or not res.success:
                 timer.add("motion", time.perf_counter() - t0)
                 why = "no IK for the pre-pose" if res is None else res.message
@@ -526,9 +542,14 @@ def _plan_motions(
             if pick:
                 scene.attach(target, T_ee_obj=invert_pose(poses[-1]))
                 scene.gripper_width = HELD_GRIPPER_WIDTH_M
+                T_world_ee_grasp = poses[-1]
             else:
                 scene.detach(q_release=q_release)
                 scene.gripper_width = OPEN_GRIPPER_WIDTH_M
+                held = a.bindings[cand.skill.params[0]]
+                if T_world_ee_grasp is not None:
+                    clouds[held] = _moved_cloud(clouds[held], poses[-1] @ invert_pose(T_world_ee_grasp))
+                T_world_ee_grasp = None
             timer.add("motion", time.perf_counter() - t0)
             steps.append(
                 PlanStep(
