@@ -152,6 +152,16 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_report(args: argparse.Namespace) -> int:
+    from nodtamp.report import build_report
+
+    cmd = "nodtamp report " + " ".join(sys.argv[2:]) if len(sys.argv) > 2 else ""
+    figs = build_report(args.results, args.out, args.json, command=cmd)
+    print(json.dumps(figs["success"], indent=1))
+    print(f"wrote {args.out}")
+    return 0
+
+
 def _cmd_demo(args: argparse.Namespace) -> int:
     from nodtamp.demo import run_demo
 
@@ -223,6 +233,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--noise-cm", type=float, default=0.0, help="camera depth noise sigma (cm)")
     p.add_argument("--out", default=None, help="JSONL file (default results/TASK_METHOD.jsonl)")
     p.set_defaults(func=_cmd_eval)
+
+    p = sub.add_parser("report", help="tables and plots (docs/RESULTS.md) from nodtamp eval JSONL files")
+    p.add_argument("results", help="folder with *.jsonl trial files")
+    p.add_argument("--out", default="docs/RESULTS.md")
+    p.add_argument("--json", default=None, help="write success/trials/noise/runtime figures here")
+    p.set_defaults(func=_cmd_report)
 
     p = sub.add_parser("demo", help="the main job: the most complete pipeline that exists")
     p.add_argument("--out", default="demo_out")

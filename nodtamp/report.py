@@ -1,0 +1,222 @@
+"""``nodtamp report``: the paper's tables from trial JSONL files (``nodtamp eval``), with plots.
+
+Reads every ``*.jsonl`` under a results folder and writes a Markdown page with:
+
+* the success-rate table in the paper's layout (Table 2: tasks x methods), our rate with its trial
+  count beside the paper's number;
+* the noise sweep: trials of ``problems/tool_hang_stage1.pddl`` (the first ToolHang stage) by depth
+  noise sigma, as a table and ``success_vs_noise.png``;
+* the runtime breakdown by planning stage (median seconds) and ``time_vs_length.png`` (planning time
+  against the number of adapted trajectory poses);
+* ``compatibility_heatmap.png``: the reasoner's cost table of a TableClearHard trial (pick demos x
+  place/insert demos), like the paper's feature-matching figure.
+
+``--json`` writes ``success.<task>.<method>`` (rate), ``trials.<task>.<method>``, ``noise.<sigma_cm>``
+(rate) and ``runtime.<stage>`` (median seconds).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections import defaultdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from nodtamp.errors import InvalidInputError
+
+__all__ = ["PAPER_TABLE", "build_report"]
+
+TASKS = ("MugPicking", "MugInsertion", "TableClear", "TableClearHard", "ToolHang")
+METHOD_ORDER = ("ndf+", "mimicgen+", "nsc", "o-mp", "o-sr", "ours")
+NOISE_PROBLEM = "tool_hang_stage1.pddl"  # the first ToolHang stage: the frame into the stand
+STAGES = ("perception", "skeleton", "reasoning", "adaptation", "motion", "planning_total", "execution")
+
+# NOD-TAMP (CoRL 2024), Table 2 (customised tabletop tasks): success rates.
+PAPER_TABLE = {
+    "MugPicking": {"ndf+": 0.80, "mimicgen+": 0.70, "nsc": 0.85, "o-mp": 0.80, "o-sr": 0.85, "ours": 0.85},
+    "MugInsertion": {"ndf+": 0.75, "mimicgen+": 0.55, "nsc": 0.80, "o-mp": 0.85, "o-sr": 0.80, "ours": 0.90},
+    "TableClear": {"ndf+": 0.60, "mimicgen+": 0.75, "nsc": 0.80, "o-mp": 0.75, "o-sr": 0.85, "ours": 0.85},
+    "TableClearHard": {"ndf+": 0.40, "mimicgen+": 0.55, "nsc": 0.15, "o-mp": 0.50, "o-sr": 0.10, "ours": 0.80},
+    "ToolHang": {"ndf+": 0.00, "mimicgen+": 0.35, "nsc": 0.75, "o-mp": 0.70, "o-sr": 0.75, "ours": 0.75},
+}
+
+
+def _rows(results_dir: Path) -> list[dict[str, Any]]:
+    from nodtamp.evaluate import read_results
+
+    files = sorted(results_dir.rglob("*.jsonl"))
+    if not files:
+        raise InvalidInputError("results folder", str(results_dir), "a folder with nodtamp eval *.jsonl files")
+    rows, seen = [], set()
+    for f in files:
+        for r in read_results(f):
+            key = (r["task"], r["method"], r["seed"], r.get("noise_cm", 0.0))
+            if key not in seen:  # the same trial in two files counts once
+                seen.add(key)
+                rows.append(r)
+    return rows
+
+
+def _plot_noise(noise: dict[float, tuple[int, int]], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    xs = sorted(noise)
+    fig, ax = plt.subplots(figsize=(4.5, 3.2))
+    ax.plot(xs, [noise[x][0] / noise[x][1] for x in xs], "o-")
+    ax.set_xlabel("depth noise sigma (cm)")
+    ax.set_ylabel("success rate")
+    ax.set_ylim(-0.05, 1.05)
+    ax.set_title("ToolHang first stage vs noise")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def _plot_time(rows: list[dict[str, Any]], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(4.5, 3.2))
+    for task in sorted({r["task"] for r in rows}):
+        pts = [(r["trajectory_poses"], r["timings"]["planning_total"]) for r in rows if r["task"] == task]
+        pts = [p for p in pts if p[0] > 0]
+        if pts:
+            x, y = zip(*pts, strict=True)
+            ax.scatter(x, y, s=12, label=task)
+    ax.set_xlabel("adapted trajectory poses (all skills)")
+    ax.set_ylabel("planning time (s)")
+    ax.legend(fontsize=6)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def _plot_heatmap(table: dict[str, Any], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    C = np.asarray(table["costs"], dtype=float)
+    fig, ax = plt.subplots(figsize=(4.2, 3.4))
+    im = ax.imshow(C, cmap="viridis_r")
+    ax.set_xticks(range(len(table["cols"])), table["cols"], rotation=30, ha="right", fontsize=7)
+    ax.set_yticks(range(len(table["rows"])), table["rows"], fontsize=7)
+    for i in range(C.shape[0]):
+        for j in range(C.shape[1]):
+            ax.text(j, i, f"{C[i, j]:.2f}", ha="center", va="center", color="w", fontsize=8)
+    fig.colorbar(im, ax=ax, label="||z_eff - z_pre||")
+    ax.set_title("grasp compatibility (feature distance)", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def _heatmap_table(rows: list[dict[str, Any]]) -> dict[str, Any] | None:
+    """An all-candidates cost table of a TableClearHard o-sr/nsc trial (their steps list every demo), else
+    any TableClearHard table."""
+    best = None
+    for r in rows:
+        if r["task"] != "TableClearHard":
+            continue
+        for t in r.get("cost_tables", []):
+            size = len(t["rows"]) * len(t["cols"])
+            if best is None or size > len(best["rows"]) * len(best["cols"]):
+                best = t
+    return best
+
+
+def build_report(
+    results_dir: str | os.PathLike[str],
+    out: str | os.PathLike[str] = "docs/RESULTS.md",
+    json_path: str | os.PathLike[str] | None = None,
+    command: str = "",
+) -> dict[str, Any]:
+    """Write the report (Markdown + PNGs beside it); returns the JSON figures."""
+    rows = _rows(Path(results_dir))
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    cells: dict[tuple[str, str], list[bool]] = defaultdict(list)
+    noise: dict[float, list[bool]] = defaultdict(list)
+    for r in rows:
+        n = float(r.get("noise_cm", 0.0))
+        if n == 0.0:
+            cells[(r["task"], r["method"])].append(bool(r["success"]))
+        if str(r["task"]).endswith(NOISE_PROBLEM):
+            noise[n].append(bool(r["success"]))
+    figures: dict[str, Any] = {"success": {}, "trials": {}, "noise": {}, "runtime": {}}
+    tasks = [t for t in TASKS if any(k[0] == t for k in cells)] + sorted(
+        {k[0] for k in cells if k[0] not in TASKS}
+    )
+    methods = [m for m in METHOD_ORDER if any(k[1] == m for k in cells)]
+    lines = ["# Results", ""]
+    if command:
+        lines += ["Made by:", "", "```bash", command, "```", ""]
+    lines += [
+        f"{len(rows)} trials from `{results_dir}`. Each cell: our success rate (successes/trials) and, in "
+        "brackets, the paper's Table 2 figure. Trials run on the 9 held-out mugs, seeds 0..N-1.",
+        "",
+        "| task | " + " | ".join(methods) + " |",
+        "|---|" + "---|" * len(methods),
+    ]
+    for t in tasks:
+        cols = []
+        for m in methods:
+            got = cells.get((t, m))
+            paper = PAPER_TABLE.get(t, {}).get(m)
+            ps = f" ({paper:.2f})" if paper is not None else ""
+            if got:
+                rate = sum(got) / len(got)
+                figures["success"].setdefault(t, {})[m] = rate
+                figures["trials"].setdefault(t, {})[m] = len(got)
+                cols.append(f"{rate:.2f} ({sum(got)}/{len(got)}){ps}")
+            else:
+                cols.append(f"-{ps}")
+        lines.append(f"| {t} | " + " | ".join(cols) + " |")
+    lines.append("")
+
+    # Runtime by stage.
+    ours = [r for r in rows if r["method"] == "ours" and float(r.get("noise_cm", 0.0)) == 0.0] or rows
+    lines += ["## Runtime by stage (median seconds, method `ours`)", ""]
+    lines += ["| stage | median s | max s |", "|---|---|---|"]
+    for st in STAGES:
+        vals = [r["timings"][st] for r in ours if st in r.get("timings", {})]
+        if vals:
+            figures["runtime"][st] = float(np.median(vals))
+            lines.append(f"| {st} | {np.median(vals):.2f} | {np.max(vals):.2f} |")
+    _plot_time(ours, out.parent / "time_vs_length.png")
+    lines += ["", "![planning time vs trajectory length](time_vs_length.png)", ""]
+
+    # Failure stages.
+    stages = defaultdict(int)
+    for r in ours:
+        if not r["success"]:
+            stages[r.get("failure_stage") or "execution"] += 1
+    if stages:
+        lines += ["## Where `ours` failed", "", "| stage | trials |", "|---|---|"]
+        lines += [f"| {k} | {v} |" for k, v in sorted(stages.items())] + [""]
+
+    if len(noise) > 1:
+        lines += ["## Noise sweep", "", "| sigma (cm) | success |", "|---|---|"]
+        for n in sorted(noise):
+            figures["noise"][f"{n:g}"] = sum(noise[n]) / len(noise[n])
+            lines.append(f"| {n:g} | {sum(noise[n])}/{len(noise[n])} |")
+        _plot_noise({k: (sum(v), len(v)) for k, v in noise.items()}, out.parent / "success_vs_noise.png")
+        lines += ["", "![success vs noise](success_vs_noise.png)", ""]
+
+    table = _heatmap_table(rows)
+    if table is not None:
+        _plot_heatmap(table, out.parent / "compatibility_heatmap.png")
+        lines += ["## TableClearHard compatibility", "", "![compatibility heatmap](compatibility_heatmap.png)", ""]
+    out.write_text("\n".join(lines) + "\n")
+    if json_path is not None:
+        Path(json_path).write_text(json.dumps(figures, indent=1) + "\n")
+    return figures
