@@ -1,0 +1,46 @@
+"""Report: tables and plots from trial lines (the rows are what `nodtamp eval` writes)."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from nodtamp.errors import InvalidInputError
+from nodtamp.report import PAPER_TABLE, build_report
+
+
+def _row(task, method, seed, success, noise=0.0):
+    return {
+        "task": task, "method": method, "seed": seed, "noise_cm": noise, "success": success,
+        "status": "SOLVED", "failure_stage": None if success else "execution", "trajectory_poses": 40 + seed,
+        "timings": {"perception": 0.3, "skeleton": 0.5, "reasoning": 0.01, "adaptation": 8.0 + seed,
+                    "motion": 1.0, "planning_total": 10.0 + seed, "execution": 20.0},
+        "cost_tables": [{"step_from": 0, "step_to": 1, "rows": ["mug_handle_pick", "mug_rim_pick"],
+                         "cols": ["mug_cabinet_insert", "mug_bin_place"], "costs": [[0.0, 1.3], [1.3, 0.0]]}],
+    }
+
+
+def test_report_figures_and_files(tmp_path):
+    rows = [_row("TableClearHard", "ours", s, s != 1) for s in range(4)]
+    rows += [_row("TableClearHard", "o-sr", s, s == 0) for s in range(4)]
+    rows += [_row("problems/tool_hang_stage1.pddl", "ours", s, s < 3 - round(n * 20), n) for n in (0.0, 0.05) for s in range(3)]
+    res = tmp_path / "results"
+    res.mkdir()
+    (res / "a.jsonl").write_text("\n".join(json.dumps(r) for r in rows) + "\n")
+    (res / "dup.jsonl").write_text(json.dumps(rows[0]) + "\n")  # a trial in two files counts once
+    figs = build_report(res, tmp_path / "docs" / "RESULTS.md", tmp_path / "r.json", command="nodtamp report x")
+    assert figs["success"]["TableClearHard"] == {"ours": 0.75, "o-sr": 0.25}
+    assert figs["trials"]["TableClearHard"]["ours"] == 4
+    assert figs["noise"] == {"0": 1.0, "0.05": pytest.approx(2 / 3)}
+    assert figs["runtime"]["planning_total"] == pytest.approx(11.0, abs=1.0)
+    md = (tmp_path / "docs" / "RESULTS.md").read_text()
+    assert f"({PAPER_TABLE['TableClearHard']['ours']:.2f})" in md and "nodtamp report x" in md
+    for png in ("time_vs_length.png", "success_vs_noise.png", "compatibility_heatmap.png"):
+        assert (tmp_path / "docs" / png).stat().st_size > 1000
+    assert json.loads((tmp_path / "r.json").read_text()) == json.loads(json.dumps(figs))
+
+
+def test_empty_results_folder(tmp_path):
+    with pytest.raises(InvalidInputError, match="jsonl"):
+        build_report(tmp_path, tmp_path / "R.md")
