@@ -24,7 +24,8 @@ def _row(task, method, seed, success, noise=0.0):
 def test_report_figures_and_files(tmp_path):
     rows = [_row("TableClearHard", "ours", s, s != 1) for s in range(4)]
     rows += [_row("TableClearHard", "o-sr", s, s == 0) for s in range(4)]
-    rows += [_row("problems/tool_hang_stage1.pddl", "ours", s, s < 3 - round(n * 20), n) for n in (0.0, 0.05) for s in range(3)]
+    stage1 = "problems/tool_hang_stage1.pddl"
+    rows += [_row(stage1, "ours", s, s < 3 - round(n * 20), n) for n in (0.0, 0.05) for s in range(3)]
     res = tmp_path / "results"
     res.mkdir()
     (res / "a.jsonl").write_text("\n".join(json.dumps(r) for r in rows) + "\n")
