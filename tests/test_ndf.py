@@ -135,9 +135,43 @@ def test_optimizer_recovers_a_rigid_transform_of_the_same_cloud(mug_model, demo_
     T_grasp = demo_mug.frame("handle_grasp")
     z = descriptor(mug_model, P, T_grasp, qp)
     g = random_pose(rng, 0.3)
-    res = ndf_optimize(mug_model, P @ g[:3, :3].T + g[:3, 3], z, qp, n_starts=16, iters=300, rng=rng)
+    res = ndf_optimize(mug_model, P @ g[:3, :3].T + g[:3, 3], z, qp, n_starts=16, iters=300, rng=rng, dof="se3")
     mm, deg = grasp_error(res.best_pose, g @ T_grasp)
     assert mm <= 3.0 and deg <= 3.0, (mm, deg)
+
+
+def test_restricted_dof_keeps_the_tilt_and_finds_a_yawed_pose(mug_model, demo_mug):
+    """dof="xyz_yaw": only translation and a turn about world z; the query frame's tilt is the reference's."""
+    from nodtamp.geometry import axis_angle_to_matrix
+    from nodtamp.ndf.optimize import optimize_poses
+
+    rng = np.random.default_rng(5)
+    qp = gripper_query_points()
+    P = surface_cloud(demo_mug, np.eye(4), 1024, rng)
+    T_grasp = demo_mug.frame("handle_grasp")
+    z = descriptor(mug_model, P, T_grasp, qp)
+    g = make_pose(axis_angle_to_matrix(np.array([0.0, 0.0, 1.1])), np.array([0.1, -0.05, 0.0]))
+    Pg = P @ g[:3, :3].T + g[:3, 3]
+    ref = T_grasp.copy()
+    ref[:3, 3] += Pg.mean(0) - P.mean(0)
+    res = ndf_optimize(mug_model, Pg, z, qp, n_starts=8, iters=120, rng=rng, dof="xyz_yaw", reference_pose=ref)
+    up = np.array([0.0, 0.0, 1.0])
+    for T in res.poses:  # every start, not only the best, keeps the tilt
+        assert np.allclose(T[:3, :3].T @ up, T_grasp[:3, :3].T @ up, atol=1e-4)
+    mm, deg = grasp_error(res.best_pose, g @ T_grasp)
+    assert mm <= 5.0 and deg <= 5.0, (mm, deg)
+    # Straight from a tilted init pose on a small random field: the tilt is untouched, the pose moves.
+    init = random_pose(rng, 0.05, size=3)
+    field = DescriptorField.build(mug_model, Pg, qp)
+    poses, _ = optimize_poses(field, torch.as_tensor(np.tile(z, (3, 1)), dtype=torch.float32), init, 20,
+                              dof="xyz_yaw")
+    assert np.allclose(np.einsum("bji,j->bi", poses[:, :3, :3], up), np.einsum("bji,j->bi", init[:, :3, :3], up),
+                       atol=1e-4)
+    assert np.max(pose_distance(poses, init)[1]) > 1e-3
+    with pytest.raises(InvalidInputError, match="reference_pose"):
+        ndf_optimize(mug_model, Pg, z, qp, n_starts=2, iters=1, dof="xyz_yaw")
+    with pytest.raises(UnknownNameError, match="xyz_yaw"):
+        ndf_optimize(mug_model, Pg, z, qp, n_starts=2, iters=1, dof="yaw")
 
 
 def test_batched_trajectory_follows_a_moved_cloud(mug_model, demo_mug):
@@ -149,7 +183,7 @@ def test_batched_trajectory_follows_a_moved_cloud(mug_model, demo_mug):
     traj = approach_trajectory(demo_mug.frame("handle_grasp"), n=6, back_off=0.04)
     Z = descriptor(mug_model, P, traj, qp)
     g = random_pose(rng, 0.3)
-    res = adapt_trajectory(mug_model, P @ g[:3, :3].T + g[:3, 3], Z, qp, demo_poses=traj, rng=rng)
+    res = adapt_trajectory(mug_model, P @ g[:3, :3].T + g[:3, 3], Z, qp, demo_poses=traj, rng=rng, dof="se3")
     dt, _ = pose_distance(res.poses, g @ traj)
     assert res.poses.shape == (6, 4, 4)
     assert np.max(dt) < 0.01, dt

@@ -299,6 +299,34 @@ def test_adaptation_mechanics(demos, small_model):
     assert seq.mode == "sequential" and seq.T_world_ee.shape == (20, 4, 4)
     with pytest.raises(UnknownNameError):
         AdaptSettings(mode="parallel")
+    with pytest.raises(UnknownNameError, match="xyz_yaw"):
+        AdaptSettings(dof="full")
+    with pytest.raises(InvalidInputError):
+        AdaptSettings(tilt_weight=-1.0)
+
+
+@pytest.mark.parametrize("mode", ["batched", "sequential"])
+def test_upright_prior_keeps_the_demo_tilt(demos, small_model, mode):
+    """dof="xyz_yaw" (default): every adapted pose is a demo pose turned about world z and moved."""
+    demo = demos["mug_handle_cabinet"]
+    pick, ins = (extract_skill(demo, s, lambda c: small_model) for s in segment_demo(demo))
+    A = make_pose(rot_z(1.3), np.array([0.05, 0.1, 0.0]))
+    clouds = _moved_clouds(demo, A)
+    st = AdaptSettings(mode=mode, n_starts=3, iters=6, refine_iters=4)
+    assert st.dof == "xyz_yaw"
+    a_pick, a_ins = adapt_sequence([(pick, None), (ins, None)], clouds, model_provider=lambda c: small_model,
+                                   settings=st)
+    up = np.array([0.0, 0.0, 1.0])
+
+    def tilt(T: np.ndarray) -> np.ndarray:
+        return np.einsum("...ji,j->...i", T[..., :3, :3], up)
+
+    np.testing.assert_allclose(tilt(a_pick.T_world_ee), tilt(pick.traj), atol=1e-4)
+    np.testing.assert_allclose(tilt(a_ins.T_world_query), tilt(ins.T_world_query), atol=1e-4)
+    np.testing.assert_allclose(tilt(a_ins.T_world_query0), tilt(ins.T_world_query0), atol=1e-4)
+    se3 = adapt_skill(pick, clouds, model_provider=lambda c: small_model,
+                      settings=AdaptSettings(mode=mode, n_starts=3, iters=6, refine_iters=4, dof="se3"))
+    assert not np.allclose(tilt(se3.T_world_ee), tilt(pick.traj), atol=1e-3)
 
 
 def test_skills_code_reads_no_ground_truth():

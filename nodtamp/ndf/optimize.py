@@ -14,6 +14,7 @@ import torch
 
 from nodtamp.errors import InvalidInputError, UnknownNameError
 from nodtamp.geometry import (
+    axis_angle_to_matrix,
     axis_angle_to_matrix_torch,
     compose,
     invert_pose,
@@ -27,6 +28,8 @@ from nodtamp.ndf.model import NDFModel
 
 ROTATIONS = ("axis_angle", "6d")
 TRAJECTORY_MODES = ("batched", "sequential")
+DOFS = ("se3", "xyz_yaw")
+WORLD_UP = (0.0, 0.0, 1.0)
 
 
 @dataclass(frozen=True)
@@ -79,36 +82,69 @@ def _check_targets(target_z: np.ndarray | torch.Tensor, dim: int, batch: int) ->
     return z.expand(batch, -1)
 
 
+def _check_dof(dof: str) -> None:
+    if dof not in DOFS:
+        raise UnknownNameError("pose family (dof)", dof, DOFS)
+
+
+def _unit_axis(axis) -> np.ndarray:
+    a = np.asarray(axis, dtype=float).reshape(3)
+    n = float(np.linalg.norm(a))
+    if not np.isfinite(n) or n < 1e-9:
+        raise InvalidInputError("axis", axis, "a non-zero 3-vector (the fixed world axis)")
+    return a / n
+
+
 def optimize_poses(field: DescriptorField, targets: torch.Tensor, init_poses: np.ndarray, iters: int,
-                   lr_translation: float = 0.004, lr_rotation: float = 0.04, rotation: str = "axis_angle"
-                   ) -> tuple[np.ndarray, np.ndarray]:
+                   lr_translation: float = 0.004, lr_rotation: float = 0.04, rotation: str = "axis_angle", *,
+                   dof: str = "se3", axis=WORLD_UP, tilt_weight: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """Gradient descent from each init pose (B, 4, 4) toward its target (B, D); returns poses, losses.
 
     Adam with cosine-decayed step sizes (metres, radians per step): large steps find the basin,
     small ones settle in it. ``rotation``: ``axis_angle`` optimises a rotation vector w with
     R = exp(w) R0 (w starts at 0), ``6d`` optimises Zhou et al.'s continuous 6D representation.
+
+    ``dof``: ``se3`` (all six degrees of freedom) or ``xyz_yaw``: the position and one angle theta of a
+    rotation about the fixed world ``axis``, R = R_axis(theta) R0 -- the direction of ``axis`` seen
+    from the query frame (its tilt) stays exactly that of the init pose (``rotation`` is then unused).
+    ``tilt_weight`` (``se3`` only): adds ``tilt_weight * |R^T a - R0^T a|^2`` (about the squared tilt
+    change in radians) to the objective, a soft version of the same prior. Returned losses are the
+    descriptor distances alone.
     """
     if rotation not in ROTATIONS:
         raise UnknownNameError("rotation parametrisation", rotation, ROTATIONS)
+    _check_dof(dof)
     init = torch.as_tensor(np.asarray(init_poses), dtype=torch.float32)
     R0, t0 = init[:, :3, :3], init[:, :3, 3]
+    a = torch.as_tensor(_unit_axis(axis), dtype=torch.float32)
     t = t0.clone().requires_grad_(True)
-    if rotation == "axis_angle":
+    if dof == "xyz_yaw":
+        rot = torch.zeros(len(init), 1, requires_grad=True)
+    elif rotation == "axis_angle":
         rot = torch.zeros(len(init), 3, requires_grad=True)
     else:
         rot = matrix_to_rot6d_torch(R0).clone().requires_grad_(True)
     opt = torch.optim.Adam([{"params": [t], "lr": lr_translation}, {"params": [rot], "lr": lr_rotation}])
     base_lrs = [lr_translation, lr_rotation]
+    up0 = R0.transpose(1, 2) @ a  # the axis in each init query frame, (B, 3)
+
+    def rotations() -> torch.Tensor:
+        if dof == "xyz_yaw":
+            return axis_angle_to_matrix_torch(rot * a) @ R0
+        return axis_angle_to_matrix_torch(rot) @ R0 if rotation == "axis_angle" else rot6d_to_matrix_torch(rot)
 
     def pose() -> torch.Tensor:
-        R = axis_angle_to_matrix_torch(rot) @ R0 if rotation == "axis_angle" else rot6d_to_matrix_torch(rot)
-        return make_pose_torch(R, t)
+        return make_pose_torch(rotations(), t)
 
+    penalise = dof == "se3" and tilt_weight > 0
     for i in range(iters):
         scale = 0.1 + 0.9 * 0.5 * (1 + np.cos(np.pi * i / max(iters, 1)))
         for group, base in zip(opt.param_groups, base_lrs, strict=True):
             group["lr"] = base * scale
-        loss = (field(pose()) - targets).norm(dim=-1)
+        R = rotations()
+        loss = (field(make_pose_torch(R, t)) - targets).norm(dim=-1)
+        if penalise:
+            loss = loss + tilt_weight * ((R.transpose(1, 2) @ a) - up0).pow(2).sum(-1)
         opt.zero_grad()
         loss.sum().backward()
         opt.step()
@@ -130,6 +166,29 @@ def random_start_poses(cloud: np.ndarray, n: int, rng: np.random.Generator, spre
     return T
 
 
+def yaw_start_poses(cloud: np.ndarray, reference_pose: np.ndarray, n: int, rng: np.random.Generator,
+                    axis=WORLD_UP, spread: float | None = None) -> np.ndarray:
+    """(n, 4, 4) ``reference_pose`` turned about the world ``axis`` through the cloud's mean.
+
+    Angles evenly spaced over the full turn with a random offset; positions jittered (Gaussian, std
+    = half of ``spread``, default a tenth of the cloud's extent). The starts of ``dof="xyz_yaw"``.
+    """
+    cloud = np.asarray(cloud, dtype=float)
+    centre = cloud.mean(0)
+    if spread is None:
+        spread = 0.1 * float(np.max(cloud.max(0) - cloud.min(0)))
+    a = _unit_axis(axis)
+    T_ref = np.asarray(reference_pose, dtype=float).reshape(4, 4)
+    thetas = 2 * np.pi * (rng.uniform() + np.arange(n)) / n
+    T = np.tile(np.eye(4), (n, 1, 1))
+    for i, th in enumerate(thetas):
+        Rz = axis_angle_to_matrix(th * a)
+        T[i, :3, :3] = Rz @ T_ref[:3, :3]
+        T[i, :3, 3] = centre + Rz @ (T_ref[:3, 3] - centre)
+    T[:, :3, 3] += rng.normal(scale=spread / 2, size=(n, 3))
+    return T
+
+
 def subset_field(field: DescriptorField, targets: torch.Tensor, idx: np.ndarray
                  ) -> tuple[DescriptorField, torch.Tensor]:
     """The same field on a subset of its query points, with the targets restricted to match.
@@ -145,7 +204,8 @@ def subset_field(field: DescriptorField, targets: torch.Tensor, idx: np.ndarray
 def ndf_optimize(model: NDFModel, cloud: np.ndarray, target_z: np.ndarray, query_points: np.ndarray, *,
                  n_starts: int = 16, iters: int = 300, init_poses: np.ndarray | None = None,
                  rng: np.random.Generator | None = None, rotation: str = "axis_angle",
-                 coarse_points: int = 64, keep: int = 4, fine_fraction: float = 0.4) -> OptimizeResult:
+                 coarse_points: int = 64, keep: int = 4, fine_fraction: float = 0.4,
+                 dof: str = "se3", reference_pose: np.ndarray | None = None, axis=WORLD_UP) -> OptimizeResult:
     """argmin_T ||target_z - psi(T | cloud)|| from ``n_starts`` random starts (or ``init_poses``) at once.
 
     cloud: (N, 3) metres, world frame. target_z: (Q*D,) descriptor (from :func:`descriptor`).
@@ -155,43 +215,59 @@ def ndf_optimize(model: NDFModel, cloud: np.ndarray, target_z: np.ndarray, query
     (cheap: most starts only need to find their basin) for ``(1 - fine_fraction) * iters`` steps;
     the ``keep`` best then continue on every query point for the rest. Set ``coarse_points=0``
     for a single stage on all points. Losses are always the full descriptor distance.
+
+    ``dof="xyz_yaw"`` searches the restricted family T = [R_axis(theta) | t] @ ``reference_pose``
+    (translation and a rotation about the fixed world ``axis``, default +z): an engineering prior for
+    objects that rest upright on a known support, whose query pose keeps its tilt relative to gravity.
+    Random starts are :func:`yaw_start_poses` of ``reference_pose`` (required unless ``init_poses``
+    are given, whose rotations are then the bases). ``se3`` (default): the unrestricted search.
     """
+    _check_dof(dof)
     field = DescriptorField.build(model, cloud, query_points)
     if init_poses is None:
         if n_starts < 1:
             raise InvalidInputError("n_starts", n_starts, "an integer >= 1")
-        init_poses = random_start_poses(np.asarray(cloud), n_starts, rng or np.random.default_rng(0))
+        rng = rng or np.random.default_rng(0)
+        if dof == "xyz_yaw":
+            if reference_pose is None:
+                raise InvalidInputError("reference_pose", None, "a (4, 4) pose whose tilt dof='xyz_yaw' keeps")
+            init_poses = yaw_start_poses(np.asarray(cloud), reference_pose, n_starts, rng, axis)
+        else:
+            init_poses = random_start_poses(np.asarray(cloud), n_starts, rng)
     init_poses = np.asarray(init_poses, dtype=float).reshape(-1, 4, 4)
     targets = _check_targets(target_z, field.dim, len(init_poses))
-    return solve_field(field, targets, init_poses, iters, rotation, coarse_points, keep, fine_fraction)
+    return solve_field(field, targets, init_poses, iters, rotation, coarse_points, keep, fine_fraction,
+                       dof=dof, axis=axis)
 
 
 def solve_field(field: DescriptorField, targets: torch.Tensor, init_poses: np.ndarray, iters: int,
                 rotation: str = "axis_angle", coarse_points: int = 64, keep: int = 4,
-                fine_fraction: float = 0.4) -> OptimizeResult:
+                fine_fraction: float = 0.4, *, dof: str = "se3", axis=WORLD_UP) -> OptimizeResult:
     """:func:`ndf_optimize` on an already encoded field; targets (S, Q*D), init_poses (S, 4, 4)."""
     S = len(init_poses)
     Q = field.query_points.shape[0]
+    kw = dict(rotation=rotation, dof=dof, axis=axis)
     if coarse_points and coarse_points < Q and S > keep:
         n_fine = int(round(iters * fine_fraction))
         idx = np.random.default_rng(0).choice(Q, coarse_points, replace=False)
         coarse, z_coarse = subset_field(field, targets, idx)
-        poses, _ = optimize_poses(coarse, z_coarse, init_poses, iters - n_fine, rotation=rotation)
+        poses, _ = optimize_poses(coarse, z_coarse, init_poses, iters - n_fine, **kw)
         with torch.no_grad():
             full = (field(torch.as_tensor(poses, dtype=torch.float32)) - targets).norm(dim=-1).numpy()
         best = np.argsort(full)[:keep]
-        fine_poses, fine_losses = optimize_poses(field, targets[best], poses[best], n_fine, rotation=rotation)
+        fine_poses, fine_losses = optimize_poses(field, targets[best], poses[best], n_fine, **kw)
         losses = full.astype(float)
         poses[best], losses[best] = fine_poses, fine_losses
         return OptimizeResult(poses=poses, losses=losses)
-    poses, losses = optimize_poses(field, targets, init_poses, iters, rotation=rotation)
+    poses, losses = optimize_poses(field, targets, init_poses, iters, **kw)
     return OptimizeResult(poses=poses, losses=losses)
 
 
 def adapt_trajectory(model: NDFModel, cloud: np.ndarray, target_zs: np.ndarray, query_points: np.ndarray, *,
                      demo_poses: np.ndarray | None = None, mode: str = "batched", key_index: int = -1,
                      n_starts: int = 16, iters: int = 300, refine_iters: int = 150,
-                     rng: np.random.Generator | None = None, rotation: str = "axis_angle") -> TrajectoryResult:
+                     rng: np.random.Generator | None = None, rotation: str = "axis_angle",
+                     dof: str = "se3", tilt_weight: float | None = None, axis=WORLD_UP) -> TrajectoryResult:
     """Adapt a feature trajectory Z (K, Q*D) to a new cloud: poses (K, 4, 4) T_world_query.
 
     ``batched`` (default): solve the key pose (where contact happens, ``key_index``) from random
@@ -199,11 +275,21 @@ def adapt_trajectory(model: NDFModel, cloud: np.ndarray, target_zs: np.ndarray, 
     together in one batch. Without ``demo_poses`` every pose starts from the key solution.
     ``sequential`` (the paper's reference): the first pose from random starts, then each pose
     warm-started from the previous solution, one optimisation per pose.
+
+    ``dof="xyz_yaw"`` (needs ``demo_poses``): the random-start solve searches translations and
+    rotations about the world ``axis`` applied to the demo pose (see :func:`ndf_optimize`; the demo
+    poses should already sit near ``cloud``, e.g. shifted by the difference of the cloud centroids,
+    since the yaw starts turn them about the cloud's mean). The refinement then stays in that
+    family (``tilt_weight=None``), or is a full SE(3) refinement penalised by ``tilt_weight`` times
+    the squared tilt change from the restricted solution (``0``: unpenalised). In ``sequential`` mode
+    pose k starts from the previous solution's yaw and translation applied to demo pose k.
+    ``se3`` (default): unrestricted, ``tilt_weight`` unused.
     """
     import time
 
     if mode not in TRAJECTORY_MODES:
         raise UnknownNameError("trajectory mode", mode, TRAJECTORY_MODES)
+    _check_dof(dof)
     rng = rng or np.random.default_rng(0)
     t_start = time.perf_counter()
     field = DescriptorField.build(model, cloud, query_points)
@@ -213,9 +299,21 @@ def adapt_trajectory(model: NDFModel, cloud: np.ndarray, target_zs: np.ndarray, 
         demo_poses = np.asarray(demo_poses, dtype=float)
         if demo_poses.shape != (K, 4, 4):
             raise InvalidInputError("demo_poses", f"shape {demo_poses.shape}", f"({K}, 4, 4), one per feature")
+    elif dof == "xyz_yaw":
+        raise InvalidInputError("demo_poses", None, "the demo poses whose tilt dof='xyz_yaw' keeps")
+    restricted = dof == "xyz_yaw"
+    if restricted and tilt_weight is None:
+        refine = dict(rotation=rotation, dof="xyz_yaw", axis=axis)
+    else:
+        refine = dict(rotation=rotation, dof="se3", axis=axis, tilt_weight=float(tilt_weight or 0.0))
+
     def solve_from_random_starts(k: int) -> np.ndarray:
-        starts = random_start_poses(np.asarray(cloud), n_starts, rng)
-        return solve_field(field, Z[k : k + 1].expand(n_starts, -1), starts, iters, rotation).best_pose
+        if restricted:
+            starts = yaw_start_poses(np.asarray(cloud), demo_poses[k], n_starts, rng, axis)
+        else:
+            starts = random_start_poses(np.asarray(cloud), n_starts, rng)
+        return solve_field(field, Z[k : k + 1].expand(n_starts, -1), starts, iters, rotation,
+                           dof=dof, axis=axis).best_pose
 
     if mode == "batched":
         key = key_index % K
@@ -225,13 +323,15 @@ def adapt_trajectory(model: NDFModel, cloud: np.ndarray, target_zs: np.ndarray, 
             init = np.tile(T_key, (K, 1, 1))
         else:
             init = compose(T_key @ invert_pose(demo_poses[key]), demo_poses)
-        poses, losses = optimize_poses(field, Z, init, refine_iters, rotation=rotation)
+        poses, losses = optimize_poses(field, Z, init, refine_iters, **refine)
     else:
         out_poses, out_losses = [], []
         prev = solve_from_random_starts(0)
         t_localized = time.perf_counter()
         for k in range(K):
-            p, l = optimize_poses(field, Z[k : k + 1], prev[None], refine_iters, rotation=rotation)
+            if restricted and k > 0:
+                prev = out_poses[-1] @ invert_pose(demo_poses[k - 1]) @ demo_poses[k]
+            p, l = optimize_poses(field, Z[k : k + 1], prev[None], refine_iters, **refine)
             prev = p[0]
             out_poses.append(p[0])
             out_losses.append(l[0])

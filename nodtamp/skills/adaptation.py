@@ -18,6 +18,16 @@ Trajectories are solved in one batch by default (``mode="batched"``: the key pos
 the contact is made -- from random starts, the demo trajectory moved rigidly onto it as the initial
 guess, all poses refined together); ``mode="sequential"`` is the paper's warm-started pose-by-pose
 optimisation.
+
+Upright prior (``AdaptSettings.dof="xyz_yaw"``, the default): an engineering prior, not part of the
+paper. Objects rest upright on a known, level table, so a demo pose's orientation relative to gravity
+carries over and shape variation mostly changes where it is and its heading. The hand-object key pose,
+the object-object query-frame trajectory and the z_q placement of the query frame on the held object
+are then searched as T = [R_z(theta) | t] @ T_demo (the demo pose shifted by the difference of the
+observed and demo cloud centroids, turned about the vertical through the observed cloud's mean),
+still by minimising the NDF descriptor distance. ``tilt_weight`` lets the trajectory refinement
+leave the family (full SE(3)) at a cost on the tilt change; ``dof="se3"`` is the unrestricted
+search of the paper.
 """
 
 from __future__ import annotations
@@ -32,7 +42,7 @@ from nodtamp.errors import InvalidInputError, NodTampError, UnknownNameError
 from nodtamp.geometry import invert_pose
 from nodtamp.ndf import adapt_trajectory, ndf_optimize
 from nodtamp.ndf.descriptor import centroid_frame
-from nodtamp.ndf.optimize import TRAJECTORY_MODES
+from nodtamp.ndf.optimize import DOFS, TRAJECTORY_MODES
 from nodtamp.perception import PointCloud
 from nodtamp.skills.segmentation import HAND_OBJECT
 from nodtamp.skills.skill import GRIPPER, ModelProvider, Skill, default_model_provider, resolve_model
@@ -57,6 +67,12 @@ class AdaptationError(NodTampError):
 class AdaptSettings:
     """ndf-optimize settings: ``mode`` batched / sequential; random starts, iterations of the random-start
     solves and of the trajectory refinement; ``seed`` for the random starts.
+
+    ``dof``: ``xyz_yaw`` (default) searches only translations and rotations about the world z axis of
+    the demo poses (the upright prior of the module docstring); ``se3`` the full pose. ``tilt_weight``
+    (``xyz_yaw`` only): ``None`` keeps the trajectory refinement in the restricted family; a number
+    makes it a full SE(3) refinement with that weight on the squared tilt change (rad^2, added to
+    the descriptor distance).
     """
 
     mode: str = "batched"
@@ -64,10 +80,16 @@ class AdaptSettings:
     iters: int = 300
     refine_iters: int = 150
     seed: int = 0
+    dof: str = "xyz_yaw"
+    tilt_weight: float | None = None
 
     def __post_init__(self) -> None:
         if self.mode not in TRAJECTORY_MODES:
             raise UnknownNameError("trajectory mode", self.mode, TRAJECTORY_MODES)
+        if self.dof not in DOFS:
+            raise UnknownNameError("pose family (dof)", self.dof, DOFS)
+        if self.tilt_weight is not None and not float(self.tilt_weight) >= 0:
+            raise InvalidInputError("tilt_weight", self.tilt_weight, "None or a number >= 0")
         for k in ("n_starts", "iters", "refine_iters"):
             if int(getattr(self, k)) < 1:
                 raise InvalidInputError(k, getattr(self, k), "an integer >= 1")
@@ -138,6 +160,14 @@ def _clean(T: np.ndarray) -> np.ndarray:
     return T
 
 
+def _recentred(poses: np.ndarray, demo_cloud: PointCloud | np.ndarray, cloud: np.ndarray) -> np.ndarray:
+    """Demo poses shifted by (observed - demo) cloud centroid: the reference of the ``xyz_yaw`` search."""
+    demo_pts = np.asarray(demo_cloud.points if isinstance(demo_cloud, PointCloud) else demo_cloud, dtype=float)
+    out = np.array(poses, dtype=float)
+    out[..., :3, 3] += cloud.mean(0) - demo_pts.mean(0)
+    return out
+
+
 def _solve_trajectory(
     model,
     cloud: np.ndarray,
@@ -159,6 +189,8 @@ def _solve_trajectory(
         iters=settings.iters,
         refine_iters=settings.refine_iters,
         rng=rng,
+        dof=settings.dof,
+        tilt_weight=settings.tilt_weight,
     )
     return res.poses, res.losses
 
@@ -200,9 +232,8 @@ def adapt_skill(
         obj = b[skill.params[0]]
         P = _points(clouds, obj)
         model = resolve_model(provider, skill.feature_category, skill.label)
-        poses, losses = _solve_trajectory(
-            model, P, skill.features, skill.query_points, skill.traj, settings, rng
-        )
+        demo_traj = _recentred(skill.traj, skill.clouds[skill.params[0]], P)
+        poses, losses = _solve_trajectory(model, P, skill.features, skill.query_points, demo_traj, settings, rng)
         poses = _clean(poses)
         c_acc[(obj, GRIPPER)] = grasp_relation(poses[-1], P)
         return AdaptedSkill(skill, b, poses, losses, c_acc, time.perf_counter() - t0, settings.mode)
@@ -225,13 +256,14 @@ def adapt_skill(
         n_starts=settings.n_starts,
         iters=settings.iters,
         rng=rng,
+        dof=settings.dof,
+        reference_pose=_recentred(skill.T_world_query0, skill.clouds[skill.params[0]], P_h),
     )
     T_world_q0 = _clean(q.best_pose)
     T_obj_q = invert_pose(centroid_frame(P_h)) @ T_world_q0
     T_ee_q = invert_pose(T_obj_ee) @ T_obj_q
-    poses, losses = _solve_trajectory(
-        model_t, P_t, skill.features, skill.query_points, skill.T_world_query, settings, rng
-    )
+    demo_q = _recentred(skill.T_world_query, skill.clouds[skill.params[1]], P_t)
+    poses, losses = _solve_trajectory(model_t, P_t, skill.features, skill.query_points, demo_q, settings, rng)
     T_world_query = _clean(poses)
     T_world_ee = T_world_query @ invert_pose(T_ee_q)
     return AdaptedSkill(
