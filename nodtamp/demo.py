@@ -131,7 +131,7 @@ def run_demo(out: Path) -> None:
 
 
 # The layout `make demo` plans; see docs/RESULTS.md for how often each seed succeeds.
-DEMO_SEED = 2
+DEMO_SEED = 0
 
 
 def table_clear_hard_demo(out: Path, seed: int = DEMO_SEED) -> dict:

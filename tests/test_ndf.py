@@ -202,3 +202,18 @@ def test_benchmark_pieces_run_and_score(small_model):
     assert set(out) >= {"median_mm", "max_mm", "median_deg", "max_deg"} and len(out["per_trial_mm"]) == 2
     speed = trajectory_speed(small_model, rng, n_poses=3, n_starts=4, iters=4, refine_iters=2)
     assert speed["batched_s"] > 0 and speed["sequential_s"] > 0 and speed["ratio"] > 0
+
+
+def test_yaw_window_keeps_the_starts_near_the_reference_heading():
+    from nodtamp.ndf.optimize import yaw_start_poses
+
+    rng = np.random.default_rng(0)
+    cloud = rng.normal(size=(200, 3)) * 0.05
+    T_ref = np.eye(4)
+    T_ref[:3, 3] = (0.1, 0.0, 0.0)
+    starts = yaw_start_poses(cloud, T_ref, 5, rng, yaw_window=np.radians(30), spread=0.0)
+    yaws = np.degrees(np.arctan2(starts[:, 1, 0], starts[:, 0, 0]))
+    assert np.allclose(yaws, np.linspace(-30, 30, 5), atol=1e-6)
+    assert np.allclose(starts[:, 2, 2], 1.0)  # the tilt is the reference's
+    full = yaw_start_poses(cloud, T_ref, 8, rng)
+    assert np.ptp(np.degrees(np.arctan2(full[:, 1, 0], full[:, 0, 0]))) > 250

@@ -67,7 +67,7 @@ def test_methods_are_named():
 # docs/RESULTS.md for the rates over 20 seeds); the test checks the whole pipeline end to end.
 SOLVED_SEEDS = {
     "mug_picking": 2,
-    "table_clear": 2,
+    "table_clear": 0,
 }
 
 

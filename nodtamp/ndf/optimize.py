@@ -167,11 +167,13 @@ def random_start_poses(cloud: np.ndarray, n: int, rng: np.random.Generator, spre
 
 
 def yaw_start_poses(cloud: np.ndarray, reference_pose: np.ndarray, n: int, rng: np.random.Generator,
-                    axis=WORLD_UP, spread: float | None = None) -> np.ndarray:
+                    axis=WORLD_UP, spread: float | None = None, yaw_window: float | None = None) -> np.ndarray:
     """(n, 4, 4) ``reference_pose`` turned about the world ``axis`` through the cloud's mean.
 
-    Angles evenly spaced over the full turn with a random offset; positions jittered (Gaussian, std
-    = half of ``spread``, default a tenth of the cloud's extent). The starts of ``dof="xyz_yaw"``.
+    Angles evenly spaced over the full turn with a random offset (``yaw_window`` radians: evenly over
+    [-yaw_window, yaw_window] instead, for a reference that already has the right heading); positions
+    jittered (Gaussian, std = half of ``spread``, default a tenth of the cloud's extent). The starts of
+    ``dof="xyz_yaw"``.
     """
     cloud = np.asarray(cloud, dtype=float)
     centre = cloud.mean(0)
@@ -179,7 +181,10 @@ def yaw_start_poses(cloud: np.ndarray, reference_pose: np.ndarray, n: int, rng: 
         spread = 0.1 * float(np.max(cloud.max(0) - cloud.min(0)))
     a = _unit_axis(axis)
     T_ref = np.asarray(reference_pose, dtype=float).reshape(4, 4)
-    thetas = 2 * np.pi * (rng.uniform() + np.arange(n)) / n
+    if yaw_window is None:
+        thetas = 2 * np.pi * (rng.uniform() + np.arange(n)) / n
+    else:
+        thetas = np.linspace(-yaw_window, yaw_window, n) if n > 1 else np.zeros(1)
     T = np.tile(np.eye(4), (n, 1, 1))
     for i, th in enumerate(thetas):
         Rz = axis_angle_to_matrix(th * a)
@@ -205,7 +210,8 @@ def ndf_optimize(model: NDFModel, cloud: np.ndarray, target_z: np.ndarray, query
                  n_starts: int = 16, iters: int = 300, init_poses: np.ndarray | None = None,
                  rng: np.random.Generator | None = None, rotation: str = "axis_angle",
                  coarse_points: int = 64, keep: int = 4, fine_fraction: float = 0.4,
-                 dof: str = "se3", reference_pose: np.ndarray | None = None, axis=WORLD_UP) -> OptimizeResult:
+                 dof: str = "se3", reference_pose: np.ndarray | None = None, axis=WORLD_UP,
+                 yaw_window: float | None = None) -> OptimizeResult:
     """argmin_T ||target_z - psi(T | cloud)|| from ``n_starts`` random starts (or ``init_poses``) at once.
 
     cloud: (N, 3) metres, world frame. target_z: (Q*D,) descriptor (from :func:`descriptor`).
@@ -231,7 +237,8 @@ def ndf_optimize(model: NDFModel, cloud: np.ndarray, target_z: np.ndarray, query
         if dof == "xyz_yaw":
             if reference_pose is None:
                 raise InvalidInputError("reference_pose", None, "a (4, 4) pose whose tilt dof='xyz_yaw' keeps")
-            init_poses = yaw_start_poses(np.asarray(cloud), reference_pose, n_starts, rng, axis)
+            init_poses = yaw_start_poses(np.asarray(cloud), reference_pose, n_starts, rng, axis,
+                                         yaw_window=yaw_window)
         else:
             init_poses = random_start_poses(np.asarray(cloud), n_starts, rng)
     init_poses = np.asarray(init_poses, dtype=float).reshape(-1, 4, 4)
@@ -267,7 +274,8 @@ def adapt_trajectory(model: NDFModel, cloud: np.ndarray, target_zs: np.ndarray, 
                      demo_poses: np.ndarray | None = None, mode: str = "batched", key_index: int = -1,
                      n_starts: int = 16, iters: int = 300, refine_iters: int = 150,
                      rng: np.random.Generator | None = None, rotation: str = "axis_angle",
-                     dof: str = "se3", tilt_weight: float | None = None, axis=WORLD_UP) -> TrajectoryResult:
+                     dof: str = "se3", tilt_weight: float | None = None, axis=WORLD_UP,
+                     yaw_window: float | None = None) -> TrajectoryResult:
     """Adapt a feature trajectory Z (K, Q*D) to a new cloud: poses (K, 4, 4) T_world_query.
 
     ``batched`` (default): solve the key pose (where contact happens, ``key_index``) from random
@@ -309,7 +317,7 @@ def adapt_trajectory(model: NDFModel, cloud: np.ndarray, target_zs: np.ndarray, 
 
     def solve_from_random_starts(k: int) -> np.ndarray:
         if restricted:
-            starts = yaw_start_poses(np.asarray(cloud), demo_poses[k], n_starts, rng, axis)
+            starts = yaw_start_poses(np.asarray(cloud), demo_poses[k], n_starts, rng, axis, yaw_window=yaw_window)
         else:
             starts = random_start_poses(np.asarray(cloud), n_starts, rng)
         return solve_field(field, Z[k : k + 1].expand(n_starts, -1), starts, iters, rotation,

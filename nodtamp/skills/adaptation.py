@@ -56,6 +56,8 @@ __all__ = [
     "grasp_relation",
 ]
 
+REFERENCES = ("centroid", "registration")
+
 ConstraintState = dict[tuple[str, str], np.ndarray]
 
 
@@ -82,10 +84,14 @@ class AdaptSettings:
     seed: int = 0
     dof: str = "xyz_yaw"
     tilt_weight: float | None = None
+    reference: str = "centroid"
+    yaw_window_deg: float = 45.0
 
     def __post_init__(self) -> None:
         if self.mode not in TRAJECTORY_MODES:
             raise UnknownNameError("trajectory mode", self.mode, TRAJECTORY_MODES)
+        if self.reference not in REFERENCES:
+            raise UnknownNameError("adaptation reference", self.reference, REFERENCES)
         if self.dof not in DOFS:
             raise UnknownNameError("pose family (dof)", self.dof, DOFS)
         if self.tilt_weight is not None and not float(self.tilt_weight) >= 0:
@@ -160,9 +166,18 @@ def _clean(T: np.ndarray) -> np.ndarray:
     return T
 
 
-def _recentred(poses: np.ndarray, demo_cloud: PointCloud | np.ndarray, cloud: np.ndarray) -> np.ndarray:
-    """Demo poses shifted by (observed - demo) cloud centroid: the reference of the ``xyz_yaw`` search."""
+def _recentred(
+    poses: np.ndarray, demo_cloud: PointCloud | np.ndarray, cloud: np.ndarray, reference: str = "centroid"
+) -> np.ndarray:
+    """The reference of the ``xyz_yaw`` search: demo poses shifted by (observed - demo) cloud centroid, or
+    (``reference="registration"``) moved by the rigid registration of the demo cloud onto the observed one,
+    which also carries the object's heading over (the search then stays within ``yaw_window_deg``)."""
     demo_pts = np.asarray(demo_cloud.points if isinstance(demo_cloud, PointCloud) else demo_cloud, dtype=float)
+    if reference == "registration":
+        from nodtamp.perception import register_clouds
+
+        T, _ = register_clouds(demo_pts, cloud)
+        return T @ np.asarray(poses, dtype=float)
     out = np.array(poses, dtype=float)
     out[..., :3, 3] += cloud.mean(0) - demo_pts.mean(0)
     return out
@@ -191,8 +206,13 @@ def _solve_trajectory(
         rng=rng,
         dof=settings.dof,
         tilt_weight=settings.tilt_weight,
+        yaw_window=_yaw_window(settings),
     )
     return res.poses, res.losses
+
+
+def _yaw_window(settings: AdaptSettings) -> float | None:
+    return float(np.radians(settings.yaw_window_deg)) if settings.reference == "registration" else None
 
 
 def grasp_relation(T_world_ee: np.ndarray, cloud: np.ndarray) -> np.ndarray:
@@ -232,7 +252,7 @@ def adapt_skill(
         obj = b[skill.params[0]]
         P = _points(clouds, obj)
         model = resolve_model(provider, skill.feature_category, skill.label)
-        demo_traj = _recentred(skill.traj, skill.clouds[skill.params[0]], P)
+        demo_traj = _recentred(skill.traj, skill.clouds[skill.params[0]], P, settings.reference)
         poses, losses = _solve_trajectory(model, P, skill.features, skill.query_points, demo_traj, settings, rng)
         poses = _clean(poses)
         c_acc[(obj, GRIPPER)] = grasp_relation(poses[-1], P)
@@ -257,12 +277,13 @@ def adapt_skill(
         iters=settings.iters,
         rng=rng,
         dof=settings.dof,
-        reference_pose=_recentred(skill.T_world_query0, skill.clouds[skill.params[0]], P_h),
+        reference_pose=_recentred(skill.T_world_query0, skill.clouds[skill.params[0]], P_h, settings.reference),
+        yaw_window=_yaw_window(settings),
     )
     T_world_q0 = _clean(q.best_pose)
     T_obj_q = invert_pose(centroid_frame(P_h)) @ T_world_q0
     T_ee_q = invert_pose(T_obj_ee) @ T_obj_q
-    demo_q = _recentred(skill.T_world_query, skill.clouds[skill.params[1]], P_t)
+    demo_q = _recentred(skill.T_world_query, skill.clouds[skill.params[1]], P_t, settings.reference)
     poses, losses = _solve_trajectory(model_t, P_t, skill.features, skill.query_points, demo_q, settings, rng)
     T_world_query = _clean(poses)
     T_world_ee = T_world_query @ invert_pose(T_ee_q)
