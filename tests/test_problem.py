@@ -34,6 +34,10 @@ SHIPPED = {
         {"stand": "stand", "frame": "frame", "tool": "tool"},
         (("in", "frame", "stand"), ("on", "tool", "frame")),
     ),
+    "tool_hang_stage1": (
+        {"stand": "stand", "frame": "frame", "tool": "tool"},
+        (("in", "frame", "stand"),),
+    ),
     "three_mugs": (
         {"mug_0": "mug", "mug_1": "mug", "mug_2": "mug", "bin_0": "bin", "bin_1": "bin", "cabinet": "cabinet"},
         (("in", "mug_0", "bin_0"), ("in", "mug_1", "bin_1"), ("in", "mug_2", "cabinet")),

@@ -39,8 +39,9 @@ class GifRecorder:
         self.period_s = 1.0 / fps
         self.fps = fps
         self.size = (int(width), int(height))
-        self.view = p.computeViewMatrix(list(eye), list(target), [0.0, 0.0, 1.0])
-        self.proj = p.computeProjectionMatrixFOV(50.0, width / height, 0.05, 5.0)
+        c = backend.client
+        self.view = p.computeViewMatrix(list(eye), list(target), [0.0, 0.0, 1.0], physicsClientId=c)
+        self.proj = p.computeProjectionMatrixFOV(50.0, width / height, 0.05, 5.0, physicsClientId=c)
         self.frames: list[np.ndarray] = []
         self._next_s = -1.0
         self.backend.controller.callbacks.append(self._on_step)
