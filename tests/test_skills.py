@@ -376,3 +376,23 @@ def test_rigid_copy_gives_back_the_moved_insert(demos, mode):
     for a, s in zip(out, skills, strict=True):
         mm, deg = _rigid_errors(a.T_world_ee, A_RIGID @ s.traj)
         assert mm <= 5.0 and deg <= 5.0, (s.label, mm, deg)
+
+
+def test_contact_shift_recentres_the_points_between_the_fingers():
+    """A grasp moved 2 cm across its closing axis off a wall is moved back; a matching one stays."""
+    from nodtamp.skills.adaptation import contact_shift
+
+    rng = np.random.default_rng(0)
+    # A wall in the TCP frame of the demo grasp: x along the pads, y across (closing), z the approach.
+    wall = np.c_[rng.uniform(-0.03, 0.03, 800), rng.uniform(-0.003, 0.003, 800), rng.uniform(-0.03, 0.03, 800)]
+    T_demo = np.eye(4)
+    same = contact_shift(T_demo, wall, T_demo, wall)
+    assert same is None or np.allclose(same, 0, atol=1e-3)
+    T_off = np.eye(4)
+    T_off[:3, 3] = (0.0, 0.02, 0.0)
+    shift = contact_shift(T_demo, wall, T_off, wall)
+    assert shift is not None and np.allclose(shift, (0.0, -0.02, 0.0), atol=2e-3)
+    # Nothing between the fingers: no shift.
+    far = np.eye(4)
+    far[:3, 3] = (0.0, 0.0, 0.3)
+    assert contact_shift(T_demo, wall, far, wall) is None

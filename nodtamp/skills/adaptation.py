@@ -70,6 +70,9 @@ class AdaptSettings:
     """ndf-optimize settings: ``mode`` batched / sequential; random starts, iterations of the random-start
     solves and of the trajectory refinement; ``seed`` for the random starts.
 
+    ``contact_refine`` (hand-object skills): after ndf-optimize, shift the trajectory so the observed
+    points between the fingers sit where the demo's did (:func:`contact_shift`).
+
     ``dof``: ``xyz_yaw`` (default) searches only translations and rotations about the world z axis of
     the demo poses (the upright prior of the module docstring); ``se3`` the full pose. ``tilt_weight``
     (``xyz_yaw`` only): ``None`` keeps the trajectory refinement in the restricted family; a number
@@ -86,6 +89,7 @@ class AdaptSettings:
     tilt_weight: float | None = None
     reference: str = "centroid"
     yaw_window_deg: float = 45.0
+    contact_refine: bool = True
 
     def __post_init__(self) -> None:
         if self.mode not in TRAJECTORY_MODES:
@@ -215,6 +219,50 @@ def _yaw_window(settings: AdaptSettings) -> float | None:
     return float(np.radians(settings.yaw_window_deg)) if settings.reference == "registration" else None
 
 
+# The region between the Panda's finger pads in the TCP frame (metres): pad half-width (x), half the
+# maximum opening (y, the closing axis), pad half-length (z, the approach axis).
+FINGER_BOX_M = (0.012, 0.04, 0.012)
+
+
+def _between_fingers(T_world_ee: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Points (M, 3) in the TCP frame that lie between the finger pads of a gripper at ``T_world_ee``."""
+    local = (np.asarray(points, dtype=float) - T_world_ee[:3, 3]) @ T_world_ee[:3, :3]
+    return local[np.all(np.abs(local) <= np.asarray(FINGER_BOX_M), axis=1)]
+
+
+def contact_shift(
+    T_demo_ee: np.ndarray, demo_points: np.ndarray, T_world_ee: np.ndarray, points: np.ndarray,
+    iters: int = 4, min_points: int = 8,
+) -> np.ndarray | None:
+    """World translation (3,) that puts the observed points between the fingers where the demo had them.
+
+    A local grasp refinement on the perceived cloud after ndf-optimize: in the demo, the points the pads
+    closed on had a centroid c_demo in the TCP frame (across the closing axis y and along the approach z);
+    the adapted grasp is moved along its own y and z until the observed points between its fingers have
+    the same centroid (a few fixed-point steps). The blurry NDF places grasps a centimetre or two off
+    the wall they should straddle; the points themselves are sharp. None when either grasp has fewer
+    than ``min_points`` points between the fingers (nothing to align).
+    """
+    demo = _between_fingers(np.asarray(T_demo_ee, dtype=float), demo_points)
+    if len(demo) < min_points:
+        return None
+    c_demo = demo.mean(0)
+    T = np.array(T_world_ee, dtype=float)
+    total = np.zeros(3)
+    for _ in range(iters):
+        here = _between_fingers(T, points)
+        if len(here) < min_points:
+            break
+        d = here.mean(0) - c_demo
+        d[0] = 0.0  # along the pad width the grasp may slide (a rim or a handle bar is uniform there)
+        step = T[:3, :3] @ d
+        T[:3, 3] += step
+        total += step
+        if np.linalg.norm(step) < 5e-4:
+            break
+    return total if np.any(total) else None
+
+
 def grasp_relation(T_world_ee: np.ndarray, cloud: np.ndarray) -> np.ndarray:
     """``T_obj_ee``: a TCP pose in the reference frame (centroid frame) of an observed object cloud."""
     return invert_pose(centroid_frame(cloud)) @ np.asarray(T_world_ee, dtype=float)
@@ -255,8 +303,14 @@ def adapt_skill(
         demo_traj = _recentred(skill.traj, skill.clouds[skill.params[0]], P, settings.reference)
         poses, losses = _solve_trajectory(model, P, skill.features, skill.query_points, demo_traj, settings, rng)
         poses = _clean(poses)
+        meta: dict = {}
+        if settings.contact_refine:
+            shift = contact_shift(skill.traj[-1], skill.clouds[skill.params[0]].points, poses[-1], P)
+            if shift is not None:
+                poses[:, :3, 3] += shift
+                meta["contact_shift_m"] = shift
         c_acc[(obj, GRIPPER)] = grasp_relation(poses[-1], P)
-        return AdaptedSkill(skill, b, poses, losses, c_acc, time.perf_counter() - t0, settings.mode)
+        return AdaptedSkill(skill, b, poses, losses, c_acc, time.perf_counter() - t0, settings.mode, meta=meta)
 
     held, target = b[skill.params[0]], b[skill.params[1]]
     if (held, GRIPPER) not in c_acc:
