@@ -70,6 +70,7 @@ def run_trial(task: str, method: str, seed: int, noise_cm: float = 0.0, gif: str
     scene = problem.make_scene(seed)
     sol = solve(problem, seed=seed, method=method, settings=settings, backend=make_scene_backend(scene))
     rec: dict[str, Any] = {
+        "commit": _commit(),
         "task": task,
         "problem": problem.name,
         "method": sol.method.name,
@@ -100,6 +101,20 @@ def run_trial(task: str, method: str, seed: int, noise_cm: float = 0.0, gif: str
         cost_tables=d.get("cost_tables", []),
     )
     return rec
+
+
+def _commit() -> str | None:
+    """The git commit of the code that ran the trial (None outside a checkout)."""
+    import subprocess
+
+    try:
+        out = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, timeout=5,
+            cwd=Path(__file__).resolve().parent,
+        )
+        return out.stdout.strip() or None if out.returncode == 0 else None
+    except (OSError, subprocess.SubprocessError):
+        return None
 
 
 def read_results(path: str | os.PathLike[str]) -> list[dict[str, Any]]:

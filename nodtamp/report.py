@@ -121,17 +121,23 @@ def _plot_heatmap(table: dict[str, Any], path: Path) -> None:
 
 
 def _heatmap_table(rows: list[dict[str, Any]]) -> dict[str, Any] | None:
-    """An all-candidates cost table of a TableClearHard o-sr/nsc trial (their steps list every demo), else
-    any TableClearHard table."""
-    best = None
+    """The TableClearHard trials' cost tables merged into one matrix: every pick demo seen (rows) x every
+    place/insert demo seen (columns), each cell the feature distance of the column's grasp to the row's
+    (NaN where no trial compared them). o-sr / nsc trials list every demo of a step, so they fill it."""
+    cells: dict[tuple[str, str], float] = {}
     for r in rows:
         if r["task"] != "TableClearHard":
             continue
         for t in r.get("cost_tables", []):
-            size = len(t["rows"]) * len(t["cols"])
-            if best is None or size > len(best["rows"]) * len(best["cols"]):
-                best = t
-    return best
+            for i, a in enumerate(t["rows"]):
+                for j, b in enumerate(t["cols"]):
+                    cells[(a, b)] = float(t["costs"][i][j])
+    if not cells:
+        return None
+    rows_l = sorted({a for a, _ in cells})
+    cols_l = sorted({b for _, b in cells})
+    costs = [[cells.get((a, b), float("nan")) for b in cols_l] for a in rows_l]
+    return {"rows": rows_l, "cols": cols_l, "costs": costs}
 
 
 def build_report(

@@ -57,6 +57,7 @@ HELD_GRIPPER_WIDTH_M = 0.02
 # ndf-optimize budget of solve (random starts, iterations, refinement iterations): a third of the
 # AdaptSettings defaults' time at the same grasp errors on the held-out mugs (measured, see docs).
 FAST_ADAPT = (8, 80, 40)
+HALF_TURN_Z = np.diag([-1.0, -1.0, 1.0, 1.0])  # a TCP frame turned by pi about its approach (z) axis
 OPEN_GRIPPER_WIDTH_M = 0.08
 
 REASONING = ("ucs", "random")
@@ -259,9 +260,17 @@ def _moved_cloud(cloud: Any, T: np.ndarray) -> Any:
     return PointCloud(cloud.name, cloud.category, pts.astype(np.float32))
 
 
-def _approach_distances(approach_m: float) -> list[float]:
-    """Pre-pose distances to try, farthest first (metres)."""
-    return [d for d in (approach_m, 0.05, 0.03, 0.015) if d <= approach_m] or [approach_m]
+def _pre_poses(poses: np.ndarray, approach_m: float, pick: bool) -> list[np.ndarray]:
+    """Pre-poses to try in order: ``approach_m`` back along the trajectory's own direction, then along the
+    TCP approach axis, then (a held object) 2 cm higher -- one that grazes the table or a neighbour in the
+    voxel-conservative planning scene may not leave room -- then the same at shorter distances."""
+    out = []
+    for d in [x for x in (approach_m, 0.05, 0.03) if x <= approach_m] or [approach_m]:
+        out.append(_approach_pose(poses, d))
+        out.append(backed_off(poses[0], d))
+        if not pick:
+            out.append(lifted(_approach_pose(poses, d), 0.02))
+    return out
 
 
 def _ik_or_none(kin: Any, T: np.ndarray, q: np.ndarray, seed: int) -> np.ndarray | None:
@@ -465,7 +474,7 @@ def _plan_motions(
     from nodtamp.backend import EESetpoints, GripperCommand
     from nodtamp.planning.motion import PlanningScene, to_joint_path
     from nodtamp.sim.kinematics import PandaKinematics
-    from nodtamp.skills import HAND_OBJECT, AdaptationError
+    from nodtamp.skills import GRIPPER, HAND_OBJECT, AdaptationError, grasp_relation
     from nodtamp.skills.baselines import adapt_with
 
     kin = PandaKinematics()
@@ -498,25 +507,55 @@ def _plan_motions(
             target = a.bindings[cand.skill.target]
 
             t0 = time.perf_counter()
-            # Pre-poses from the configured distance inwards: one near a wall of another object may not
-            # leave room for the hand; the skill's own approach takes over from whichever is free.
-            res, pre = None, poses[0]
-            for dist in _approach_distances(settings.approach_m):
-                pre = _approach_pose(poses, dist)
-                if method.motion == "rrt":
-                    res = scene.plan_to_pose(q, pre, timeout_s=settings.motion_timeout_s, seed=seed)
-                else:
-                    q_pre = _ik_or_none(kin, pre, q, seed)
-                    res = None if q_pre is None else scene.straight_line(q, q_pre, check=False)
-                if res is not None and res.success:
+
+            def connect(
+                poses: np.ndarray, q: np.ndarray = q, pick: bool = pick, target: str = target
+            ) -> tuple[Any, np.ndarray, Any, Any, str]:
+                """Motion to a free pre-pose, then the straight approach, the set-points and the retreat
+                tracked by IK: (motion result, pre-pose, q at release, q at the end, why it failed)."""
+                # Pre-poses from the configured distance inwards: one near a wall of another object may
+                # not leave room for the hand; the skill's own approach takes over from whichever is free.
+                res, pre = None, poses[0]
+                for pre in _pre_poses(poses, settings.approach_m, pick):
+                    if method.motion == "rrt":
+                        res = scene.plan_to_pose(q, pre, timeout_s=settings.motion_timeout_s, seed=seed)
+                    else:
+                        q_pre = _ik_or_none(kin, pre, q, seed)
+                        res = None if q_pre is None else scene.straight_line(q, q_pre, check=False)
+                    if res is not None and res.success:
+                        break
+                failed = res is None or not res.success
+                if method.motion == "rrt" and failed and "goal" in getattr(res, "message", ""):
+                    # Last resort: the held object's (voxel-conservative) model grazes the target.
+                    pre = _approach_pose(poses, settings.approach_m)
+                    res = scene.plan_to_pose(
+                        q, pre, ignore=(target,), timeout_s=settings.motion_timeout_s, seed=seed
+                    )
+                if res is None or not res.success:
+                    return res, pre, None, None, "no IK for the pre-pose" if res is None else res.message
+                path = np.asarray(res.path, dtype=float)
+                after = lifted(poses[-1], settings.lift_m) if pick else _retreat(poses[-1], settings.retreat_m)
+                q_release = _follow_ik(kin, path[-1], np.concatenate([_line(pre, poses[0]), poses]))
+                q_end = None if q_release is None else _follow_ik(kin, q_release, _line(poses[-1], after))
+                if q_end is None:
+                    return res, pre, q_release, None, "the adapted set-points are out of reach"
+                return res, pre, q_release, q_end, ""
+
+            # A parallel-jaw grasp turned half a turn about its approach axis closes on the same contacts;
+            # the turned one may be the one the wrist's joint range allows (a pick only: the held object's
+            # pose in the hand is what an object-object skill is about).
+            variants = [poses, poses @ HALF_TURN_Z] if pick else [poses]
+            for k, variant in enumerate(variants):
+                res, pre, q_release, q_end, why = connect(variant)
+                if not why:
+                    if k:
+                        poses = variant
+                        state = dict(state)
+                        state[(target, GRIPPER)] = grasp_relation(poses[-1], np.asarray(clouds[target].points))
+                        messages.append(f"{action}: the grasp turned half a turn about its approach axis")
                     break
-            if method.motion == "rrt" and (res is None or not res.success) and "goal" in (res.message if res else ""):
-                # Last resort: the held object's (voxel-conservative) model grazes the target at the pre-pose.
-                pre = _approach_pose(poses, settings.approach_m)
-                res = scene.plan_to_pose(q, pre, ignore=(target,), timeout_s=settings.motion_timeout_s, seed=seed)
-            if res is None or not res.success:
+            if why:
                 timer.add("motion", time.perf_counter() - t0)
-                why = "no IK for the pre-pose" if res is None else res.message
                 messages.append(f"motion to {action} ({cand.label}) failed: {why}")
                 return Plan(skeleton, binding, tuple(steps)), Status.MOTION_FAILED, action
             path = np.asarray(res.path, dtype=float)
@@ -524,12 +563,6 @@ def _plan_motions(
             approach = _line(pre, poses[0])
             after = lifted(poses[-1], settings.lift_m) if pick else _retreat(poses[-1], settings.retreat_m)
             retreat = _line(poses[-1], after)
-            q_release = _follow_ik(kin, path[-1], np.concatenate([approach, poses]))
-            q_end = None if q_release is None else _follow_ik(kin, q_release, retreat)
-            if q_end is None:
-                timer.add("motion", time.perf_counter() - t0)
-                messages.append(f"the adapted set-points of {action} ({cand.label}) are out of reach")
-                return Plan(skeleton, binding, tuple(steps)), Status.MOTION_FAILED, action
             commands = (
                 joint_path,
                 EESetpoints(approach),
