@@ -278,6 +278,12 @@ def _ik_or_none(kin: Any, T: np.ndarray, q: np.ndarray, seed: int) -> np.ndarray
     return res.q if res.success else None
 
 
+def _after_skill(T_last: np.ndarray, pick: bool, settings: SolveSettings) -> np.ndarray:
+    """Where the TCP goes after a skill: ``lift_m`` straight up after a pick, ``retreat_m`` back after a
+    release."""
+    return lifted(T_last, settings.lift_m) if pick else _retreat(T_last, settings.retreat_m)
+
+
 def _retreat(T_release: np.ndarray, distance: float) -> np.ndarray:
     """Back off along the approach axis; a top-down release (approach pointing down) also goes up."""
     T = backed_off(T_release, distance)
@@ -534,7 +540,7 @@ def _plan_motions(
                 if res is None or not res.success:
                     return res, pre, None, None, "no IK for the pre-pose" if res is None else res.message
                 path = np.asarray(res.path, dtype=float)
-                after = lifted(poses[-1], settings.lift_m) if pick else _retreat(poses[-1], settings.retreat_m)
+                after = _after_skill(poses[-1], pick, settings)
                 q_release = _follow_ik(kin, path[-1], np.concatenate([_line(pre, poses[0]), poses]))
                 q_end = None if q_release is None else _follow_ik(kin, q_release, _line(poses[-1], after))
                 if q_end is None:
@@ -561,7 +567,7 @@ def _plan_motions(
             path = np.asarray(res.path, dtype=float)
             joint_path = to_joint_path(path, settings.joint_speed_rad_s)
             approach = _line(pre, poses[0])
-            after = lifted(poses[-1], settings.lift_m) if pick else _retreat(poses[-1], settings.retreat_m)
+            after = _after_skill(poses[-1], pick, settings)
             retreat = _line(poses[-1], after)
             commands = (
                 joint_path,
