@@ -11,6 +11,7 @@ Figures (JSON keys):
   handle grasp frame (mean; ``per_trial`` has each); ``handle_pick.lifted`` / ``trials``: executed in
   PyBullet (joint move to the first pose, the adapted set-points, close, lift 15 cm): the mug held
   >= 5 cm above the table (the task's goal).
+* ``rim_pick.*``: the same for the adapted ``mug_rim_pick`` against the rim grasp frame.
 * ``insert.success`` / ``insert.trials``: MugInsertion test scenes: adapted handle pick, lift, then the
   adapted ``mug_cabinet_insert`` (approached from 12 cm back along its own direction), release, retreat;
   goal checked.
@@ -108,13 +109,15 @@ def _rigid_copy(provider: Any, settings: Any) -> dict[str, Any]:
     return {"max_mm": worst_mm, "max_deg": worst_deg, "skills": measured}
 
 
-def _handle_pick(provider: Any, settings: Any, seeds: range) -> dict[str, Any]:
+def _pick(provider: Any, settings: Any, seeds: range, grasp: str = "handle") -> dict[str, Any]:
     from nodtamp.ndf.benchmark import grasp_error
     from nodtamp.perception import segment_point_clouds
     from nodtamp.skills import adapt_skill, extract_skill, read_demo, segment_demo
     from nodtamp.tasks import get_task
 
     demo = read_demo(DEMO_DIR / "mug_handle_cabinet.npz")
+    if grasp == "rim":
+        demo = read_demo(DEMO_DIR / "mug_rim_bin.npz")
     pick = extract_skill(demo, segment_demo(demo)[0], provider)
     task = get_task("MugPicking")
     trials = []
@@ -125,7 +128,7 @@ def _handle_pick(provider: Any, settings: Any, seeds: range) -> dict[str, Any]:
             a = adapt_skill(pick, clouds, model_provider=provider, settings=settings)
             # Ground truth, to judge only.
             mug = scene.object("mug").instance
-            G = b.world.get_pose("mug") @ mug.frame("handle_grasp")
+            G = b.world.get_pose("mug") @ mug.frame(f"{grasp}_grasp")
             mm, deg = grasp_error(a.T_world_grasp, G)  # angle up to the gripper's half-turn symmetry
             steps = _pick_steps(b, a.T_world_ee)
             out = b.execute(steps) if steps is not None else None
@@ -143,7 +146,7 @@ def _handle_pick(provider: Any, settings: Any, seeds: range) -> dict[str, Any]:
             )
         t = trials[-1]
         print(
-            f"handle pick seed {seed} ({t['mug']}): {t['end_error_mm']:.1f} mm {t['end_error_deg']:.1f} deg "
+            f"{grasp} pick seed {seed} ({t['mug']}): {t['end_error_mm']:.1f} mm {t['end_error_deg']:.1f} deg "
             f"lifted={t['lifted']}"
         )
     return {
@@ -233,7 +236,8 @@ def run_skills_benchmark(
 
     sections = (
         ("rigid_copy", lambda: _rigid_copy(provider, settings)),
-        ("handle_pick", lambda: _handle_pick(provider, settings, range(pick_seeds))),
+        ("handle_pick", lambda: _pick(provider, settings, range(pick_seeds), "handle")),
+        ("rim_pick", lambda: _pick(provider, settings, range(pick_seeds), "rim")),
         ("insert", lambda: _insert(provider, settings, range(insert_seeds))),
     )
     for key, fn in sections:
