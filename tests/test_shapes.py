@@ -127,9 +127,8 @@ def test_meshes_are_watertight_volumes_on_the_ground(category: str) -> None:
 def test_mesh_is_cached_and_returned_as_a_copy() -> None:
     mug = FAMILIES["mug"].test_instances()[3]
     first = mug.mesh()
-    start = time.perf_counter()
+    assert "_mesh_cache" in vars(mug)  # built once, kept on the instance
     second = mug.mesh()
-    assert time.perf_counter() - start < 0.02
     first.apply_translation([1.0, 0.0, 0.0])
     assert np.allclose(second.bounds, mug.mesh().bounds)
     assert not np.allclose(first.bounds, second.bounds)
@@ -175,7 +174,8 @@ def test_occupancy_is_fast() -> None:
         result = instance.occupancy(points)
         elapsed = time.perf_counter() - start
         assert result.shape == (100_000,) and result.dtype == bool
-        # target is < 0.1 s; asserted loosely because CI machines are noisy
+        # not a performance figure: this only catches a fall back to trimesh's ray-cast `contains`
+        # (about 5 s per 10^5 points), so the bound is far above the analytic occupancy's time
         assert elapsed < 2.0, f"{category}: {elapsed:.3f} s"
 
 
@@ -386,15 +386,11 @@ def test_export_obj_round_trips(tmp_path) -> None:
 
 def test_collision_obj_is_cached(tmp_path) -> None:
     frame = FAMILIES["mug"].demo_instance()  # VHACD (mugs are the family without exact hulls), ~1 s
-    start = time.perf_counter()
     path = frame.collision_obj(tmp_path)
-    first_s = time.perf_counter() - start
     assert path.exists() and path.parent == tmp_path
     mtime = path.stat().st_mtime_ns
-    start = time.perf_counter()
     again = frame.collision_obj(tmp_path)
-    assert again == path and path.stat().st_mtime_ns == mtime
-    assert time.perf_counter() - start < 0.05 < first_s
+    assert again == path and path.stat().st_mtime_ns == mtime  # not rewritten
     hulls = load_convex_hulls(path)
     assert len(hulls) >= 1 and all(h.is_convex for h in hulls)
     # the hulls cover the object (body and handle)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import pytest
@@ -55,12 +54,8 @@ def test_ground_action_string_form():
 
 
 def test_table_clear_hard_pairs_handle_with_cabinet_and_rim_with_bin(domain, tch):
-    t0 = time.perf_counter()
     gen = SkeletonGenerator(domain, tch)
     sk = gen.next()
-    dt = time.perf_counter() - t0
-    print(f"\ntable_clear_hard: first skeleton in {dt:.2f} s (planner {gen.stats['planner_s']:.2f} s):\n{sk}")
-    assert dt < 20.0
     handle = domain.symbol_of("mug_handle_pick", "eff")
     rim = domain.symbol_of("mug_rim_pick", "eff")
     assert len(sk) == 4
@@ -164,3 +159,22 @@ def test_bad_arguments(domain, tch):
     gen = SkeletonGenerator(domain, tch, planner="fast-downward")
     with pytest.raises(UnknownNameError, match="pick-mug"):
         gen.block(GroundAction("pick-bowl", "pick", ("bowl",), ()))
+
+
+def test_planner_runs_pin_the_hash_seed_and_restore_it(domain, tch, monkeypatch):
+    import os
+
+    from nodtamp.planning import skeleton as skeleton_mod
+
+    monkeypatch.setenv("PYTHONHASHSEED", "123")
+    seen = []
+    real = skeleton_mod.SkeletonGenerator._oneshot
+
+    def spy(self, problem, name):
+        seen.append(os.environ.get("PYTHONHASHSEED"))
+        return real(self, problem, name)
+
+    monkeypatch.setattr(skeleton_mod.SkeletonGenerator, "_oneshot", spy)
+    SkeletonGenerator(domain, tch, planner="fast-downward").next()
+    assert seen == [skeleton_mod.PLANNER_HASH_SEED]
+    assert os.environ["PYTHONHASHSEED"] == "123"

@@ -22,11 +22,18 @@ No skeleton is an exception, :class:`NoSkeletonError` (a ``NodTampError``): ``ne
 effects. Its message names the goal atoms no operator can achieve and why -- computed here by a relaxed
 reachability check (delete relaxation; negated non-static conditions count as true), not from the
 planner's output. Iterating the generator (``for sk in gen``) simply stops instead.
+
+Planner runs are made reproducible: the planners' PDDL translator is Python in a subprocess, and its
+set iteration order (so the SAS+ variable order, so SymK's BDD sizes) followed that subprocess's random
+hash seed. Measured on TableClearHard: under one seed in six, SymK's top-8 search took over 60 s instead
+of 0.9 s. Every planner call therefore runs with ``PYTHONHASHSEED=0`` (:data:`PLANNER_HASH_SEED`).
 """
 
 from __future__ import annotations
 
+import contextlib
 import itertools
+import os
 import time
 import warnings
 from collections.abc import Iterator, Mapping, Sequence
@@ -50,6 +57,21 @@ __all__ = [
 
 PLANNERS = ("symk", "fast-downward")
 MAX_K = 1024
+PLANNER_HASH_SEED = "0"
+
+
+@contextlib.contextmanager
+def _fixed_hash_seed() -> Iterator[None]:
+    """Planner subprocesses started inside inherit ``PYTHONHASHSEED``; the caller's value comes back after."""
+    old = os.environ.get("PYTHONHASHSEED")
+    os.environ["PYTHONHASHSEED"] = PLANNER_HASH_SEED
+    try:
+        yield
+    finally:
+        if old is None:
+            os.environ.pop("PYTHONHASHSEED", None)
+        else:
+            os.environ["PYTHONHASHSEED"] = old
 
 
 @dataclass(frozen=True)
@@ -481,18 +503,22 @@ class SkeletonGenerator:
         problem = self.up_problem()
         t0 = time.perf_counter()
         try:
-            if self.planner == "symk":
-                return self._replan_symk(problem)
-            plan, status = self._oneshot(problem, self.planner)
-            self._exhausted = True  # one plan per set of blocked actions; block() re-opens
-            if plan is None:
-                self._note = f"{self.planner}: {status}"
-                return False
-            new = [plan] if plan.actions not in self._given else []
-            self._queue.extend(new)
-            return bool(new)
+            with _fixed_hash_seed():
+                return self._replan_with(problem)
         finally:
             self.stats["planner_s"] += time.perf_counter() - t0
+
+    def _replan_with(self, problem: Any) -> bool:
+        if self.planner == "symk":
+            return self._replan_symk(problem)
+        plan, status = self._oneshot(problem, self.planner)
+        self._exhausted = True  # one plan per set of blocked actions; block() re-opens
+        if plan is None:
+            self._note = f"{self.planner}: {status}"
+            return False
+        new = [plan] if plan.actions not in self._given else []
+        self._queue.extend(new)
+        return bool(new)
 
     def _oneshot(self, problem: Any, name: str) -> tuple[Skeleton | None, str]:
         self.stats["calls"] += 1
