@@ -223,18 +223,26 @@ class SolveSettings:
 # ------------------------------------------------------------------------------------------- helpers
 
 
+# Further pre-pose distances (m) for a held object, tried before ``approach_m``.
+FAR_PRE_POSE_M = (0.12, 0.16)
+
+
 def _line(T0: np.ndarray, T1: np.ndarray, step_m: float = 0.01) -> np.ndarray:
     """(n, 4, 4) TCP set-points from T0 (excluded) to T1, about ``step_m`` apart."""
     n = max(2, int(math.ceil(np.linalg.norm(T1[:3, 3] - T0[:3, 3]) / step_m)))
     return interpolate_poses(T0, T1, np.arange(1, n + 1) / n)
 
 
-def _approach_pose(poses: np.ndarray, distance: float) -> np.ndarray:
+def _approach_pose(poses: np.ndarray, distance: float, level: bool = False) -> np.ndarray:
     """The first pose moved ``distance`` back along the trajectory's own direction (last -> first), or
-    along the approach axis when the trajectory barely moves."""
+    along the approach axis when the trajectory barely moves. ``level``: a mostly horizontal direction
+    loses its vertical part (a sideways insertion that also settles a few mm would otherwise back off
+    upwards, into the slab above the opening)."""
     d = poses[0][:3, 3] - poses[-1][:3, 3]
     if np.linalg.norm(d) < 0.01:
         d = -poses[0][:3, 2]
+    if level and abs(d[2]) < 0.5 * np.linalg.norm(d):
+        d = np.array([d[0], d[1], 0.0])
     T = poses[0].copy()
     T[:3, 3] += distance * d / np.linalg.norm(d)
     return T
@@ -263,8 +271,15 @@ def _moved_cloud(cloud: Any, T: np.ndarray) -> Any:
 def _pre_poses(poses: np.ndarray, approach_m: float, pick: bool) -> list[np.ndarray]:
     """Pre-poses to try in order: ``approach_m`` back along the trajectory's own direction, then along the
     TCP approach axis, then (a held object) 2 cm higher -- one that grazes the table or a neighbour in the
-    voxel-conservative planning scene may not leave room -- then the same at shorter distances."""
+    voxel-conservative planning scene may not leave room -- then the same at shorter distances.
+
+    A held object (an object-object skill) first also backs off further (:data:`FAR_PRE_POSE_M`): a trimmed
+    insertion starts with the object already in the opening, and ``approach_m`` back leaves part of it
+    inside (measured: a mug 8 cm back from its cabinet insertion still reached 2 cm past the opening).
+    """
     out = []
+    if not pick:
+        out.extend(_approach_pose(poses, d, level=True) for d in FAR_PRE_POSE_M if d > approach_m)
     for d in [x for x in (approach_m, 0.05, 0.03) if x <= approach_m] or [approach_m]:
         out.append(_approach_pose(poses, d))
         out.append(backed_off(poses[0], d))
