@@ -217,3 +217,27 @@ def test_yaw_window_keeps_the_starts_near_the_reference_heading():
     assert np.allclose(starts[:, 2, 2], 1.0)  # the tilt is the reference's
     full = yaw_start_poses(cloud, T_ref, 8, rng)
     assert np.ptp(np.degrees(np.arctan2(full[:, 1, 0], full[:, 0, 0]))) > 250
+
+
+def test_yaw_window_bounds_the_answer_not_only_the_starts(mug_model, demo_mug):
+    """The descriptor's optimum is 60 deg from the reference; a 20 deg window keeps every answer within it."""
+    from nodtamp.geometry import axis_angle_to_matrix
+    from nodtamp.ndf.optimize import yaw_offsets
+
+    rng = np.random.default_rng(5)
+    qp = gripper_query_points()
+    P = surface_cloud(demo_mug, np.eye(4), 1024, rng)
+    T_grasp = demo_mug.frame("handle_grasp")
+    z = descriptor(mug_model, P, T_grasp, qp)
+    turn = make_pose(axis_angle_to_matrix(np.array([0.0, 0.0, np.radians(60.0)])), np.zeros(3))
+    ref = turn @ T_grasp  # a reference heading 60 deg away from the true grasp
+    ref[:3, 3] = T_grasp[:3, 3]
+    free = ndf_optimize(mug_model, P, z, qp, n_starts=8, iters=150, rng=np.random.default_rng(0),
+                        dof="xyz_yaw", reference_pose=ref)
+    win = np.radians(20.0)
+    bounded = ndf_optimize(mug_model, P, z, qp, n_starts=8, iters=150, rng=np.random.default_rng(0),
+                           dof="xyz_yaw", reference_pose=ref, yaw_window=win)
+    assert np.all(np.abs(yaw_offsets(bounded.poses, ref)) <= win + 2e-3)  # float32 steps
+    assert bounded.admissible is not None and bounded.admissible.all()
+    # unbounded, the search leaves the reference's heading for the true one (so the bound did something)
+    assert abs(yaw_offsets(free.best_pose[None], ref)[0]) > 2 * win

@@ -34,13 +34,21 @@ WORLD_UP = (0.0, 0.0, 1.0)
 
 @dataclass(frozen=True)
 class OptimizeResult:
-    """All starts of one ndf-optimize call. poses (S, 4, 4) T_world_query; losses (S,) final distances."""
+    """All starts of one ndf-optimize call. poses (S, 4, 4) T_world_query; losses (S,) final distances.
+
+    ``admissible`` (S,) bool, optional: the results the best is chosen among (a yaw window's bound, see
+    :func:`ndf_optimize`); the best of all when none is admissible or it is None.
+    """
 
     poses: np.ndarray
     losses: np.ndarray
+    admissible: np.ndarray | None = None
 
     @property
     def best_index(self) -> int:
+        if self.admissible is not None and np.any(self.admissible):
+            idx = np.flatnonzero(self.admissible)
+            return int(idx[np.argmin(self.losses[idx])])
         return int(np.argmin(self.losses))
 
     @property
@@ -97,7 +105,9 @@ def _unit_axis(axis) -> np.ndarray:
 
 def optimize_poses(field: DescriptorField, targets: torch.Tensor, init_poses: np.ndarray, iters: int,
                    lr_translation: float = 0.004, lr_rotation: float = 0.04, rotation: str = "axis_angle", *,
-                   dof: str = "se3", axis=WORLD_UP, tilt_weight: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+                   dof: str = "se3", axis=WORLD_UP, tilt_weight: float = 0.0,
+                   max_turn: float | None = None, yaw_anchor: np.ndarray | None = None
+                   ) -> tuple[np.ndarray, np.ndarray]:
     """Gradient descent from each init pose (B, 4, 4) toward its target (B, D); returns poses, losses.
 
     Adam with cosine-decayed step sizes (metres, radians per step): large steps find the basin,
@@ -109,7 +119,9 @@ def optimize_poses(field: DescriptorField, targets: torch.Tensor, init_poses: np
     from the query frame (its tilt) stays exactly that of the init pose (``rotation`` is then unused).
     ``tilt_weight`` (``se3`` only): adds ``tilt_weight * |R^T a - R0^T a|^2`` (about the squared tilt
     change in radians) to the objective, a soft version of the same prior. Returned losses are the
-    descriptor distances alone.
+    descriptor distances alone. ``max_turn`` (rad, ``xyz_yaw`` only): every pose ends within that turn
+    of ``yaw_anchor`` (4, 4) (default: its own init pose) -- theta is a tanh of the free variable,
+    centred so that it starts at 0 -- so a coarse-to-fine solve stays in the same window.
     """
     if rotation not in ROTATIONS:
         raise UnknownNameError("rotation parametrisation", rotation, ROTATIONS)
@@ -127,10 +139,22 @@ def optimize_poses(field: DescriptorField, targets: torch.Tensor, init_poses: np
     opt = torch.optim.Adam([{"params": [t], "lr": lr_translation}, {"params": [rot], "lr": lr_rotation}])
     base_lrs = [lr_translation, lr_rotation]
     up0 = R0.transpose(1, 2) @ a  # the axis in each init query frame, (B, 3)
+    if dof == "xyz_yaw" and max_turn is not None:
+        W = float(max_turn)
+        phi0 = np.zeros(len(init)) if yaw_anchor is None else yaw_offsets(np.asarray(init_poses), yaw_anchor, axis)
+        c = torch.as_tensor(-np.clip(phi0, -0.999 * W, 0.999 * W), dtype=torch.float32)[:, None]
+        shift = torch.atanh(-c / W)  # u = 0 gives theta = 0
+
+        def turn(u: torch.Tensor) -> torch.Tensor:  # theta in [-W - phi0, W - phi0]
+            return c + W * torch.tanh(u / W + shift)
+    else:
+
+        def turn(u: torch.Tensor) -> torch.Tensor:
+            return u
 
     def rotations() -> torch.Tensor:
         if dof == "xyz_yaw":
-            return axis_angle_to_matrix_torch(rot * a) @ R0
+            return axis_angle_to_matrix_torch(turn(rot) * a) @ R0
         return axis_angle_to_matrix_torch(rot) @ R0 if rotation == "axis_angle" else rot6d_to_matrix_torch(rot)
 
     def pose() -> torch.Tensor:
@@ -194,6 +218,32 @@ def yaw_start_poses(cloud: np.ndarray, reference_pose: np.ndarray, n: int, rng: 
     return T
 
 
+# Largest turn (rad) of a trajectory refinement about the key pose it starts from, with a yaw window.
+REFINE_MAX_TURN_RAD = float(np.radians(10.0))
+
+
+def yaw_offsets(poses: np.ndarray, reference_pose: np.ndarray, axis=WORLD_UP) -> np.ndarray:
+    """(S,) angles (rad, in (-pi, pi]) of the rotations R_i R_ref^T about the world ``axis``: how far each
+    pose (S, 4, 4) has turned from the reference's heading (exact for the ``xyz_yaw`` family)."""
+    a = _unit_axis(axis)
+    # a unit vector perpendicular to the axis, and where each relative rotation takes it
+    u = np.cross(a, [1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0])
+    u /= np.linalg.norm(u)
+    R_rel = np.asarray(poses, dtype=float)[:, :3, :3] @ np.asarray(reference_pose, dtype=float)[:3, :3].T
+    v = R_rel @ u
+    return np.arctan2(np.cross(u, v) @ a, v @ u)
+
+
+def within_yaw_window(result: OptimizeResult, reference_pose: np.ndarray, yaw_window: float | None,
+                      axis=WORLD_UP) -> OptimizeResult:
+    """``result`` whose best is chosen among the poses turned at most ``yaw_window`` (rad) from the
+    reference: the window bounds the answer, not only where the starts are."""
+    if yaw_window is None:
+        return result
+    ok = np.abs(yaw_offsets(result.poses, reference_pose, axis)) <= yaw_window + 2e-3  # float32 steps
+    return OptimizeResult(poses=result.poses, losses=result.losses, admissible=ok)
+
+
 def subset_field(field: DescriptorField, targets: torch.Tensor, idx: np.ndarray
                  ) -> tuple[DescriptorField, torch.Tensor]:
     """The same field on a subset of its query points, with the targets restricted to match.
@@ -243,17 +293,24 @@ def ndf_optimize(model: NDFModel, cloud: np.ndarray, target_z: np.ndarray, query
             init_poses = random_start_poses(np.asarray(cloud), n_starts, rng)
     init_poses = np.asarray(init_poses, dtype=float).reshape(-1, 4, 4)
     targets = _check_targets(target_z, field.dim, len(init_poses))
-    return solve_field(field, targets, init_poses, iters, rotation, coarse_points, keep, fine_fraction,
-                       dof=dof, axis=axis)
+    bounded = dof == "xyz_yaw" and yaw_window is not None and reference_pose is not None
+    res = solve_field(field, targets, init_poses, iters, rotation, coarse_points, keep, fine_fraction,
+                      dof=dof, axis=axis, max_turn=yaw_window if bounded else None,
+                      yaw_anchor=reference_pose if bounded else None)
+    if bounded:
+        res = within_yaw_window(res, reference_pose, yaw_window, axis)
+    return res
 
 
 def solve_field(field: DescriptorField, targets: torch.Tensor, init_poses: np.ndarray, iters: int,
                 rotation: str = "axis_angle", coarse_points: int = 64, keep: int = 4,
-                fine_fraction: float = 0.4, *, dof: str = "se3", axis=WORLD_UP) -> OptimizeResult:
-    """:func:`ndf_optimize` on an already encoded field; targets (S, Q*D), init_poses (S, 4, 4)."""
+                fine_fraction: float = 0.4, *, dof: str = "se3", axis=WORLD_UP,
+                max_turn: float | None = None, yaw_anchor: np.ndarray | None = None) -> OptimizeResult:
+    """:func:`ndf_optimize` on an already encoded field; targets (S, Q*D), init_poses (S, 4, 4);
+    ``max_turn``, ``yaw_anchor``: see :func:`optimize_poses`."""
     S = len(init_poses)
     Q = field.query_points.shape[0]
-    kw = dict(rotation=rotation, dof=dof, axis=axis)
+    kw = dict(rotation=rotation, dof=dof, axis=axis, max_turn=max_turn, yaw_anchor=yaw_anchor)
     if coarse_points and coarse_points < Q and S > keep:
         n_fine = int(round(iters * fine_fraction))
         idx = np.random.default_rng(0).choice(Q, coarse_points, replace=False)
@@ -311,7 +368,11 @@ def adapt_trajectory(model: NDFModel, cloud: np.ndarray, target_zs: np.ndarray, 
         raise InvalidInputError("demo_poses", None, "the demo poses whose tilt dof='xyz_yaw' keeps")
     restricted = dof == "xyz_yaw"
     if restricted and tilt_weight is None:
-        refine = dict(rotation=rotation, dof="xyz_yaw", axis=axis)
+        # With a yaw window the heading is known to within it: the refinement fits each pose locally and
+        # must not re-localise (measured on the cabinet insertion: refinement alone turned a key pose
+        # found 10 deg from the registration's heading to 49 deg).
+        max_turn = None if yaw_window is None else min(REFINE_MAX_TURN_RAD, yaw_window)
+        refine = dict(rotation=rotation, dof="xyz_yaw", axis=axis, max_turn=max_turn)
     else:
         refine = dict(rotation=rotation, dof="se3", axis=axis, tilt_weight=float(tilt_weight or 0.0))
 
@@ -320,8 +381,11 @@ def adapt_trajectory(model: NDFModel, cloud: np.ndarray, target_zs: np.ndarray, 
             starts = yaw_start_poses(np.asarray(cloud), demo_poses[k], n_starts, rng, axis, yaw_window=yaw_window)
         else:
             starts = random_start_poses(np.asarray(cloud), n_starts, rng)
-        return solve_field(field, Z[k : k + 1].expand(n_starts, -1), starts, iters, rotation,
-                           dof=dof, axis=axis).best_pose
+        res = solve_field(field, Z[k : k + 1].expand(n_starts, -1), starts, iters, rotation, dof=dof, axis=axis,
+                          max_turn=yaw_window if restricted else None, yaw_anchor=demo_poses[k] if restricted else None)
+        if restricted:
+            res = within_yaw_window(res, demo_poses[k], yaw_window, axis)
+        return res.best_pose
 
     if mode == "batched":
         key = key_index % K
