@@ -145,7 +145,8 @@ def _cmd_eval(args: argparse.Namespace) -> int:
 
     out = args.out or f"results/{args.task}_{args.method}.jsonl"
     rows = run_trials(
-        args.task, args.method, args.trials, out, seed=args.seed, workers=args.workers, noise_cm=args.noise_cm
+        args.task, args.method, args.trials, out, seed=args.seed, workers=args.workers, noise_cm=args.noise_cm,
+        ray=args.ray,
     )
     ok = sum(r["success"] for r in rows)
     print(f"{args.task} {args.method}: {ok}/{len(rows)} successful -> {out}")
@@ -230,6 +231,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--trials", type=int, default=20)
     p.add_argument("--seed", type=int, default=0, help="first seed (trial i uses seed + i)")
     p.add_argument("--workers", type=int, default=1, help="local worker processes")
+    p.add_argument("--ray", default=None, metavar="auto|ADDRESS",
+                   help="run the trials on a Ray cluster instead (needs nodtamp[ray]): auto or HOST:PORT")
     p.add_argument("--noise-cm", type=float, default=0.0, help="camera depth noise sigma (cm)")
     p.add_argument("--out", default=None, help="JSONL file (default results/TASK_METHOD.jsonl)")
     p.set_defaults(func=_cmd_eval)

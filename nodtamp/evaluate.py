@@ -3,7 +3,10 @@
 ``run_trials`` plans and executes ``trials`` scenes (seed ``seed + i`` -> held-out instance set
 ``(seed + i) % 9`` and a layout drawn from the task's reset ranges), writes one JSON line per finished
 trial, and on a rerun skips the trials already in the file (resume). ``workers > 1`` runs trials in a
-local process pool; the result of a trial depends only on its seed, not on which worker ran it.
+local process pool; ``ray="auto"`` or ``ray="HOST:PORT"`` runs them as Ray tasks on a cluster (extra
+``nodtamp[ray]``; one CPU per trial; every node needs this package and its problems folder at the same
+path -- the driver sends the absolute problem path). The result of a trial depends only on its seed,
+not on which executor or worker ran it (timings aside).
 
 A trial line: ``task``, ``problem``, ``method``, ``seed``, ``objects`` (name -> instance name), ``status``
 (the planner's), ``success`` (ground truth after execution), ``failure_stage`` (``skeleton``,
@@ -22,7 +25,9 @@ from typing import Any
 
 from nodtamp.errors import InvalidInputError, UnknownNameError
 
-__all__ = ["PROBLEM_OF_TASK", "problem_path", "read_results", "run_trial", "run_trials"]
+__all__ = ["EXECUTORS", "PROBLEM_OF_TASK", "problem_path", "read_results", "run_trial", "run_trials"]
+
+EXECUTORS = ("local", "ray")
 
 PROBLEM_OF_TASK = {
     "MugPicking": "mug_picking.pddl",
@@ -54,8 +59,11 @@ def problem_path(task: str, problems_dir: str | os.PathLike[str] = "problems") -
     return p
 
 
-def run_trial(task: str, method: str, seed: int, noise_cm: float = 0.0, gif: str | None = None) -> dict[str, Any]:
-    """Plan and execute one trial; never raises for planning or execution failures (they are recorded)."""
+def run_trial(
+    task: str, method: str, seed: int, noise_cm: float = 0.0, gif: str | None = None, problem: str | None = None
+) -> dict[str, Any]:
+    """Plan and execute one trial; never raises for planning or execution failures (they are recorded).
+    ``problem``: the problem file (default: ``problem_path(task)``, relative to the working directory)."""
     import torch
 
     from nodtamp.planning.problem import load_problem
@@ -63,7 +71,7 @@ def run_trial(task: str, method: str, seed: int, noise_cm: float = 0.0, gif: str
 
     torch.set_num_threads(1)  # trials run side by side on few cores
     t0 = time.perf_counter()
-    problem = load_problem(problem_path(task))
+    problem = load_problem(problem or problem_path(task))
     from nodtamp.tasks.task import make_scene_backend
 
     settings = SolveSettings(noise_sigma_m=noise_cm / 100.0)
@@ -131,8 +139,50 @@ def read_results(path: str | os.PathLike[str]) -> list[dict[str, Any]]:
     return out
 
 
-def _run(args: tuple[str, str, int, float]) -> dict[str, Any]:
-    return run_trial(*args)
+def _run(args: tuple[str, str, int, float, str]) -> dict[str, Any]:
+    task, method, seed, noise_cm, problem = args
+    return run_trial(task, method, seed, noise_cm, problem=problem)
+
+
+def _check_reachable(address: str, timeout_s: float = 3.0) -> None:
+    """A TCP connection to the head node's HOST:PORT opens, or a clear error."""
+    import socket
+
+    host, _, port = address.rpartition(":")
+    if not host or not port.isdigit():
+        raise InvalidInputError("ray address", address, "'auto' (a running cluster) or HOST:PORT of a head node")
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s).close()
+    except OSError as e:
+        raise InvalidInputError(
+            "ray address", address, f"HOST:PORT of a running Ray head node (nothing answers there: {e})"
+        ) from e
+
+
+def _ray_results(todo: list[tuple[str, str, int, float, str]], address: str) -> Iterable[dict[str, Any]]:
+    """Trials as Ray tasks (one CPU each) on the cluster at ``address``, yielded as they finish."""
+    try:
+        import ray
+    except ImportError as e:
+        raise InvalidInputError("ray", address, "an installed Ray: pip install 'nodtamp[ray]'") from e
+    if not ray.is_initialized():
+        if address != "auto":
+            _check_reachable(address)  # Ray aborts the whole process when its GCS never answers
+        try:
+            ray.init(address=address, include_dashboard=False, log_to_driver=False)
+        except (ConnectionError, ValueError, RuntimeError) as e:
+            raise InvalidInputError(
+                "ray address", address, f"'auto' (a running cluster) or HOST:PORT of a head node ({e})"
+            ) from e
+    task = ray.remote(num_cpus=1, max_retries=0)(_run)
+    pending = [task.remote(a) for a in todo]
+    try:
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1)
+            yield ray.get(done[0])
+    finally:
+        for ref in pending:  # an interrupted driver leaves no trials running
+            ray.cancel(ref, force=True)
 
 
 def run_trials(
@@ -145,14 +195,18 @@ def run_trials(
     workers: int = 1,
     noise_cm: float = 0.0,
     progress: bool = True,
+    ray: str | None = None,
 ) -> list[dict[str, Any]]:
-    """Run the trials not yet in ``out`` (JSONL, appended as they finish); returns all of this cell's lines."""
+    """Run the trials not yet in ``out`` (JSONL, appended as they finish); returns all of this cell's lines.
+
+    ``workers``: local processes; ``ray``: a Ray cluster address (``auto`` or ``HOST:PORT``) to run the
+    trials on instead (``workers`` is then unused: the cluster's CPUs set the parallelism)."""
     from tqdm import tqdm
 
     from nodtamp.solve import get_method
 
     get_method(method)
-    problem_path(task)
+    problem = str(problem_path(task).resolve())
     if trials < 1 or workers < 1:
         raise InvalidInputError("trials/workers", (trials, workers), "integers >= 1")
     out = Path(out)
@@ -163,15 +217,17 @@ def run_trials(
 
     done = {key(r) for r in read_results(out)}
     todo = [
-        (task, method, seed + i, float(noise_cm))
+        (task, method, seed + i, float(noise_cm), problem)
         for i in range(trials)
         if (task, method, seed + i, float(noise_cm)) not in done
     ]
     bar = tqdm(total=trials, initial=trials - len(todo), desc=f"{task} {method}", disable=not progress)
     results: Iterable[dict[str, Any]]
-    if workers == 1:
+    pool = None
+    if ray is not None:
+        results = _ray_results(todo, ray) if todo else iter(())
+    elif workers == 1:
         results = (_run(a) for a in todo)
-        pool = None
     else:
         import multiprocessing as mp
 

@@ -1,16 +1,31 @@
-"""Evaluation trials: a real MugPicking trial as a JSONL line, resume, bad names."""
+"""Evaluation trials: a real MugPicking trial as a JSONL line, resume, the Ray executor, bad names."""
 
 from __future__ import annotations
 
+import shutil
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
 import pytest
 
-from nodtamp.errors import UnknownNameError
+from nodtamp.errors import InvalidInputError, UnknownNameError
 from nodtamp.evaluate import problem_path, read_results, run_trials
 
+# What a trial's outcome is, whichever executor ran it (timings and the commit aside).
+OUTCOME = ("task", "problem", "method", "seed", "noise_cm", "objects", "status", "success", "failure_stage",
+           "skeleton", "chosen_demos", "trajectory_poses")
 
-def test_trial_line_and_resume(tmp_path):
-    out = tmp_path / "r.jsonl"
-    rows = run_trials("MugPicking", "ours", 1, out, seed=2, progress=False)
+
+@pytest.fixture(scope="module")
+def local_trial(tmp_path_factory):
+    out = tmp_path_factory.mktemp("local") / "r.jsonl"
+    return out, run_trials("MugPicking", "ours", 1, out, seed=2, progress=False)
+
+
+def test_trial_line_and_resume(local_trial):
+    out, rows = local_trial
     (r,) = rows
     assert r["task"] == "MugPicking" and r["method"] == "ours" and r["seed"] == 2
     assert set(r) >= {"objects", "status", "success", "failure_stage", "skeleton", "chosen_demos", "timings"}
@@ -23,6 +38,53 @@ def test_trial_line_and_resume(tmp_path):
     again = run_trials("MugPicking", "ours", 1, out, seed=2, progress=False)
     assert [a["timings"] for a in again] == [r["timings"]]
     assert len(read_results(out)) == 1
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def ray_cluster(tmp_path_factory):
+    """A local Ray head node started by the test (its own port and temp dir), stopped afterwards."""
+    pytest.importorskip("ray", reason="the Ray executor needs nodtamp[ray]")
+    ray_bin = Path(sys.executable).with_name("ray")
+    port = _free_port()
+    tmp = tmp_path_factory.mktemp("ray")
+    cmd = [str(ray_bin if ray_bin.exists() else shutil.which("ray")), "start", "--head", f"--port={port}",
+           "--num-cpus=2", "--include-dashboard=false", "--disable-usage-stats", f"--temp-dir={tmp}"]
+    subprocess.run(cmd, check=True, capture_output=True, timeout=120)
+    try:
+        yield f"127.0.0.1:{port}"
+    finally:
+        import ray
+
+        ray.shutdown()
+        subprocess.run([cmd[0], "stop", "--force"], capture_output=True, timeout=120)
+
+
+def test_ray_executor_gives_the_local_results(local_trial, ray_cluster, tmp_path):
+    _, (local,) = local_trial
+    out = tmp_path / "ray.jsonl"
+    (remote,) = run_trials("MugPicking", "ours", 1, out, seed=2, progress=False, ray=ray_cluster)
+    assert {k: remote[k] for k in OUTCOME} == {k: local[k] for k in OUTCOME}
+    # resume works the same way: nothing left to run, nothing sent to the cluster
+    assert run_trials("MugPicking", "ours", 1, out, seed=2, progress=False, ray=ray_cluster) == [remote]
+
+
+def test_ray_address_that_answers_nothing_is_a_clear_error(tmp_path):
+    pytest.importorskip("ray", reason="the Ray executor needs nodtamp[ray]")
+    import ray
+
+    if ray.is_initialized():
+        ray.shutdown()
+    with pytest.raises(InvalidInputError, match="HOST:PORT"):
+        run_trials("MugPicking", "ours", 1, tmp_path / "r.jsonl", seed=2, progress=False,
+                   ray=f"127.0.0.1:{_free_port()}")
+    with pytest.raises(InvalidInputError, match="HOST:PORT"):
+        run_trials("MugPicking", "ours", 1, tmp_path / "r.jsonl", seed=2, progress=False, ray="no-port")
 
 
 def test_bad_names():
