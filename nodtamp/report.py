@@ -140,6 +140,42 @@ def _heatmap_table(rows: list[dict[str, Any]]) -> dict[str, Any] | None:
     return {"rows": rows_l, "cols": cols_l, "costs": costs}
 
 
+def first_binding(messages: list[str]) -> dict[str, tuple[str, str]]:
+    """``{action: (demo label, ...)}`` of the first ``binding:`` message of a trial, e.g.
+    ``{"pick mug_0": "mug_handle_pick", "insert mug_0 cabinet": "mug_cabinet_insert"}``."""
+    for m in messages:
+        if m.startswith("binding: "):
+            body = m[len("binding: ") :].rsplit(" (cost", 1)[0]
+            out = {}
+            for part in body.split(", "):
+                action, _, label = part.partition(" <- ")
+                out[action.strip()] = label.strip()
+            return out
+    return {}
+
+
+def _pairing(rows: list[dict[str, Any]]) -> dict[str, tuple[int, int]]:
+    """method -> (trials whose first binding picks the cabinet's mug by the handle and the bin's by the
+    rim, TableClearHard trials with a binding)."""
+    out: dict[str, list[bool]] = defaultdict(list)
+    for r in rows:
+        if r["task"] != "TableClearHard" or float(r.get("noise_cm", 0.0)) != 0.0:
+            continue
+        b = first_binding(r.get("messages", []))
+        if not b:
+            continue
+        grasp = {a.split()[1]: lab for a, lab in b.items() if a.startswith("pick ")}
+        ok = True
+        for a in b:
+            words = a.split()
+            if len(words) == 3 and words[2] == "cabinet":
+                ok &= "handle" in grasp.get(words[1], "")
+            elif len(words) == 3 and words[2] == "bin":
+                ok &= "rim" in grasp.get(words[1], "")
+        out[r["method"]].append(ok)
+    return {m: (sum(v), len(v)) for m, v in out.items()}
+
+
 def build_report(
     results_dir: str | os.PathLike[str],
     out: str | os.PathLike[str] = "docs/RESULTS.md",
@@ -217,6 +253,23 @@ def build_report(
             lines.append(f"| {n:g} | {sum(noise[n])}/{len(noise[n])} |")
         _plot_noise({k: (sum(v), len(v)) for k, v in noise.items()}, out.parent / "success_vs_noise.png")
         lines += ["", "![success vs noise](success_vs_noise.png)", ""]
+
+    pairing = _pairing(rows)
+    if pairing:
+        lines += [
+            "## TableClearHard pairing",
+            "",
+            "The first binding of each trial: does the mug inserted into the cabinet get the handle grasp and the "
+            "mug placed in the bin the rim grasp (the only pairing whose demos fit together)?",
+            "",
+            "| method | paired as demonstrated | trials |",
+            "|---|---|---|",
+        ]
+        for m in [m for m in METHOD_ORDER if m in pairing]:
+            ok, n = pairing[m]
+            figures.setdefault("pairing", {})[m] = {"paired": ok, "trials": n}
+            lines.append(f"| {m} | {ok} | {n} |")
+        lines.append("")
 
     table = _heatmap_table(rows)
     if table is not None:

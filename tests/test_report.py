@@ -7,7 +7,7 @@ import json
 import pytest
 
 from nodtamp.errors import InvalidInputError
-from nodtamp.report import PAPER_TABLE, build_report
+from nodtamp.report import PAPER_TABLE, build_report, first_binding
 
 
 def _row(task, method, seed, success, noise=0.0):
@@ -24,6 +24,11 @@ def _row(task, method, seed, success, noise=0.0):
 def test_report_figures_and_files(tmp_path):
     rows = [_row("TableClearHard", "ours", s, s != 1) for s in range(4)]
     rows += [_row("TableClearHard", "o-sr", s, s == 0) for s in range(4)]
+    good = ("binding: pick mug_0 <- mug_handle_pick, insert mug_0 cabinet <- mug_cabinet_insert, "
+            "pick mug_1 <- mug_rim_pick, place mug_1 bin <- mug_bin_place (cost 0.000)")
+    swapped = good.replace("handle_pick", "X").replace("rim_pick", "handle_pick").replace("X", "rim_pick")
+    for r in rows:
+        r["messages"] = ["skeleton 1: ...", good if r["method"] == "ours" or r["seed"] == 0 else swapped]
     stage1 = "problems/tool_hang_stage1.pddl"
     rows += [_row(stage1, "ours", s, s < 3 - round(n * 20), n) for n in (0.0, 0.05) for s in range(3)]
     res = tmp_path / "results"
@@ -35,11 +40,20 @@ def test_report_figures_and_files(tmp_path):
     assert figs["trials"]["TableClearHard"]["ours"] == 4
     assert figs["noise"] == {"0": 1.0, "0.05": pytest.approx(2 / 3)}
     assert figs["runtime"]["planning_total"] == pytest.approx(11.0, abs=1.0)
+    assert figs["pairing"] == {"ours": {"paired": 4, "trials": 4}, "o-sr": {"paired": 1, "trials": 4}}
     md = (tmp_path / "docs" / "RESULTS.md").read_text()
     assert f"({PAPER_TABLE['TableClearHard']['ours']:.2f})" in md and "nodtamp report x" in md
     for png in ("time_vs_length.png", "success_vs_noise.png", "compatibility_heatmap.png"):
         assert (tmp_path / "docs" / png).stat().st_size > 1000
     assert json.loads((tmp_path / "r.json").read_text()) == json.loads(json.dumps(figs))
+
+
+def test_first_binding_parses_the_solve_message():
+    msg = "binding: pick mug <- mug_handle_pick, insert mug cabinet <- mug_cabinet_insert (cost 0.123)"
+    assert first_binding(["skeleton 1: pick mug", msg, "binding: pick mug <- other"]) == {
+        "pick mug": "mug_handle_pick", "insert mug cabinet": "mug_cabinet_insert"
+    }
+    assert first_binding(["no skeleton"]) == {}
 
 
 def test_empty_results_folder(tmp_path):
