@@ -10,7 +10,7 @@ from pathlib import Path
 from nodtamp.errors import NodTampError
 
 CATEGORIES = ("mug", "bowl", "bin", "cabinet", "stand", "frame", "tool")
-BENCHES = ("ndf", "sim", "skills")
+BENCHES = ("ndf", "planning", "sim", "skills")
 
 
 def _cmd_train_ndf(args: argparse.Namespace) -> int:
@@ -47,6 +47,12 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         from nodtamp.skills_bench import run_skills_benchmark
 
         run_skills_benchmark(json_path=args.json)
+    elif args.what == "planning":
+        from nodtamp.planning_bench import run_planning_benchmark
+
+        run_planning_benchmark(
+            args.problem, seeds=1 if args.quick else args.planning_seeds, threads=args.threads, json_path=args.json
+        )
     elif args.what == "sim":
         from nodtamp.sim_bench import run_sim_benchmark
 
@@ -190,6 +196,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--quick", action="store_true", help="fewer trials (smoke test), not for reported figures")
     p.add_argument("--seeds", type=int, default=20, help="sim: replay seeds per demo")
+    p.add_argument("--problem", default="problems/table_clear_hard.pddl", help="planning: the problem to plan")
+    p.add_argument("--planning-seeds", type=int, default=4, help="planning: scenes (seeds 0..N-1)")
+    p.add_argument("--threads", type=int, default=2, help="planning: torch CPU threads")
     p.set_defaults(func=_cmd_bench)
 
     p = sub.add_parser("add-demo", help="extend a domain with the skills of a recorded demo")
