@@ -128,12 +128,17 @@ def test_shipped_weights_reproduce_recorded_iou(mug_model):
     assert report["iou_full"] > 0.25
 
 
+def _handle_grasp_descriptor(model, mug, rng):
+    """Gripper query points, a full cloud of ``mug`` at the origin, its handle grasp and that grasp's descriptor."""
+    qp = gripper_query_points()
+    P = surface_cloud(mug, np.eye(4), 1024, rng)
+    T_grasp = mug.frame("handle_grasp")
+    return qp, P, T_grasp, descriptor(model, P, T_grasp, qp)
+
+
 def test_optimizer_recovers_a_rigid_transform_of_the_same_cloud(mug_model, demo_mug):
     rng = np.random.default_rng(3)
-    qp = gripper_query_points()
-    P = surface_cloud(demo_mug, np.eye(4), 1024, rng)
-    T_grasp = demo_mug.frame("handle_grasp")
-    z = descriptor(mug_model, P, T_grasp, qp)
+    qp, P, T_grasp, z = _handle_grasp_descriptor(mug_model, demo_mug, rng)
     g = random_pose(rng, 0.3)
     res = ndf_optimize(mug_model, P @ g[:3, :3].T + g[:3, 3], z, qp, n_starts=16, iters=300, rng=rng, dof="se3")
     mm, deg = grasp_error(res.best_pose, g @ T_grasp)
@@ -146,10 +151,7 @@ def test_restricted_dof_keeps_the_tilt_and_finds_a_yawed_pose(mug_model, demo_mu
     from nodtamp.ndf.optimize import optimize_poses
 
     rng = np.random.default_rng(5)
-    qp = gripper_query_points()
-    P = surface_cloud(demo_mug, np.eye(4), 1024, rng)
-    T_grasp = demo_mug.frame("handle_grasp")
-    z = descriptor(mug_model, P, T_grasp, qp)
+    qp, P, T_grasp, z = _handle_grasp_descriptor(mug_model, demo_mug, rng)
     g = make_pose(axis_angle_to_matrix(np.array([0.0, 0.0, 1.1])), np.array([0.1, -0.05, 0.0]))
     Pg = P @ g[:3, :3].T + g[:3, 3]
     ref = T_grasp.copy()
@@ -225,10 +227,7 @@ def test_yaw_window_bounds_the_answer_not_only_the_starts(mug_model, demo_mug):
     from nodtamp.ndf.optimize import yaw_offsets
 
     rng = np.random.default_rng(5)
-    qp = gripper_query_points()
-    P = surface_cloud(demo_mug, np.eye(4), 1024, rng)
-    T_grasp = demo_mug.frame("handle_grasp")
-    z = descriptor(mug_model, P, T_grasp, qp)
+    qp, P, T_grasp, z = _handle_grasp_descriptor(mug_model, demo_mug, rng)
     turn = make_pose(axis_angle_to_matrix(np.array([0.0, 0.0, np.radians(60.0)])), np.zeros(3))
     ref = turn @ T_grasp  # a reference heading 60 deg away from the true grasp
     ref[:3, 3] = T_grasp[:3, 3]
