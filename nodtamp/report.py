@@ -192,7 +192,7 @@ def build_report(
         n = float(r.get("noise_cm", 0.0))
         if n == 0.0:
             cells[(r["task"], r["method"])].append(bool(r["success"]))
-        if str(r["task"]).endswith(NOISE_PROBLEM):
+        if str(r["task"]).endswith(NOISE_PROBLEM) and r["method"] == "ours":
             noise[n].append(bool(r["success"]))
     figures: dict[str, Any] = {"success": {}, "trials": {}, "noise": {}, "runtime": {}}
     tasks = [t for t in TASKS if any(k[0] == t for k in cells)] + sorted(
@@ -247,7 +247,7 @@ def build_report(
         lines += [f"| {k} | {v} |" for k, v in sorted(stages.items())] + [""]
 
     if len(noise) > 1:
-        lines += ["## Noise sweep", "", "| sigma (cm) | success |", "|---|---|"]
+        lines += ["## Noise sweep (`ours`, first ToolHang stage)", "", "| sigma (cm) | success |", "|---|---|"]
         for n in sorted(noise):
             figures["noise"][f"{n:g}"] = sum(noise[n]) / len(noise[n])
             lines.append(f"| {n:g} | {sum(noise[n])}/{len(noise[n])} |")

@@ -31,6 +31,7 @@ def test_report_figures_and_files(tmp_path):
         r["messages"] = ["skeleton 1: ...", good if r["method"] == "ours" or r["seed"] == 0 else swapped]
     stage1 = "problems/tool_hang_stage1.pddl"
     rows += [_row(stage1, "ours", s, s < 3 - round(n * 20), n) for n in (0.0, 0.05) for s in range(3)]
+    rows += [_row(stage1, "mimicgen+", s, False) for s in range(3)]  # the sweep is of ours only
     res = tmp_path / "results"
     res.mkdir()
     (res / "a.jsonl").write_text("\n".join(json.dumps(r) for r in rows) + "\n")
