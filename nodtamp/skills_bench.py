@@ -14,7 +14,10 @@ Figures (JSON keys):
 * ``rim_pick.*``: the same for the adapted ``mug_rim_pick`` against the rim grasp frame.
 * ``insert.success`` / ``insert.trials``: MugInsertion test scenes: adapted handle pick, lift, then the
   adapted ``mug_cabinet_insert`` (approached from 12 cm back along its own direction), release, retreat;
-  goal checked.
+  goal checked. ``insert.planned_error_mm`` / ``planned_error_deg`` / ``planned_yaw_error_deg``
+  (median; ``per_trial`` has each): where the adapted plan puts the mug at release -- its true initial
+  pose carried by the adapted insert's last TCP pose times the inverse of the adapted grasp -- against
+  the ground-truth stowed pose; the error of the adaptation alone, before execution.
 
 Ground truth is read here only to judge (handle frames, success predicates); adaptation sees the
 segmented clouds of one observation.
@@ -166,6 +169,9 @@ def _insert(provider: Any, settings: Any, seeds: range) -> dict[str, Any]:
 
     demo = read_demo(DEMO_DIR / "mug_handle_cabinet.npz")
     pick, ins = (extract_skill(demo, s, provider) for s in segment_demo(demo))
+    from nodtamp.geometry import invert_pose, pose_distance
+    from nodtamp.tasks.mug_insertion import mug_cabinet_pose
+
     task = get_task("MugInsertion")
     ok, per = 0, []
     for seed in seeds:
@@ -175,6 +181,12 @@ def _insert(provider: Any, settings: Any, seeds: range) -> dict[str, Any]:
             a_pick, a_ins = adapt_sequence(
                 [(pick, None), (ins, None)], clouds, model_provider=provider, settings=settings
             )
+            inst = {o.name: o.instance for o in scene.objects}
+            T_goal = mug_cabinet_pose(inst["mug"], inst["cabinet"], b.world.get_pose("cabinet"))
+            T_planned = a_ins.T_world_ee[-1] @ invert_pose(a_pick.T_world_ee[-1]) @ b.world.get_pose("mug")
+            err_m, err_rad = (float(x) for x in pose_distance(T_planned, T_goal))
+            R_rel = T_goal[:3, :3].T @ T_planned[:3, :3]
+            yaw_deg = math.degrees(math.atan2(R_rel[1, 0], R_rel[0, 0]))
             steps = _pick_steps(b, a_pick.T_world_ee)
             out = b.execute(steps, check_goal=False, settle_s=0.0) if steps is not None else None
             success, msg = False, "pick approach unreachable"
@@ -203,9 +215,13 @@ def _insert(provider: Any, settings: Any, seeds: range) -> dict[str, Any]:
             elif out is not None:
                 msg = "; ".join(out.messages)
         ok += success
-        per.append({"seed": seed, "success": success, "message": msg})
-        print(f"insert seed {seed}: success={success} {msg}")
-    return {"success": ok, "trials": len(per), "per_trial": per}
+        per.append({"seed": seed, "success": success, "message": msg, "planned_error_mm": round(err_m * 1000, 1),
+                    "planned_error_deg": round(math.degrees(err_rad), 1), "planned_yaw_error_deg": round(yaw_deg, 1)})
+        print(f"insert seed {seed}: success={success} planned error {err_m * 1000:.1f} mm / "
+              f"{math.degrees(err_rad):.1f} deg (yaw {yaw_deg:.1f}) {msg}")
+    med = {k: float(np.median([abs(p[k]) for p in per])) if per else None
+           for k in ("planned_error_mm", "planned_error_deg", "planned_yaw_error_deg")}
+    return {"success": ok, "trials": len(per), **med, "per_trial": per}
 
 
 def run_skills_benchmark(

@@ -1,0 +1,24 @@
+"""Skills benchmark: the insertion section on one real MugInsertion scene (adapt, execute, judge)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pytest
+
+from nodtamp import skills_bench
+from nodtamp.skills import AdaptSettings, default_model_provider
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_insert_section_reports_success_and_the_planned_error(monkeypatch):
+    monkeypatch.chdir(ROOT)  # the demos are read from domains/tabletop/demos
+    fast = AdaptSettings(n_starts=4, iters=40, refine_iters=10)
+    out = skills_bench._insert(default_model_provider, fast, range(1))
+    (trial,) = out["per_trial"]
+    assert out["trials"] == 1 and out["success"] == int(trial["success"])
+    for key in ("planned_error_mm", "planned_error_deg", "planned_yaw_error_deg"):
+        assert math.isfinite(trial[key]) and out[key] == pytest.approx(abs(trial[key]))
+    assert 0.0 <= trial["planned_error_deg"] <= 180.0 and abs(trial["planned_yaw_error_deg"]) <= 180.0
