@@ -78,6 +78,11 @@ class AdaptSettings:
     (``xyz_yaw`` only): ``None`` keeps the trajectory refinement in the restricted family; a number
     makes it a full SE(3) refinement with that weight on the squared tilt change (rad^2, added to
     the descriptor distance).
+
+    ``reference``: where the ``xyz_yaw`` search starts from -- ``centroid`` (demo poses shifted by the
+    difference of the cloud means, every heading tried) or ``registration`` (demo poses moved by the
+    rigid registration of the demo cloud onto the observed one); with ``registration`` the answer stays
+    within ``yaw_window_deg`` of the registered heading (a bound on the result, not only on the starts).
     """
 
     mode: str = "batched"
