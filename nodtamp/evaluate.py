@@ -25,9 +25,7 @@ from typing import Any
 
 from nodtamp.errors import InvalidInputError, UnknownNameError
 
-__all__ = ["EXECUTORS", "PROBLEM_OF_TASK", "problem_path", "read_results", "run_trial", "run_trials"]
-
-EXECUTORS = ("local", "ray")
+__all__ = ["PROBLEM_OF_TASK", "problem_path", "read_results", "run_trial", "run_trials"]
 
 PROBLEM_OF_TASK = {
     "MugPicking": "mug_picking.pddl",
