@@ -24,7 +24,9 @@ def _cmd_train_ndf(args: argparse.Namespace) -> int:
 
     if args.threads:
         torch.set_num_threads(args.threads)
-    cfg = TrainConfig(category=args.category, steps=args.steps, seed=args.seed)
+    from nodtamp.ndf.model import NDFConfig
+
+    cfg = TrainConfig(category=args.category, steps=args.steps, seed=args.seed, model=NDFConfig(frame=args.frame))
     run_dir = Path(args.run_dir or f"runs/ndf-{args.category}")
     model = train(cfg, run_dir)
     level, scores = calibrate_iso_level(model, get_family(args.category).train_instances()[:6])
@@ -188,6 +190,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--threads", type=int, default=0,
                    help="torch CPU threads (default: torch's choice); 1 avoids stalls when cores are shared")
     p.add_argument("--no-export", action="store_true", help="do not overwrite the shipped weights")
+    p.add_argument("--frame", default="latent", choices=("latent", "pca"),
+                   help="the decoder's equivariant frame (nodtamp.ndf.model.NDFConfig.frame)")
     p.set_defaults(func=_cmd_train_ndf)
 
     p = sub.add_parser("bench", help="run a benchmark and print its figures")

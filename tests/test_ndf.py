@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -23,6 +24,7 @@ from nodtamp.ndf import (
 from nodtamp.ndf.benchmark import grasp_error, surface_cloud
 from nodtamp.ndf.evaluation import occupancy_iou_report
 from nodtamp.ndf.layers import VNLeakyReLU, VNLinearLeakyReLU
+from nodtamp.ndf.model import principal_frame
 from nodtamp.ndf.training import WEIGHTS_DIR, TrainConfig, partial_view, train
 from nodtamp.shapes import get_family
 
@@ -71,6 +73,33 @@ def test_encoder_equivariant_and_descriptor_invariant(small_model):
     assert np.linalg.norm(d1 - d0) / np.linalg.norm(d0) < 1e-4
 
 
+def test_principal_frame_is_a_rotation_that_turns_with_the_cloud():
+    rng = np.random.default_rng(3)
+    # Anisotropic and skewed along every axis, so no axis or sign is ambiguous.
+    P = rng.gamma(2.0, size=(400, 3)) * np.array([0.05, 0.03, 0.015])
+    P = torch.tensor(P - P.mean(0), dtype=torch.float32)[None]
+    R = _rot(4)
+    F0, F1 = principal_frame(P)[0], principal_frame(P @ R.T)[0]
+    assert torch.allclose(F0.T @ F0, torch.eye(3), atol=1e-5) and torch.det(F0) > 0
+    assert torch.allclose(F1, R @ F0, atol=1e-4)
+
+
+def test_pca_frame_model_descriptor_is_invariant():
+    torch.manual_seed(0)
+    model = NDFModel(NDFConfig(latent_channels=16, encoder_channels=16, edge_channels=8, hidden=32,
+                               frame="pca")).eval()
+    rng = np.random.default_rng(5)
+    P = rng.gamma(2.0, size=(300, 3)) * np.array([0.05, 0.03, 0.015])
+    R = _rot(6).double().numpy()
+    g = make_pose(R, np.array([0.2, 0.1, -0.3]))
+    T, qp = random_pose(rng, 0.05), gripper_query_points(50)
+    d0 = descriptor(model, P, T, qp)
+    d1 = descriptor(model, P @ R.T + g[:3, 3], g @ T, qp)
+    assert np.linalg.norm(d1 - d0) / np.linalg.norm(d0) < 1e-4
+    with pytest.raises(InvalidInputError, match="NDFConfig.frame.*latent"):
+        NDFConfig(frame="gram")
+
+
 def test_descriptor_shapes_and_norm(small_model):
     P = np.random.default_rng(0).normal(size=(200, 3)) * 0.05
     field = DescriptorField.build(small_model, P, gripper_query_points(40))
@@ -117,6 +146,9 @@ def test_training_checkpoints_and_resumes(tmp_path):
     train(cfg4, tmp_path, instances=mugs, progress=False)
     log = [json.loads(line) for line in (tmp_path / "log.jsonl").read_text().splitlines()]
     assert [entry["step"] for entry in log] == [1, 2, 3, 4]  # resumed at 2, not restarted
+    other = TrainConfig(**{**cfg4.__dict__, "steps": 6, "model": dataclasses.replace(cfg.model, frame="pca")})
+    with pytest.raises(InvalidInputError, match="frame"):
+        train(other, tmp_path, instances=mugs, progress=False)
 
 
 def test_shipped_weights_reproduce_recorded_iou(mug_model):
@@ -202,6 +234,11 @@ def test_benchmark_pieces_run_and_score(small_model):
     out = placement_transfer(small_model, (d[1], d[0]), [(s[1], s[0]) for s in tests], frame_in_stand,
                              rng, n_starts=4, iters=4, label="frame_in_stand", progress=False)
     assert set(out) >= {"median_mm", "max_mm", "median_deg", "max_deg"} and len(out["per_trial_mm"]) == 2
+    up = placement_transfer(small_model, (d[1], d[0]), [(s[1], s[0]) for s in tests], frame_in_stand,
+                            rng, n_starts=4, iters=4, label="frame_in_stand", progress=False, upright=True,
+                            tilt_axis=2)
+    # Upright stands and a yaw-only search: the peg axis keeps the demo's (vertical) tilt whatever the field.
+    assert len(up["per_trial_mm"]) == 2 and up["max_tilt_deg"] < 1.0
     speed = trajectory_speed(small_model, rng, n_poses=3, n_starts=4, iters=4, refine_iters=2)
     assert speed["batched_s"] > 0 and speed["sequential_s"] > 0 and speed["ratio"] > 0
 

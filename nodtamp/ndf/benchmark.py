@@ -23,6 +23,7 @@ from nodtamp.ndf.descriptor import (
     gripper_query_points,
     object_query_points,
 )
+from nodtamp.ndf.diagnostics import run_diagnostics
 from nodtamp.ndf.evaluation import occupancy_iou_report
 from nodtamp.ndf.optimize import adapt_trajectory, ndf_optimize
 from nodtamp.ndf.training import available_categories, load_model
@@ -117,7 +118,7 @@ def grasp_transfer(model, frame_name: str, rng: np.random.Generator, n_starts: i
 
 def placement_transfer(target_model, demo_pair, test_pairs, T_target_obj_fn, rng: np.random.Generator,
                        n_starts: int, iters: int, label: str, progress: bool = True,
-                       tilt_axis: int | None = None) -> dict:
+                       tilt_axis: int | None = None, upright: bool = False) -> dict:
     """Transfer an object-object relative pose (in-hand object placed on/in a target) to new targets.
 
     demo_pair / test_pairs: (in_hand_instance, target_instance); ``T_target_obj_fn(obj, target)``
@@ -126,9 +127,19 @@ def placement_transfer(target_model, demo_pair, test_pairs, T_target_obj_fn, rng
     centroid frame; the result is scored as the pose of the demo object placed in the new target.
     ``tilt_axis``: also report the angle of that body axis alone (a peg in a round hole has no
     observable rotation about its own axis, so the full angle error says little there).
+    ``upright``: targets stand upright at a random yaw (as on a table) and the search is
+    ``dof="xyz_yaw"`` about the demo's query tilt, the prior Algorithm 1 uses by default. Without
+    it, targets take any rotation and the search is over SE(3); there a target with a half-turn
+    symmetry (a cabinet turned over about its opening axis is the same box) makes the upside-down
+    placement exactly as good as the true one to any invariant descriptor.
     """
+    def target_pose() -> np.ndarray:
+        if not upright:
+            return random_pose(rng, 0.3)
+        return make_pose(_rz(rng.uniform(-np.pi, np.pi))[:3, :3], rng.uniform(-0.3, 0.3, size=3))
+
     obj_d, tgt_d = demo_pair
-    T_world_tgt = random_pose(rng, 0.3)
+    T_world_tgt = target_pose()
     T_world_obj = T_world_tgt @ T_target_obj_fn(obj_d, tgt_d)
     P_tgt = surface_cloud(tgt_d, T_world_tgt, 2048, rng)
     P_obj = surface_cloud(obj_d, T_world_obj, 1024, rng)
@@ -138,9 +149,17 @@ def placement_transfer(target_model, demo_pair, test_pairs, T_target_obj_fn, rng
     T_q_obj = invert_pose(T_world_q) @ T_world_obj
     errors, tilts = [], []
     for _obj, tgt in tqdm(test_pairs, desc=f"transfer {label}", disable=not progress, leave=False):
-        T_world_tgt = random_pose(rng, 0.3)
+        T_world_tgt = target_pose()
         P = surface_cloud(tgt, T_world_tgt, 2048, rng)
-        res = ndf_optimize(target_model, P, z, qp, n_starts=n_starts, iters=iters, rng=rng)
+        if upright:
+            # The reference is the demo query pose moved by the shift between the two clouds' means
+            # (clouds only, as Algorithm 1's default reference); the starts turn it about every yaw.
+            T_ref = T_world_q.copy()
+            T_ref[:3, 3] += P.mean(0) - P_tgt.mean(0)
+            res = ndf_optimize(target_model, P, z, qp, n_starts=n_starts, iters=iters, rng=rng,
+                               dof="xyz_yaw", reference_pose=T_ref)
+        else:
+            res = ndf_optimize(target_model, P, z, qp, n_starts=n_starts, iters=iters, rng=rng)
         T_pred = res.best_pose @ T_q_obj
         T_gt = T_world_tgt @ T_target_obj_fn(obj_d, tgt)
         errors.append(grasp_error(T_pred, T_gt, symmetric=False))
@@ -220,8 +239,11 @@ def run_ndf_benchmark(json_path: str | Path | None = None, seed: int = 0, quick:
         pairs = [(m, Cabinet.for_mug(m)) for m in mugs.test_instances()]
         transfer["mug_in_cabinet"] = placement_transfer(load_model("cabinet"), demo_pair, pairs, mug_in_cabinet,
                                                         rng, n_starts, iters, "mug_in_cabinet", progress)
+        transfer["mug_in_cabinet_upright"] = placement_transfer(
+            load_model("cabinet"), demo_pair, pairs, mug_in_cabinet, rng, n_starts, iters,
+            "mug_in_cabinet_upright", progress, upright=True)
     else:
-        transfer["mug_in_cabinet"] = None
+        transfer["mug_in_cabinet"] = transfer["mug_in_cabinet_upright"] = None
     if "stand" in cats:
         from nodtamp.shapes.toolhang import demo_toolhang, toolhang_set
 
@@ -234,6 +256,7 @@ def run_ndf_benchmark(json_path: str | Path | None = None, seed: int = 0, quick:
         transfer["frame_in_stand"] = None
     figures["transfer"] = transfer
     figures["speed"] = trajectory_speed(mug_model, rng)
+    figures["diagnostics"] = run_diagnostics(instances=1 if quick else 3, seed=seed)
     figures["total_s"] = time.time() - t0
     print(format_table(figures))
     if json_path:
@@ -260,4 +283,11 @@ def format_table(f: dict) -> str:
     lines.append(f"20-pose trajectory: batched {s['batched_s']:.2f} s ({s['batched_err_mm']:.1f} mm), "
                  f"sequential {s['sequential_s']:.2f} s ({s['sequential_err_mm']:.1f} mm), "
                  f"ratio {s['ratio']:.1f}x (adaptation after localisation: {s['adapt_only_ratio']:.1f}x)")
+    if f.get("diagnostics"):
+        lines.append("latent spectrum (s1 s2 s3) and decoder-frame spread over resamples, median / max deg")
+        for cat, d in f["diagnostics"].items():
+            sp, fs = d["latent_spectrum"], d["frame_spread_deg"]
+            full, part = fs["full"], fs["partial"]
+            lines.append(f"  {cat:<8} {sp[0]:.2f} {sp[1]:.3f} {sp[2]:.3f}   full {full['median']:5.1f} / "
+                         f"{full['max']:5.1f}   partial {part['median']:5.1f} / {part['max']:5.1f}")
     return "\n".join(lines)

@@ -19,6 +19,25 @@ from torch import nn
 from nodtamp.errors import InvalidInputError
 from nodtamp.ndf.layers import VNLinear, VNLinearLeakyReLU, edge_features
 
+FRAMES = ("latent", "pca")
+
+
+def principal_frame(points: torch.Tensor) -> torch.Tensor:
+    """(B, 3, 3) rotations (columns: axes of decreasing spread) of centred clouds ``points`` (B, N, 3).
+
+    Each axis is signed so the cloud's third moment along it is >= 0; the third column is the cross
+    product of the first two (a proper rotation). Equivariant: rotating the cloud rotates the frame.
+    No gradient flows through it (the cloud is an observation, never optimised).
+    """
+    with torch.no_grad():
+        p = points.double()
+        cov = p.transpose(1, 2) @ p / p.shape[1]
+        axes = torch.linalg.eigh(cov).eigenvectors.flip(-1)  # descending spread
+        skew = ((p @ axes) ** 3).mean(1)  # (B, 3)
+        axes = axes * torch.where(skew >= 0, 1.0, -1.0).to(axes.dtype)[:, None, :]
+        third = torch.cross(axes[..., 0], axes[..., 1], dim=-1)
+        return torch.stack([axes[..., 0], axes[..., 1], third], -1).to(points.dtype)
+
 
 @dataclass(frozen=True)
 class NDFConfig:
@@ -32,6 +51,15 @@ class NDFConfig:
     iso_level_m: the predicted-distance level taken as the surface for occupancy, calibrated on
         training shapes after training (a field still blurrier than a 4 mm wall puts its best
         level slightly above zero).
+    frame: the equivariant frame the decoder reads the query in. "latent": Gram-Schmidt of two
+        learned latent directions (the weights shipped first). "pca": the cloud's principal axes,
+        signed by the third moment along each. A near-symmetric shape (cabinet, bin, stand) has a
+        near rank-1 latent, so the latent frame's second axis is noise: it turned 9-150 deg
+        between 512-point resamples of one cabinet in one pose, and the decoder could not fit
+        even that one cabinet (training accuracy below the all-empty rate after 200 steps, where
+        world coordinates fit it to 0.86). The principal axes are set by the whole cloud's
+        spread; their signs are not (a symmetric shape's third moments are zero), so the decoder
+        reads the query's unsigned coordinates along them. See ``nodtamp.ndf.diagnostics``.
     """
 
     latent_channels: int = 64
@@ -45,6 +73,11 @@ class NDFConfig:
     fourier_scale: float = 5.0
     occupancy_temperature_m: float = 0.002
     iso_level_m: float = 0.0
+    frame: str = "latent"
+
+    def __post_init__(self):
+        if self.frame not in FRAMES:
+            raise InvalidInputError("NDFConfig.frame", self.frame, f"one of {FRAMES}")
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -127,12 +160,22 @@ class InvariantDecoder(nn.Module):
         b2 = u2 / u2.norm(dim=-1, keepdim=True).clamp_min(1e-6)
         return torch.stack([b1, b2, torch.cross(b1, b2, dim=-1)], dim=-1)
 
-    def forward(self, query: torch.Tensor, latent: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def forward(self, query: torch.Tensor, latent: torch.Tensor,
+                frame: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """frame: (B, 3, 3) the cloud's own frame (config ``frame="pca"``); None: from the latent."""
         Q = query.shape[-2]
         net_p = (query * query).sum(-1, keepdim=True)
         net_z = torch.einsum("bqi,bci->bqc", query, latent)
         z_inv = (latent * self.z_dir(latent)).sum(-1)  # (B, C)
-        x_canonical = query @ self.canonical_frame(latent)  # (B, Q, 3) = (F^T x)^T
+        if frame is None:
+            x_canonical = query @ self.canonical_frame(latent)  # (B, Q, 3) = (F^T x)^T
+        else:
+            # Unsigned coordinates along the principal axes: an axis's sign is set by the cloud's
+            # third moment, which a symmetric shape leaves at zero, so the sign is noise there (a
+            # cabinet's frame turned over about its opening axis between instances, and the demo's
+            # descriptors then matched the upside-down placement). Which side is which still reaches
+            # the decoder through <x, z_c>.
+            x_canonical = (query @ frame).abs()
         emb = torch.sin(self.embed(x_canonical))
         h = self.fc_in(torch.cat([emb, net_p, net_z, z_inv.unsqueeze(1).expand(-1, Q, -1)], -1))
         acts = []
@@ -146,11 +189,13 @@ class InvariantDecoder(nn.Module):
 class EncodedCloud:
     """A cloud encoded once, reused for many descriptor queries.
 
-    latent: (B, C, 3) equivariant latent; centre: (B, 3) cloud mean in metres (world frame).
+    latent: (B, C, 3) equivariant latent; centre: (B, 3) cloud mean in metres (world frame);
+    frame: (B, 3, 3) the cloud's principal frame for models with ``frame="pca"``, else None.
     """
 
     latent: torch.Tensor
     centre: torch.Tensor
+    frame: torch.Tensor | None = None
 
 
 class NDFModel(nn.Module):
@@ -174,17 +219,23 @@ class NDFModel(nn.Module):
         if squeeze:
             cloud = cloud.unsqueeze(0)
         centre = cloud.mean(1)
-        latent = self.encoder((cloud - centre[:, None]) * self.cfg.coord_scale)
-        return EncodedCloud(latent=latent, centre=centre)
+        points = (cloud - centre[:, None]) * self.cfg.coord_scale
+        frame = principal_frame(points) if self.cfg.frame == "pca" else None
+        return EncodedCloud(latent=self.encoder(points), centre=centre, frame=frame)
+
+    def decoder_frame(self, enc: EncodedCloud) -> torch.Tensor:
+        """(B, 3, 3) the frame the decoder reads queries in (columns: world directions)."""
+        return self.decoder.canonical_frame(enc.latent) if enc.frame is None else enc.frame
 
     def _decode(self, enc: EncodedCloud, query: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         if query.ndim == 2:
             query = query.unsqueeze(0)
         q = (query - enc.centre[:, None]) * self.cfg.coord_scale
-        latent = enc.latent
+        latent, frame = enc.latent, enc.frame
         if latent.shape[0] == 1 and q.shape[0] > 1:
             latent = latent.expand(q.shape[0], -1, -1)
-        return self.decoder(q, latent)
+            frame = None if frame is None else frame.expand(q.shape[0], -1, -1)
+        return self.decoder(q, latent, frame)
 
     def signed_distance(self, enc: EncodedCloud, query: torch.Tensor) -> torch.Tensor:
         """Predicted signed distance (B, Q) in metres (negative inside), truncated in training."""

@@ -172,6 +172,11 @@ def train(cfg: TrainConfig, run_dir: Path, instances: list | None = None, progre
     ckpt_path = run_dir / "checkpoint.pt"
     if ckpt_path.exists():
         ckpt = torch.load(ckpt_path, weights_only=False)
+        saved = {"frame": "latent", **ckpt.get("train_config", {}).get("model", {})}
+        if saved != cfg.model.to_dict():
+            changed = sorted(k for k in saved if saved[k] != cfg.model.to_dict().get(k))
+            raise InvalidInputError(f"the model config of {ckpt_path}", f"differs in {changed}",
+                                    "the same model config to resume it (or another --run-dir)")
         model.load_state_dict(ckpt["model"])
         opt.load_state_dict(ckpt["optimizer"])
         step, elapsed = ckpt["step"], ckpt["elapsed_s"]
@@ -255,7 +260,8 @@ def export_weights(model: NDFModel, cfg: TrainConfig, run_dir: Path, out_dir: Pa
         "torch": torch.__version__,
         "threads": torch.get_num_threads(),
         "sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
-        "command": f"nodtamp train-ndf --category {cfg.category} --steps {cfg.steps}",
+        "command": f"nodtamp train-ndf --category {cfg.category} --steps {cfg.steps}"
+                   + (f" --frame {cfg.model.frame}" if cfg.model.frame != "latent" else ""),
     }
     meta.update(extra or {})
     (out_dir / f"{cfg.category}.json").write_text(json.dumps(meta, indent=2) + "\n")
