@@ -396,3 +396,19 @@ def test_contact_shift_recentres_the_points_between_the_fingers():
     far = np.eye(4)
     far[:3, 3] = (0.0, 0.0, 0.3)
     assert contact_shift(T_demo, wall, far, wall) is None
+
+
+def test_library_cache_survives_concurrent_writers(tmp_path, small_model):
+    """Trial workers build the same library at once: simultaneous cache writes must not collide."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    dom = tmp_path / "dom"
+    _copy_demo("mug_rim_bin", dom / "demos")
+    lib = SkillLibrary.from_domain(dom, model_provider=lambda c: small_model)
+    (entry,) = (dom / ".cache" / "skills").glob("mug_rim_bin.*.npz")
+    key = entry.name.split(".")[1]
+    arrays = [{"x": np.arange(1000.0)}]
+    with ThreadPoolExecutor(8) as pool:
+        list(pool.map(lambda _: lib._write_cache("mug_rim_bin", key, arrays), range(32)))
+    assert [p.name for p in entry.parent.glob("mug_rim_bin.*")] == [entry.name]  # no temporaries left
+    np.testing.assert_array_equal(np.load(entry)["0/x"], np.arange(1000.0))

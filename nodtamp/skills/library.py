@@ -13,6 +13,7 @@ import hashlib
 import json
 import logging
 import os
+import uuid
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -175,7 +176,9 @@ class SkillLibrary:
             if old != p and old.name.count(".") == 2:
                 old.unlink(missing_ok=True)
         flat = {f"{i}/{k}": np.asarray(v) for i, a in enumerate(arrays) for k, v in a.items()}
-        tmp = p.with_name(p.name + ".tmp.npz")
+        # A name of this process's own: trial workers build the same library at once, and a shared
+        # temporary name let one worker move another's file away before its own os.replace.
+        tmp = p.with_name(f"{p.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp.npz")
         np.savez(tmp, n_segments=np.array(len(arrays)), **flat)
         os.replace(tmp, p)
 
