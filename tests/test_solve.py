@@ -66,6 +66,7 @@ def test_methods_are_named():
 # Seeds on which the shipped weights solve and execute each problem (found with `nodtamp eval`, see
 # docs/RESULTS.md for the rates over 20 seeds); the test checks the whole pipeline end to end.
 SOLVED_SEEDS = {
+    "mug_insertion": 0,
     "mug_picking": 2,
     "table_clear": 0,
 }
