@@ -30,12 +30,6 @@ from nodtamp.shapes import get_family
 
 
 @pytest.fixture(scope="module")
-def small_model() -> NDFModel:
-    torch.manual_seed(0)
-    return NDFModel(NDFConfig(latent_channels=16, encoder_channels=16, edge_channels=8, hidden=32)).eval()
-
-
-@pytest.fixture(scope="module")
 def mug_model() -> NDFModel:
     return load_model("mug")
 

@@ -4,11 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import torch
 
 from nodtamp.errors import InvalidInputError
 from nodtamp.geometry import random_rotation
-from nodtamp.ndf import NDFConfig, NDFModel
 from nodtamp.ndf.diagnostics import (
     canonical_frame,
     frame_spread_deg,
@@ -17,12 +15,6 @@ from nodtamp.ndf.diagnostics import (
     run_diagnostics,
 )
 from nodtamp.shapes import get_family
-
-
-@pytest.fixture(scope="module")
-def small_model() -> NDFModel:
-    torch.manual_seed(0)
-    return NDFModel(NDFConfig(latent_channels=16, encoder_channels=16, edge_channels=8, hidden=32)).eval()
 
 
 @pytest.fixture(scope="module")

@@ -14,7 +14,7 @@ import torch
 
 from nodtamp.errors import DemoFormatError, InvalidInputError, UnknownNameError
 from nodtamp.geometry import invert_pose, make_pose, pose_distance
-from nodtamp.ndf import NDFConfig, NDFModel, descriptor, gripper_query_points, load_model
+from nodtamp.ndf import NDFModel, descriptor, gripper_query_points, load_model
 from nodtamp.ndf.training import WEIGHTS_DIR
 from nodtamp.perception import PointCloud
 from nodtamp.skills import (
@@ -58,12 +58,6 @@ EXPECTED = {
 }
 # A rigid move of the whole scene: yaw 40 degrees and a shift on the table.
 A_RIGID = make_pose(rot_z(0.7), np.array([0.08, -0.12, 0.0]))
-
-
-@pytest.fixture(scope="module")
-def small_model() -> NDFModel:
-    torch.manual_seed(0)
-    return NDFModel(NDFConfig(latent_channels=16, encoder_channels=16, edge_channels=8, hidden=32)).eval()
 
 
 @pytest.fixture(scope="module")
