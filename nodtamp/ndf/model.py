@@ -54,8 +54,9 @@ class NDFConfig:
     frame: the equivariant frame the decoder reads the query in. "latent": Gram-Schmidt of two
         learned latent directions (the weights shipped first). "pca": the cloud's principal axes,
         signed by the third moment along each. A near-symmetric shape (cabinet, bin, stand) has a
-        near rank-1 latent, so the latent frame's second axis is noise: it turned 9-150 deg
-        between 512-point resamples of one cabinet in one pose, and the decoder could not fit
+        near rank-1 latent, so the latent frame's second axis is noise: with the first cabinet
+        weights it turned a median 139 deg between 512-point resamples of one cabinet in one
+        pose, and in a 200-step probe the decoder could not fit
         even that one cabinet (training accuracy below the all-empty rate after 200 steps, where
         world coordinates fit it to 0.86). The principal axes are set by the whole cloud's
         spread; their signs are not (a symmetric shape's third moments are zero), so the decoder
