@@ -224,6 +224,9 @@ def _insert(provider: Any, settings: Any, seeds: range) -> dict[str, Any]:
     return {"success": ok, "trials": len(per), **med, "per_trial": per}
 
 
+SECTIONS = ("rigid_copy", "handle_pick", "rim_pick", "insert")
+
+
 def run_skills_benchmark(
     json_path: str | os.PathLike[str] | None = None,
     *,
@@ -231,10 +234,13 @@ def run_skills_benchmark(
     pick_seeds: int = 9,
     insert_seeds: int = 9,
     settings: Any = None,
+    sections: list[str] | None = None,
 ) -> dict[str, Any]:
     """Measure the figures above; writes them to ``json_path`` (if given) as they come and returns them.
 
-    Sections whose NDF weights are missing are recorded as ``{"skipped": reason}``.
+    Sections whose NDF weights are missing are recorded as ``{"skipped": reason}``. ``sections``:
+    run only these (of ``SECTIONS``) and keep the other sections already in ``json_path``, e.g. to
+    remeasure what new weights of one category change.
     """
     import torch
 
@@ -244,19 +250,26 @@ def run_skills_benchmark(
     torch.set_num_threads(1)
     provider = model_provider or default_model_provider
     settings = settings or AdaptSettings()
+    unknown = sorted(set(sections or ()) - set(SECTIONS))
+    if unknown:
+        raise UnknownNameError("skills bench section", unknown[0], SECTIONS)
     results: dict[str, Any] = {}
+    if sections is not None and json_path is not None and Path(json_path).exists():
+        results = json.loads(Path(json_path).read_text())
 
     def save() -> None:
         if json_path is not None:
             Path(json_path).write_text(json.dumps(results, indent=1) + "\n")
 
-    sections = (
+    runs = (
         ("rigid_copy", lambda: _rigid_copy(provider, settings)),
         ("handle_pick", lambda: _pick(provider, settings, range(pick_seeds), "handle")),
         ("rim_pick", lambda: _pick(provider, settings, range(pick_seeds), "rim")),
         ("insert", lambda: _insert(provider, settings, range(insert_seeds))),
     )
-    for key, fn in sections:
+    for key, fn in runs:
+        if sections is not None and key not in sections:
+            continue
         t0 = time.perf_counter()
         try:
             results[key] = fn()
@@ -269,15 +282,18 @@ def run_skills_benchmark(
 
 
 def main(argv: list[str] | None = None) -> None:
-    """``python -m nodtamp.skills_bench [out.json] [--pick-seeds N] [--insert-seeds N]``."""
+    """``python -m nodtamp.skills_bench [out.json] [--pick-seeds N] [--insert-seeds N] [--sections A,B]``."""
     import argparse
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("json_path", nargs="?", default=None)
     ap.add_argument("--pick-seeds", type=int, default=9)
     ap.add_argument("--insert-seeds", type=int, default=9)
+    ap.add_argument("--sections", default=None,
+                    help=f"comma-separated subset of {','.join(SECTIONS)}; the others stay as in out.json")
     a = ap.parse_args(argv)
-    run_skills_benchmark(a.json_path, pick_seeds=a.pick_seeds, insert_seeds=a.insert_seeds)
+    run_skills_benchmark(a.json_path, pick_seeds=a.pick_seeds, insert_seeds=a.insert_seeds,
+                         sections=a.sections.split(",") if a.sections else None)
 
 
 if __name__ == "__main__":

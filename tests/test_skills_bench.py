@@ -22,3 +22,23 @@ def test_insert_section_reports_success_and_the_planned_error(monkeypatch):
     for key in ("planned_error_mm", "planned_error_deg", "planned_yaw_error_deg"):
         assert math.isfinite(trial[key]) and out[key] == pytest.approx(abs(trial[key]))
     assert 0.0 <= trial["planned_error_deg"] <= 180.0 and abs(trial["planned_yaw_error_deg"]) <= 180.0
+
+
+def test_sections_rerun_only_those_and_keep_the_rest(tmp_path, monkeypatch):
+    import json
+
+    from nodtamp.errors import UnknownNameError
+
+    monkeypatch.chdir(ROOT)
+
+    def no_weights(category):
+        raise UnknownNameError("NDF category", category, [])
+
+    out = tmp_path / "bench.json"
+    out.write_text(json.dumps({"insert": {"success": 2, "trials": 9}}))
+    res = skills_bench.run_skills_benchmark(out, model_provider=no_weights, sections=["rigid_copy"])
+    saved = json.loads(out.read_text())
+    assert saved == res and set(saved) == {"insert", "rigid_copy"}
+    assert saved["insert"] == {"success": 2, "trials": 9} and "skipped" in saved["rigid_copy"]
+    with pytest.raises(UnknownNameError, match="section.*valid choices"):
+        skills_bench.run_skills_benchmark(out, sections=["grasp"])
