@@ -151,15 +151,14 @@ def placement_transfer(target_model, demo_pair, test_pairs, T_target_obj_fn, rng
     for _obj, tgt in tqdm(test_pairs, desc=f"transfer {label}", disable=not progress, leave=False):
         T_world_tgt = target_pose()
         P = surface_cloud(tgt, T_world_tgt, 2048, rng)
+        search = {}
         if upright:
             # The reference is the demo query pose moved by the shift between the two clouds' means
             # (clouds only, as Algorithm 1's default reference); the starts turn it about every yaw.
             T_ref = T_world_q.copy()
             T_ref[:3, 3] += P.mean(0) - P_tgt.mean(0)
-            res = ndf_optimize(target_model, P, z, qp, n_starts=n_starts, iters=iters, rng=rng,
-                               dof="xyz_yaw", reference_pose=T_ref)
-        else:
-            res = ndf_optimize(target_model, P, z, qp, n_starts=n_starts, iters=iters, rng=rng)
+            search = {"dof": "xyz_yaw", "reference_pose": T_ref}
+        res = ndf_optimize(target_model, P, z, qp, n_starts=n_starts, iters=iters, rng=rng, **search)
         T_pred = res.best_pose @ T_q_obj
         T_gt = T_world_tgt @ T_target_obj_fn(obj_d, tgt)
         errors.append(grasp_error(T_pred, T_gt, symmetric=False))
@@ -237,11 +236,9 @@ def run_ndf_benchmark(json_path: str | Path | None = None, seed: int = 0, quick:
     if "cabinet" in cats:
         demo_pair = (mugs.demo_instance(), Cabinet.for_mug(mugs.demo_instance()))
         pairs = [(m, Cabinet.for_mug(m)) for m in mugs.test_instances()]
-        transfer["mug_in_cabinet"] = placement_transfer(load_model("cabinet"), demo_pair, pairs, mug_in_cabinet,
-                                                        rng, n_starts, iters, "mug_in_cabinet", progress)
-        transfer["mug_in_cabinet_upright"] = placement_transfer(
-            load_model("cabinet"), demo_pair, pairs, mug_in_cabinet, rng, n_starts, iters,
-            "mug_in_cabinet_upright", progress, upright=True)
+        for key, upright in (("mug_in_cabinet", False), ("mug_in_cabinet_upright", True)):
+            transfer[key] = placement_transfer(load_model("cabinet"), demo_pair, pairs, mug_in_cabinet, rng,
+                                               n_starts, iters, key, progress, upright=upright)
     else:
         transfer["mug_in_cabinet"] = transfer["mug_in_cabinet_upright"] = None
     if "stand" in cats:

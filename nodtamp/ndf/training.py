@@ -173,8 +173,9 @@ def train(cfg: TrainConfig, run_dir: Path, instances: list | None = None, progre
     if ckpt_path.exists():
         ckpt = torch.load(ckpt_path, weights_only=False)
         saved = {"frame": "latent", **ckpt.get("train_config", {}).get("model", {})}
-        if saved != cfg.model.to_dict():
-            changed = sorted(k for k in saved if saved[k] != cfg.model.to_dict().get(k))
+        wanted = cfg.model.to_dict()
+        if saved != wanted:
+            changed = sorted(k for k in saved if saved[k] != wanted.get(k))
             raise InvalidInputError(f"the model config of {ckpt_path}", f"differs in {changed}",
                                     "the same model config to resume it (or another --run-dir)")
         model.load_state_dict(ckpt["model"])
