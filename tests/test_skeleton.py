@@ -178,3 +178,14 @@ def test_planner_runs_pin_the_hash_seed_and_restore_it(domain, tch, monkeypatch)
     SkeletonGenerator(domain, tch, planner="fast-downward").next()
     assert seen == [skeleton_mod.PLANNER_HASH_SEED]
     assert os.environ["PYTHONHASHSEED"] == "123"
+
+
+@pytest.mark.parametrize("planner", ["fast-downward", "symk"])
+def test_planner_output_stays_out_of_the_working_directory(domain, tch, planner, tmp_path, monkeypatch):
+    # The planners' driver writes ./output.sas by default, so two workers planning in one folder overwrote
+    # each other's translation. A directory squatting on that name makes any use of ./output.sas fail.
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "output.sas").mkdir()
+    sk = SkeletonGenerator(domain, tch, planner=planner).next()
+    assert [str(a) for a in sk.actions][:2] == ["pick mug_0", "insert mug_0 cabinet"]
+    assert list(tmp_path.iterdir()) == [tmp_path / "output.sas"]

@@ -27,13 +27,20 @@ Planner runs are made reproducible: the planners' PDDL translator is Python in a
 set iteration order (so the SAS+ variable order, so SymK's BDD sizes) followed that subprocess's random
 hash seed. Measured on TableClearHard: under one seed in six, SymK's top-8 search took over 60 s instead
 of 0.9 s. Every planner call therefore runs with ``PYTHONHASHSEED=0`` (:data:`PLANNER_HASH_SEED`).
+
+Each planner call also writes its translator output (``output.sas``) into a directory of its own. The
+planners' driver puts it in the current directory by default, so two trial workers planning at once in
+one folder overwrote each other's file: under ``nodtamp eval --workers 2`` one TableClearHard trial got
+"UNSOLVABLE_INCOMPLETELY" with nothing blocked, and did not fail when run alone.
 """
 
 from __future__ import annotations
 
 import contextlib
+import functools
 import itertools
 import os
+import tempfile
 import time
 import warnings
 from collections.abc import Iterator, Mapping, Sequence
@@ -72,6 +79,21 @@ def _fixed_hash_seed() -> Iterator[None]:
             os.environ.pop("PYTHONHASHSEED", None)
         else:
             os.environ["PYTHONHASHSEED"] = old
+
+
+@functools.cache
+def _fast_downward_class() -> type:
+    """up-fast-downward's lama-first engine with the translator output beside the plan file (in the
+    engine's private temporary directory) instead of ``./output.sas``."""
+    from up_fast_downward import FastDownwardPDDLPlanner
+
+    class _FastDownward(FastDownwardPDDLPlanner):  # type: ignore[misc, valid-type]
+        def _base_cmd(self, plan_filename: str) -> list[str]:
+            cmd = list(super()._base_cmd(plan_filename))
+            sas = os.path.join(os.path.dirname(plan_filename), "output.sas")
+            return [*cmd[:2], "--sas-file", sas, *cmd[2:]]
+
+    return _FastDownward
 
 
 @dataclass(frozen=True)
@@ -522,7 +544,9 @@ class SkeletonGenerator:
 
     def _oneshot(self, problem: Any, name: str) -> tuple[Skeleton | None, str]:
         self.stats["calls"] += 1
-        with self.up.env.factory.OneshotPlanner(name=name) as pl:
+        if name != "fast-downward":
+            raise UnknownNameError("one-shot planner", name, ["fast-downward"])
+        with _fast_downward_class()() as pl:
             res = pl.solve(problem, timeout=self.timeout_s)
         return (None if res.plan is None else self._to_skeleton(res.plan)), res.status.name
 
@@ -540,15 +564,20 @@ class SkeletonGenerator:
             complete = True
             self.stats["calls"] += 1
             try:
-                params = {"number_of_plans": asked, "loopless": True}
-                with self.up.env.factory.AnytimePlanner(name="symk", params=params) as pl:
-                    for res in pl.get_solutions(problem, timeout=self.timeout_s):
-                        if res.status.name == "TIMEOUT":
-                            complete = False
-                        if res.plan is not None:
-                            sk = self._to_skeleton(res.plan)
-                            if sk not in plans:
-                                plans.append(sk)
+                with tempfile.TemporaryDirectory(prefix="nodtamp-symk-") as sas_dir:
+                    params = {
+                        "number_of_plans": asked,
+                        "loopless": True,
+                        "symk_driver_options": ["--sas-file", os.path.join(sas_dir, "output.sas")],
+                    }
+                    with self.up.env.factory.AnytimePlanner(name="symk", params=params) as pl:
+                        for res in pl.get_solutions(problem, timeout=self.timeout_s):
+                            if res.status.name == "TIMEOUT":
+                                complete = False
+                            if res.plan is not None:
+                                sk = self._to_skeleton(res.plan)
+                                if sk not in plans:
+                                    plans.append(sk)
             except Exception as e:  # noqa: BLE001 -- a crashed or killed SymK run: keep what it gave
                 complete = False
                 self._note = f"symk stopped: {type(e).__name__}: {str(e).splitlines()[0][:200]}"
