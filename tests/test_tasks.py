@@ -180,3 +180,37 @@ def test_cabinet_admits_a_handle_grasp_but_not_a_rim_grasp():
         assert b.robot.collisions(q_handle, obstacles=[cabinet_id]) == []
         q_rim = kin.solve(T_goal @ mug.frame("rim_grasp"))
         assert q_rim is None or b.robot.collisions(q_rim, obstacles=[cabinet_id])
+
+
+def test_hand_clear_of_box_rejects_an_approach_into_the_cabinet():
+    from nodtamp.tasks.mug_insertion import handle_approach_clear
+    from nodtamp.tasks.task import hand_clear_of_box
+
+    box = ((-0.1, -0.1, 0.0), (0.1, 0.1, 0.1))
+    # A TCP approaching along +y towards the box: clear 25 cm away, not 9 cm away (the fingertips reach it).
+    T = make_pose(np.array([[1.0, 0, 0], [0, 0, 1], [0, -1, 0]]), [0.0, -0.35, 0.05])
+    assert hand_clear_of_box([T], np.eye(4), box)
+    assert not hand_clear_of_box([make_pose(T[:3, :3], [0.0, -0.09, 0.05])], np.eye(4), box)
+    # The same check moved rigidly with the box frame.
+    T_wb = make_pose(rot_z(0.7), [0.5, 0.2, 0.0])
+    assert hand_clear_of_box([T_wb @ T], T_wb, box)
+    assert not hand_clear_of_box([T_wb @ make_pose(T[:3, :3], [0.0, -0.09, 0.05])], T_wb, box)
+
+    # A mug whose handle points at the cabinet next to it leaves no room for the handle grasp's approach.
+    mug = get_family("mug").demo_instance()
+    cab = Cabinet.for_mug(mug)
+    T_cab = make_pose(np.eye(3), [0.65, 0.25, 0.0])
+    handle_towards = make_pose(rot_z(math.pi / 2), [0.55, 0.06, 0.0])
+    handle_away = make_pose(rot_z(-math.pi / 2), [0.55, -0.1, 0.0])
+    assert not handle_approach_clear(mug, handle_towards, cab, T_cab)
+    assert handle_approach_clear(mug, handle_away, cab, T_cab)
+
+
+def test_cabinet_is_deeper_than_wide():
+    # A square footprint made the NDF's principal frame turn with the camera view (DEPTH_RATIO's comment).
+    from nodtamp.shapes.cabinet import DEPTH_RATIO
+
+    for c in get_family("cabinet").test_instances():
+        assert c.interior_depth == pytest.approx(DEPTH_RATIO * c.interior_width)
+        sx, sy, _ = c.outer_size
+        assert sx > 1.3 * sy

@@ -16,6 +16,12 @@ MAX_TOP_CLEARANCE = 0.015
 DEFAULT_WALL = 0.012
 # Horizontal clearance on every side of the mug's bounding cylinder.
 SIDE_CLEARANCE = 0.015
+# Interior depth (along x) over interior width. A square footprint leaves the cloud's two horizontal
+# principal axes nearly tied (eigenvalue ratio 0.74-0.91 on perceived clouds), so the NDF's principal
+# frame turned with the camera view: its first axis lay 75-122 deg from the cabinet's x axis across
+# MugInsertion / TableClearHard layouts, and the insertion inherited a 25-50 deg heading error.
+# A deeper box makes depth the clear first axis.
+DEPTH_RATIO = 1.5
 
 
 @dataclasses.dataclass(frozen=True)
@@ -44,8 +50,8 @@ class Cabinet(BoxShell):
         """Cabinet whose interior holds ``mug`` at any yaw about its axis, with ``clearance`` above it.
 
         Interior height = mug height + ``clearance`` (0 < clearance <= 0.015 m, so a top-down hand cannot
-        enter); interior depth = width = diameter of the mug's bounding cylinder (2 * ``mug.max_radius``,
-        body + handle) + 2 * 0.015 m.
+        enter); interior width = diameter of the mug's bounding cylinder (2 * ``mug.max_radius``,
+        body + handle) + 2 * 0.015 m; interior depth = ``DEPTH_RATIO`` (1.5) * width.
         """
         if not isinstance(mug, Mug):
             raise InvalidInputError("mug", type(mug).__name__, "a nodtamp.shapes.Mug")
@@ -53,7 +59,7 @@ class Cabinet(BoxShell):
             raise InvalidInputError("clearance", clearance, f"in (0, {MAX_TOP_CLEARANCE}] metres")
         side = 2 * mug.max_radius + 2 * SIDE_CLEARANCE
         return cls(
-            interior_depth=side,
+            interior_depth=DEPTH_RATIO * side,
             interior_width=side,
             interior_height=mug.height + clearance,
             wall=wall,

@@ -10,9 +10,15 @@ import numpy as np
 from nodtamp.geometry import make_pose
 from nodtamp.shapes import Cabinet, Mug, ShapeInstance, get_family
 from nodtamp.tasks.mug_picking import mug_grasps_reachable
-from nodtamp.tasks.task import PlacementRange, Task, reachable, rot_z
+from nodtamp.tasks.task import PlacementRange, Task, hand_clear_of_box, offset_along_approach, reachable, rot_z
 
-__all__ = ["MugInsertion", "cabinet_insertion_reachable", "mug_cabinet_pose", "mug_cabinet_preinsert_offset"]
+__all__ = [
+    "MugInsertion",
+    "cabinet_insertion_reachable",
+    "handle_approach_clear",
+    "mug_cabinet_pose",
+    "mug_cabinet_preinsert_offset",
+]
 
 # The handle's outer edge stays this far inside the opening plane.
 HANDLE_INSIDE_M = 0.003
@@ -49,13 +55,23 @@ def cabinet_insertion_reachable(mug: Mug, cabinet: Cabinet, T_world_cabinet: np.
     return reachable([T_goal @ G, pre @ G])
 
 
+def handle_approach_clear(mug: Mug, T_world_mug: np.ndarray, cabinet: Cabinet, T_world_cabinet: np.ndarray) -> bool:
+    """The hand at the handle grasp and 5 / 10 cm back along its approach stays clear of the cabinet's
+    outer box (a handle pointing at the cabinet leaves no room for the demonstrated approach)."""
+    G = T_world_mug @ mug.frame("handle_grasp")
+    sx, sy, sz = (float(v) for v in cabinet.outer_size)
+    box = ((-sx / 2, -sy / 2, 0.0), (sx / 2, sy / 2, sz))
+    return hand_clear_of_box([G, offset_along_approach(G, 0.05), offset_along_approach(G, 0.10)], T_world_cabinet, box)
+
+
 class MugInsertion(Task):
     """Insert the mug into the cabinet made for it (interior = mug height + 1.5 cm: only a handle grasp
     fits through the side opening).
 
-    Reset ranges: cabinet x in [0.58, 0.68], y in [0.12, 0.28] m, yaw in [-22.5, 22.5] deg (opening facing
+    Reset ranges: cabinet x in [0.63, 0.73], y in [0.12, 0.28] m, yaw in [-22.5, 22.5] deg (opening facing
     the robot); mug x in [0.42, 0.58], y in [-0.28, -0.02] m, yaw in [60, 120] deg (handle to the left);
-    only layouts where the handle grasp and the insertion are reachable. Success: the cup inside the
+    only layouts where the handle grasp and the insertion are reachable and the handle's approach is clear of
+    the cabinet. Success: the cup inside the
     interior, upright, released, at rest.
     """
 
@@ -65,7 +81,7 @@ class MugInsertion(Task):
     dependents = {"mug": ("cabinet",)}
     placement_order = ("cabinet", "mug")
     reset_ranges = {
-        "cabinet": PlacementRange((0.58, 0.68), (0.12, 0.28), (-math.pi / 8, math.pi / 8)),
+        "cabinet": PlacementRange((0.63, 0.73), (0.12, 0.28), (-math.pi / 8, math.pi / 8)),
         "mug": PlacementRange((0.42, 0.58), (-0.28, -0.02), (math.pi / 3, 2 * math.pi / 3)),
     }
 
@@ -88,6 +104,8 @@ class MugInsertion(Task):
     def _feasible(self, placements: Mapping[str, np.ndarray], instances: Mapping[str, ShapeInstance]) -> bool:
         mug, cab = instances["mug"], instances["cabinet"]
         assert isinstance(mug, Mug) and isinstance(cab, Cabinet)
-        return mug_grasps_reachable(
-            mug, placements["mug"], ("handle_grasp",)
-        ) and cabinet_insertion_reachable(mug, cab, placements["cabinet"])
+        return (
+            mug_grasps_reachable(mug, placements["mug"], ("handle_grasp",))
+            and handle_approach_clear(mug, placements["mug"], cab, placements["cabinet"])
+            and cabinet_insertion_reachable(mug, cab, placements["cabinet"])
+        )

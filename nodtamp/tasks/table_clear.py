@@ -8,7 +8,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from nodtamp.shapes import Bin, Cabinet, Mug, ShapeInstance, get_family
-from nodtamp.tasks.mug_insertion import cabinet_insertion_reachable
+from nodtamp.tasks.mug_insertion import cabinet_insertion_reachable, handle_approach_clear
 from nodtamp.tasks.mug_picking import mug_grasps_reachable
 from nodtamp.tasks.task import PlacementRange, Task, reachable
 
@@ -73,9 +73,11 @@ class TableClearHard(Task):
     """Stow ``mug_0`` into the cabinet (needs a handle grasp: a rim grasp collides with the cabinet top,
     whose interior is the mug's height + 1.5 cm) and put ``mug_1`` into the bin.
 
-    Reset ranges: cabinet x in [0.58, 0.68], y in [0.14, 0.28] m, yaw +-22.5 deg (opening facing the robot);
+    Reset ranges: cabinet x in [0.63, 0.73], y in [0.14, 0.28] m, yaw +-22.5 deg (opening facing the robot);
     bin x in [0.56, 0.68], y in [-0.30, -0.17] m; mug_0 x in [0.42, 0.52], y in [-0.16, 0.10] m, yaw in
-    [60, 120] deg (handle to the left); mug_1 x in [0.33, 0.48], y in [-0.16, 0.12] m, yaw in [45, 135] deg.
+    [60, 120] deg (handle to the left); mug_1 x in [0.33, 0.48], y in [-0.16, 0.12] m, yaw in [45, 135] deg;
+    only layouts where the grasps, the insertion and the drop are reachable and the handle's approach is clear of
+    the cabinet.
     """
 
     name = "TableClearHard"
@@ -83,7 +85,7 @@ class TableClearHard(Task):
     roles = {"cabinet": "cabinet", "bin": "bin", "mug_0": "mug", "mug_1": "mug"}
     dependents = {"mug_0": ("cabinet",)}
     reset_ranges = {
-        "cabinet": PlacementRange((0.58, 0.68), (0.14, 0.28), (-math.pi / 8, math.pi / 8)),
+        "cabinet": PlacementRange((0.63, 0.73), (0.14, 0.28), (-math.pi / 8, math.pi / 8)),
         "bin": PlacementRange((0.56, 0.68), (-0.30, -0.17), (-0.3, 0.3)),
         "mug_0": PlacementRange((0.42, 0.52), (-0.16, 0.10), (math.pi / 3, 2 * math.pi / 3)),
         "mug_1": PlacementRange((0.33, 0.48), (-0.16, 0.12), _MUG_YAW),
@@ -123,6 +125,7 @@ class TableClearHard(Task):
         )
         return (
             mug_grasps_reachable(m0, placements["mug_0"], ("handle_grasp",))
+            and handle_approach_clear(m0, placements["mug_0"], cab, placements["cabinet"])
             and cabinet_insertion_reachable(m0, cab, placements["cabinet"])
             and mug_grasps_reachable(m1, placements["mug_1"], ("rim_grasp",))
             and bin_drop_reachable(m1, bn, placements["bin"])

@@ -23,9 +23,17 @@ from nodtamp.shapes import ShapeInstance
 from nodtamp.tasks import predicates as pred
 from nodtamp.tasks.scene import ObjectPlacement, Scene
 
-__all__ = ["PlacementRange", "Task", "check_scene_goal", "make_scene_backend", "reachable", "rot_z"]
+__all__ = [
+    "PlacementRange",
+    "Task",
+    "check_scene_goal",
+    "hand_clear_of_box",
+    "make_scene_backend",
+    "reachable",
+    "rot_z",
+]
 
-MAX_LAYOUT_TRIES = 300
+MAX_LAYOUT_TRIES = 1000
 FOOTPRINT_GAP_M = 0.03
 
 
@@ -65,6 +73,35 @@ def reachable(
 
     kin = PandaKinematics(lower=JOINT_LOWER + joint_margin_rad, upper=JOINT_UPPER - joint_margin_rad)
     return all(kin.ik(T, HOME_JOINTS, n_random=n_random, rng=np.random.default_rng(0)).success for T in poses)
+
+
+# The Panda hand (palm and fingers) as a box in the TCP frame (z = approach, y = finger closing axis),
+# metres: a conservative hull of panda_hand and both open fingers.
+HAND_BOX_TCP = ((-0.035, -0.11, -0.12), (0.035, 0.11, 0.01))
+
+
+def hand_clear_of_box(
+    T_world_ees: Sequence[np.ndarray],
+    T_world_box: np.ndarray,
+    box: tuple[Sequence[float], Sequence[float]],
+    margin: float = 0.01,
+) -> bool:
+    """No TCP pose (4, 4) of ``T_world_ees`` puts the hand box (:data:`HAND_BOX_TCP`) within ``margin``
+    metres of the box ``(lower, upper)`` given in the frame ``T_world_box`` (4, 4). A layout whose
+    demonstrated grasp approach runs into a fixture is not solvable by replaying that approach; the
+    benchmark designer rejects it the way it rejects unreachable ones."""
+    lo_h, hi_h = (np.asarray(v, dtype=float) for v in HAND_BOX_TCP)
+    grid = np.stack(np.meshgrid(*[np.linspace(a, b, n) for a, b, n in zip(lo_h, hi_h, (3, 7, 5), strict=True)],
+                                indexing="ij"), -1).reshape(-1, 3)
+    lo = np.asarray(box[0], dtype=float) - margin
+    hi = np.asarray(box[1], dtype=float) + margin
+    T_box_world = np.linalg.inv(np.asarray(T_world_box, dtype=float))
+    for T in T_world_ees:
+        T_box_ee = T_box_world @ np.asarray(T, dtype=float)
+        pts = grid @ T_box_ee[:3, :3].T + T_box_ee[:3, 3]
+        if np.any(np.all((pts > lo) & (pts < hi), axis=1)):
+            return False
+    return True
 
 
 def offset_along_approach(T_world_grasp: np.ndarray, distance: float) -> np.ndarray:
@@ -171,10 +208,12 @@ class Task(ABC):
             inst = instances[name]
             x, y, yaw = self.reset_ranges[name].sample(rng)
             T = make_pose(rot_z(yaw), [x, y, 0.0]) @ self.resting_pose(name, inst)
-            centre, radius = _footprint(inst, T)
-            if any(np.linalg.norm(centre - c) < radius + r + FOOTPRINT_GAP_M for c, r in circles):
+            mine = _footprint(inst, T)
+            if any(
+                np.linalg.norm(centre - c) < radius + r + FOOTPRINT_GAP_M for centre, radius in mine for c, r in circles
+            ):
                 return None
-            circles.append((centre, radius))
+            circles.extend(mine)
             poses[name] = T
         return poses
 
@@ -232,13 +271,23 @@ def make_scene_backend(
     return PyBulletBackend(world, cameras=cameras, goal=goal, settle_s=settle_s)
 
 
-def _footprint(instance: ShapeInstance, T_world_obj: np.ndarray) -> tuple[np.ndarray, float]:
-    """Centre (2,) and radius of a circle around the object's table footprint."""
-    lo, hi = instance.bounds
-    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
-    w = corners @ T_world_obj[:3, :3].T + T_world_obj[:3, 3]
-    centre = w[:, :2].mean(axis=0)
-    return centre, float(np.linalg.norm(w[:, :2] - centre, axis=1).max()) * 0.85
+def _footprint(instance: ShapeInstance, T_world_obj: np.ndarray) -> list[tuple[np.ndarray, float]]:
+    """Circles (centre (2,), radius) covering the object's table footprint: one around it, shrunk to
+    0.85 of its corner radius; a cabinet, the one long box (depth 1.5 x its width), is split along its
+    depth into ``ceil(depth / width)`` such circles -- one circle around it rejected 148 of 150
+    TableClearHard layouts for the largest mug's cabinet. (Splitting the other objects too would redraw
+    every existing layout.)"""
+    lo, hi = (np.asarray(v, dtype=float) for v in instance.bounds)
+    n = int(math.ceil(2 * (hi[0] - lo[0]) / (hi[1] - lo[1]) - 1e-9)) if instance.category == "cabinet" else 1
+    out = []
+    for k in range(n):
+        x0 = lo[0] + (hi[0] - lo[0]) * k / n
+        x1 = lo[0] + (hi[0] - lo[0]) * (k + 1) / n
+        corners = np.array([[x, y, z] for x in (x0, x1) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+        w = corners @ T_world_obj[:3, :3].T + T_world_obj[:3, 3]
+        centre = w[:, :2].mean(axis=0)
+        out.append((centre, float(np.linalg.norm(w[:, :2] - centre, axis=1).max()) * 0.85))
+    return out
 
 
 PredicateFn = Callable[..., tuple[bool, dict[str, Any]]]
