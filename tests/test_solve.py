@@ -66,9 +66,11 @@ def test_methods_are_named():
 # Seeds on which the shipped weights solve and execute each problem (found with `nodtamp eval`, see
 # docs/RESULTS.md for the rates over 20 seeds); the test checks the whole pipeline end to end.
 SOLVED_SEEDS = {
+    "cluttered_bin_cabinet": 3,
     "mug_insertion": 0,
     "mug_picking": 2,
     "table_clear": 0,
+    "table_clear_hard": 3,
 }
 
 

@@ -535,8 +535,9 @@ def _goal(sec: SList, dom: SymbolicDomain, typed: Mapping[str, str], path: str) 
 
 def _reach_poses_ok(atoms: Sequence[Atom], placements: Mapping[str, Any], instances: Mapping[str, Any]) -> bool:
     """The grasps / placements each atom needs are within the Panda's reach (the tasks' feasibility
-    checks, by relation and categories); atoms over objects without such a check pass."""
-    from nodtamp.tasks.mug_insertion import cabinet_insertion_reachable
+    checks, by relation and categories; a mug for the cabinet also needs its handle approach clear of the
+    cabinet); atoms over objects without such a check pass."""
+    from nodtamp.tasks.mug_insertion import cabinet_insertion_reachable, handle_approach_clear
     from nodtamp.tasks.mug_picking import mug_grasps_reachable
     from nodtamp.tasks.table_clear import bin_drop_reachable
     from nodtamp.tasks.task import offset_along_approach, reachable
@@ -551,8 +552,10 @@ def _reach_poses_ok(atoms: Sequence[Atom], placements: Mapping[str, Any], instan
             ok = mug_grasps_reachable(instances[args[0]], placements[args[0]], ("handle_grasp", "rim_grasp"))
         elif rel == "in" and cats == ("mug", "cabinet"):
             m, c = args
-            ok = mug_grasps_reachable(instances[m], placements[m], ("handle_grasp",)) and cabinet_insertion_reachable(
-                instances[m], instances[c], placements[c]
+            ok = (
+                mug_grasps_reachable(instances[m], placements[m], ("handle_grasp",))
+                and handle_approach_clear(instances[m], placements[m], instances[c], placements[c])
+                and cabinet_insertion_reachable(instances[m], instances[c], placements[c])
             )
         elif rel == "in" and cats == ("mug", "bin"):
             m, b = args
