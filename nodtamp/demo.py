@@ -130,8 +130,10 @@ def run_demo(out: Path) -> None:
     table_clear_hard_demo(out, DEMO_SEED)
 
 
-# The layout `make demo` plans; see docs/RESULTS.md for how often each seed succeeds.
-DEMO_SEED = 0
+# The layout `make demo` plans: seed 3, one of the TableClearHard seeds `ours` solves and executes
+# (5 of 20 with the shipped weights; docs/RESULTS.md), so the GIF shows the whole task. Seed 0 drops
+# mug_0: the handle grasp lands 16 deg off and the mug swings in the hand.
+DEMO_SEED = 3
 
 
 def table_clear_hard_demo(out: Path, seed: int = DEMO_SEED) -> dict:
