@@ -84,7 +84,10 @@ def test_shipped_problem_scene_builds(stem):
     for o in scene.objects:
         assert o.category == p.objects[o.name]
         x, y = o.T_world_obj[:2, 3]
-        assert 0.25 < x < 0.75 and abs(y) < 0.4  # in front of the Panda at the origin
+        # In front of the Panda at the origin, inside the cameras' view (three_mugs' bin_0 and the cluttered
+        # scene's mug_3 sit out to y = 0.5, clear of the cabinet insertion's approach; their perceived clouds
+        # still span their whole bounds).
+        assert 0.25 < x < 0.75 and abs(y) < 0.5
     again = p.make_scene(0)
     assert all(np.allclose(a.T_world_obj, b.T_world_obj) for a, b in zip(scene.objects, again.objects, strict=True))
 
