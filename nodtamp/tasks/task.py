@@ -91,8 +91,8 @@ def hand_clear_of_box(
     demonstrated grasp approach runs into a fixture is not solvable by replaying that approach; the
     benchmark designer rejects it the way it rejects unreachable ones."""
     lo_h, hi_h = (np.asarray(v, dtype=float) for v in HAND_BOX_TCP)
-    grid = np.stack(np.meshgrid(*[np.linspace(a, b, n) for a, b, n in zip(lo_h, hi_h, (3, 7, 5), strict=True)],
-                                indexing="ij"), -1).reshape(-1, 3)
+    axes = [np.linspace(a, b, n) for a, b, n in zip(lo_h, hi_h, (3, 7, 5), strict=True)]
+    grid = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
     lo = np.asarray(box[0], dtype=float) - margin
     hi = np.asarray(box[1], dtype=float) + margin
     T_box_world = np.linalg.inv(np.asarray(T_world_box, dtype=float))
@@ -274,7 +274,7 @@ def make_scene_backend(
 def _footprint(instance: ShapeInstance, T_world_obj: np.ndarray) -> list[tuple[np.ndarray, float]]:
     """Circles (centre (2,), radius) covering the object's table footprint: one around it, shrunk to
     0.85 of its corner radius; a cabinet, the one long box (depth 1.5 x its width), is split along its
-    depth into ``ceil(depth / width)`` such circles -- one circle around it rejected 148 of 150
+    depth into ``ceil(2 * depth / width)`` such circles -- one circle around it rejected 148 of 150
     TableClearHard layouts for the largest mug's cabinet. (Splitting the other objects too would redraw
     every existing layout.)"""
     lo, hi = (np.asarray(v, dtype=float) for v in instance.bounds)
