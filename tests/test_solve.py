@@ -71,6 +71,7 @@ SOLVED_SEEDS = {
     "mug_picking": 2,
     "table_clear": 0,
     "table_clear_hard": 3,
+    "three_mugs": 5,
 }
 
 
