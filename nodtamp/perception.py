@@ -39,6 +39,8 @@ __all__ = [
     "opengl_projection_matrix",
     "opengl_view_matrix",
     "register_clouds",
+    "register_local",
+    "rigid_fit",
     "render_pybullet",
     "segment_point_clouds",
     "voxel_downsample",
@@ -345,6 +347,137 @@ def clouds_by_name(clouds: Mapping[str, PointCloud]) -> dict[str, np.ndarray]:
     return {k: np.asarray(v.points) for k, v in clouds.items()}
 
 
+def rigid_fit(A: np.ndarray, B: np.ndarray, dof: str = "se3") -> np.ndarray:
+    """Least-squares rigid ``T`` (4, 4) with ``T @ A[i] ~ B[i]`` for paired points A, B (N, 3).
+
+    ``dof="se3"``: Kabsch; ``"xyz_yaw"``: rotation only about world z (upright objects), closed form;
+    ``"xyz"``: translation only.
+    """
+    A, B = np.asarray(A, dtype=float), np.asarray(B, dtype=float)
+    ma, mb = A.mean(0), B.mean(0)
+    a, b = A - ma, B - mb
+    if dof == "xyz":
+        R = np.eye(3)
+    elif dof == "xyz_yaw":
+        cross = float(np.sum(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]))
+        yaw = math.atan2(cross, float(np.sum(a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1])))
+        c, s_ = math.cos(yaw), math.sin(yaw)
+        R = np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]])
+    elif dof == "se3":
+        U, _, Vt = np.linalg.svd(a.T @ b)
+        D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T))])
+        R = Vt.T @ D @ U.T
+    else:
+        raise UnknownNameError("pose family (dof)", dof, ("se3", "xyz_yaw", "xyz"))
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, mb - R @ ma
+    return T
+
+
+def register_local(
+    source: np.ndarray,
+    target: np.ndarray,
+    centre: np.ndarray,
+    radius: float,
+    *,
+    dof: str = "xyz_yaw",
+    iters: int = 30,
+    pair_m: tuple[float, float] = (0.025, 0.006),
+    min_pairs: int = 20,
+    grid_m: float = 0.02,
+) -> tuple[np.ndarray, float, int] | None:
+    """Local ICP: the rigid correction ``T`` (4, 4, world) that moves the ball of ``source`` (N, 3) around
+    ``centre`` (3,) -- one object's cloud already roughly in place -- onto the same ball of ``target``
+    (M, 3), both balls ``radius`` metres.
+
+    The target's ball follows the moving centre (re-cut every step) and points are paired both ways
+    (source to target and target to source): where the source's end of a part (a peg's tip) lies short
+    of the target's, the target's extra end pulls it along until the same length of the part, end
+    included, lies in both balls -- one-way pairs would leave it anywhere along the part. Pairs farther
+    apart than a gate are ignored; the gate shrinks from ``pair_m[0]`` to ``pair_m[1]`` metres over the
+    first half of the iterations. The translation is then finished by a grid search within
+    +-``grid_m`` (0 skips it) on the truncated two-way Chamfer distance of the balls (5 mm cap per
+    point). Returns ``(T, cost_m, n_pairs)``: that distance at ``T`` (comparable between starts) and the
+    pairs of the last ICP step; None when fewer than ``min_pairs`` pairs remain either way.
+    """
+    from scipy.spatial import cKDTree
+
+    src, tgt = np.asarray(source, dtype=float), np.asarray(target, dtype=float)
+    if src.ndim != 2 or src.shape[1] != 3 or tgt.ndim != 2 or tgt.shape[1] != 3:
+        raise InvalidInputError("register_local inputs", (src.shape, tgt.shape), "two (N, 3) point sets")
+    centre = np.asarray(centre, dtype=float)
+    src = src[np.linalg.norm(src - centre, axis=1) <= radius]
+    if len(src) < min_pairs:
+        return None
+    tree_all = cKDTree(tgt)
+    T = np.eye(4)
+    n = 0
+    for k in range(iters):
+        gate = pair_m[0] + (pair_m[1] - pair_m[0]) * min(1.0, k / max(1, iters // 2))
+        moved = src @ T[:3, :3].T + T[:3, 3]
+        piece = tgt[tree_all.query_ball_point(T[:3, :3] @ centre + T[:3, 3], radius)]
+        if len(piece) < min_pairs:
+            return None
+        d_st, j_st = cKDTree(piece).query(moved)
+        d_ts, j_ts = cKDTree(moved).query(piece)
+        keep_s, keep_t = d_st <= gate, d_ts <= gate
+        n = int(min(keep_s.sum(), keep_t.sum()))
+        if n < min_pairs:
+            return None
+        A = np.concatenate([moved[keep_s], moved[j_ts[keep_t]]])
+        B = np.concatenate([piece[j_st[keep_s]], piece[keep_t]])
+        T = rigid_fit(A, B, dof) @ T
+    moved = src @ T[:3, :3].T + T[:3, 3]
+    shift, cost = _best_translation(moved, tgt, T[:3, :3] @ centre + T[:3, 3], radius, grid_m)
+    T[:3, 3] += shift
+    return T, cost, n
+
+
+SHIFT_PRICE = 0.01  # metres of truncated Chamfer distance per metre of shift in _best_translation
+
+
+def _best_translation(
+    src: np.ndarray, tgt: np.ndarray, centre: np.ndarray, radius: float, span_m: float,
+    tau_m: float = 0.005, steps_m: tuple[float, ...] = (0.005, 0.001), max_points: int = 400,
+) -> tuple[np.ndarray, float]:
+    """Translation (3,) within +-``span_m`` (0: none) minimising the truncated two-way Chamfer distance
+    between the balls of ``src`` and ``tgt`` around ``centre`` (the target's ball moving with the shift),
+    coarse to fine over the grid ``steps_m``, and that distance (metres; points farther than ``tau_m``
+    from any partner cost ``tau_m``)."""
+    from scipy.spatial import cKDTree
+
+    rng = np.random.default_rng(0)
+    s_ball = src[np.linalg.norm(src - centre, axis=1) <= radius]
+    cand = tgt[np.linalg.norm(tgt - centre, axis=1) <= radius + span_m + steps_m[0]]
+    if len(s_ball) > max_points:
+        s_ball = s_ball[rng.choice(len(s_ball), max_points, replace=False)]
+    if len(cand) > 2 * max_points:
+        cand = cand[rng.choice(len(cand), 2 * max_points, replace=False)]
+    if len(s_ball) < 3 or len(cand) < 3:
+        return np.zeros(3), 2 * tau_m
+    tree_c = cKDTree(cand)
+
+    def cost(t: np.ndarray) -> float:
+        moved = s_ball + t
+        d1, _ = tree_c.query(moved, distance_upper_bound=tau_m)
+        piece = cand[np.linalg.norm(cand - (centre + t), axis=1) <= radius]
+        if len(piece) == 0:
+            return 2 * tau_m
+        d2, _ = cKDTree(moved).query(piece, distance_upper_bound=tau_m)
+        return float(np.minimum(d1, tau_m).mean() + np.minimum(d2, tau_m).mean())
+
+    best, half = np.zeros(3), span_m
+    for step in steps_m if span_m > 0 else ():
+        ax = np.arange(-half, half + 1e-9, step)
+        grid = np.stack(np.meshgrid(ax, ax, ax, indexing="ij"), -1).reshape(-1, 3) + best
+        # A flat patch costs the same wherever it slides: a small price on the shift keeps it in place
+        # (1 cm costs 0.1 mm of Chamfer distance) instead of drifting to the grid's first corner.
+        score = [cost(t) + SHIFT_PRICE * float(np.linalg.norm(t)) for t in grid]
+        best = grid[int(np.argmin(score))]
+        half = step
+    return best, cost(best)
+
+
 def register_clouds(
     source: np.ndarray, target: np.ndarray, *, n_yaw: int = 8, iters: int = 30, n_points: int = 600, seed: int = 0
 ) -> tuple[np.ndarray, float]:
@@ -375,13 +508,8 @@ def register_clouds(
             moved = src @ R.T + t
             _, i_st = tree_t.query(moved)
             _, i_ts = cKDTree(moved).query(tgt)
-            A = np.concatenate([src, src[i_ts]])
-            B = np.concatenate([tgt[i_st], tgt])
-            ma, mb = A.mean(0), B.mean(0)
-            U, _, Vt = np.linalg.svd((A - ma).T @ (B - mb))
-            D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T))])
-            R = Vt.T @ D @ U.T
-            t = mb - R @ ma
+            T_fit = rigid_fit(np.concatenate([src, src[i_ts]]), np.concatenate([tgt[i_st], tgt]))
+            R, t = T_fit[:3, :3], T_fit[:3, 3]
         moved = src @ R.T + t
         d = 0.5 * (tree_t.query(moved)[0].mean() + cKDTree(moved).query(tgt)[0].mean())
         if d < best_d:

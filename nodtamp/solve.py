@@ -233,12 +233,14 @@ def _line(T0: np.ndarray, T1: np.ndarray, step_m: float = 0.01) -> np.ndarray:
     return interpolate_poses(T0, T1, np.arange(1, n + 1) / n)
 
 
-def _approach_pose(poses: np.ndarray, distance: float, level: bool = False) -> np.ndarray:
-    """The first pose moved ``distance`` back along the trajectory's own direction (last -> first), or
-    along the approach axis when the trajectory barely moves. ``level``: a mostly horizontal direction
-    loses its vertical part (a sideways insertion that also settles a few mm would otherwise back off
-    upwards, into the slab above the opening)."""
-    d = poses[0][:3, 3] - poses[-1][:3, 3]
+def _approach_pose(
+    poses: np.ndarray, distance: float, level: bool = False, direction: np.ndarray | None = None
+) -> np.ndarray:
+    """The first pose moved ``distance`` back along the trajectory's own direction (last -> first, or
+    ``direction`` (3,) when given), or along the approach axis when the trajectory barely moves.
+    ``level``: a mostly horizontal direction loses its vertical part (a sideways insertion that also
+    settles a few mm would otherwise back off upwards, into the slab above the opening)."""
+    d = poses[0][:3, 3] - poses[-1][:3, 3] if direction is None else np.asarray(direction, dtype=float)
     if np.linalg.norm(d) < 0.01:
         d = -poses[0][:3, 2]
     if level and abs(d[2]) < 0.5 * np.linalg.norm(d):
@@ -268,24 +270,78 @@ def _moved_cloud(cloud: Any, T: np.ndarray) -> Any:
     return PointCloud(cloud.name, cloud.category, pts.astype(np.float32))
 
 
-def _pre_poses(poses: np.ndarray, approach_m: float, pick: bool) -> list[np.ndarray]:
-    """Pre-poses to try in order: ``approach_m`` back along the trajectory's own direction, then along the
-    TCP approach axis, then (a held object) 2 cm higher -- one that grazes the table or a neighbour in the
-    voxel-conservative planning scene may not leave room -- then the same at shorter distances.
+def _demo_direction(adapted: Any) -> np.ndarray:
+    """The skill's direction of motion (last -> first pose, (3,) world) as the demo moved, turned with the
+    adapted key pose: a short insertion's adapted poses are each a few mm off, which tilts their own
+    first-to-last direction by many degrees, and a pre-pose 8 cm back along it lands a centimetre or two
+    beside the opening."""
+    demo = np.asarray(adapted.skill.T_world_query, dtype=float)
+    R = adapted.T_world_query[-1][:3, :3] @ demo[-1][:3, :3].T
+    return R @ (demo[0][:3, 3] - demo[-1][:3, 3])
+
+
+def _pre_poses(
+    poses: np.ndarray, approach_m: float, pick: bool, direction: np.ndarray | None = None
+) -> list[np.ndarray]:
+    """Pre-poses to try in order: ``approach_m`` back along the trajectory's own direction, then (a pick)
+    along the TCP approach axis or (a held object) 2 cm higher -- one that grazes the table or a neighbour
+    in the voxel-conservative planning scene may not leave room -- then the same at shorter distances; a
+    held object tries the TCP axis only after every distance along the trajectory, and its direction is
+    ``direction`` when given (:func:`_demo_direction`).
 
     A held object (an object-object skill) first also backs off further (:data:`FAR_PRE_POSE_M`): a trimmed
     insertion starts with the object already in the opening, and ``approach_m`` back leaves part of it
     inside (measured: a mug 8 cm back from its cabinet insertion still reached 2 cm past the opening).
     """
     out = []
-    if not pick:
-        out.extend(_approach_pose(poses, d, level=True) for d in FAR_PRE_POSE_M if d > approach_m)
-    for d in [x for x in (approach_m, 0.05, 0.03) if x <= approach_m] or [approach_m]:
-        out.append(_approach_pose(poses, d))
-        out.append(backed_off(poses[0], d))
-        if not pick:
-            out.append(lifted(_approach_pose(poses, d), 0.02))
+    distances = [x for x in (approach_m, 0.05, 0.03) if x <= approach_m] or [approach_m]
+    if pick:
+        for d in distances:
+            out.extend((_approach_pose(poses, d), backed_off(poses[0], d)))
+        return out
+    out.extend(_approach_pose(poses, d, True, direction) for d in FAR_PRE_POSE_M if d > approach_m)
+    for d in distances:
+        T = _approach_pose(poses, d, direction=direction)
+        out.extend((T, lifted(T, 0.02)))
+    # The TCP axis last: a held object's insertion direction is the trajectory's, and the hand may hold it
+    # crosswise (a frame picked top-down and stood up in its stand has a horizontal TCP axis, and backing
+    # off along it puts the peg beside the post, then drives it sideways into it).
+    out.extend(backed_off(poses[0], d) for d in distances)
     return out
+
+
+def _order_by_next_reach(
+    variants: list[np.ndarray], next_cand: Any, target: str, clouds: Mapping[str, Any], state: Mapping,
+    method: Any, adapt_settings: Any, model_provider: Any, kin: Any, q: np.ndarray, seed: int,
+) -> list[np.ndarray]:
+    """The grasp variants of a pick (as is, turned half a turn) with those first whose next skill -- an
+    object-object skill on the picked object -- ends at a pose the arm can reach.
+
+    A bar or a rim grasped from above closes on the same contacts either way round, but the next skill
+    carries the object in the hand: with the grasp turned, its TCP poses turn by the same half turn about
+    their approach axis (``T_obj_ee`` is post-multiplied by it), which may leave the wrist's range (a
+    tool hung on a hook from the far side). Looked ahead by adapting the next skill once (its object
+    poses do not depend on the grasp); the order is kept when every variant or none reaches."""
+    from nodtamp.skills import GRIPPER, HAND_OBJECT, AdaptationError, grasp_relation
+    from nodtamp.skills.baselines import adapt_with
+
+    skill = next_cand.skill
+    if skill.mode == HAND_OBJECT or next_cand.bindings.get(skill.params[0], skill.params[0]) != target:
+        return variants
+    look = dict(state)
+    look[(target, GRIPPER)] = grasp_relation(variants[0][-1], np.asarray(clouds[target].points))
+    try:
+        a = adapt_with(
+            method.adaptation, skill, clouds, next_cand.bindings, look,
+            model_provider=model_provider, settings=adapt_settings,
+        )
+    except AdaptationError:
+        return variants
+    T_key = a.T_world_ee[-1]
+    reach = [_ik_or_none(kin, T_key @ (HALF_TURN_Z if k else np.eye(4)), q, seed) is not None for k in range(2)]
+    if reach[0] or not reach[1]:
+        return variants
+    return [variants[1], variants[0]]
 
 
 def _ik_or_none(kin: Any, T: np.ndarray, q: np.ndarray, seed: int) -> np.ndarray | None:
@@ -510,7 +566,8 @@ def _plan_motions(
     clouds = dict(clouds)
     T_world_ee_grasp: np.ndarray | None = None
     try:
-        for action, cand in zip(skeleton.actions, binding.candidates, strict=True):
+        candidates = list(binding.candidates)
+        for i_step, (action, cand) in enumerate(zip(skeleton.actions, candidates, strict=True)):
             t0 = time.perf_counter()
             try:
                 a = adapt_with(
@@ -529,15 +586,18 @@ def _plan_motions(
 
             t0 = time.perf_counter()
 
+            direction = None if pick else _demo_direction(a)
+
             def connect(
-                poses: np.ndarray, q: np.ndarray = q, pick: bool = pick, target: str = target
+                poses: np.ndarray, q: np.ndarray = q, pick: bool = pick, target: str = target,
+                direction: np.ndarray | None = direction,
             ) -> tuple[Any, np.ndarray, Any, Any, str]:
                 """Motion to a free pre-pose, then the straight approach, the set-points and the retreat
                 tracked by IK: (motion result, pre-pose, q at release, q at the end, why it failed)."""
                 # Pre-poses from the configured distance inwards: one near a wall of another object may
                 # not leave room for the hand; the skill's own approach takes over from whichever is free.
                 res, pre = None, poses[0]
-                for pre in _pre_poses(poses, settings.approach_m, pick):
+                for pre in _pre_poses(poses, settings.approach_m, pick, direction):
                     if method.motion == "rrt":
                         res = scene.plan_to_pose(q, pre, timeout_s=settings.motion_timeout_s, seed=seed)
                     else:
@@ -548,7 +608,7 @@ def _plan_motions(
                 failed = res is None or not res.success
                 if method.motion == "rrt" and failed and "goal" in getattr(res, "message", ""):
                     # Last resort: the held object's (voxel-conservative) model grazes the target.
-                    pre = _approach_pose(poses, settings.approach_m)
+                    pre = _approach_pose(poses, settings.approach_m, direction=direction)
                     res = scene.plan_to_pose(
                         q, pre, ignore=(target,), timeout_s=settings.motion_timeout_s, seed=seed
                     )
@@ -566,6 +626,11 @@ def _plan_motions(
             # the turned one may be the one the wrist's joint range allows (a pick only: the held object's
             # pose in the hand is what an object-object skill is about).
             variants = [poses, poses @ HALF_TURN_Z] if pick else [poses]
+            if pick and i_step + 1 < len(candidates):
+                variants = _order_by_next_reach(
+                    variants, candidates[i_step + 1], target, clouds, state, method, adapt_settings,
+                    model_provider, kin, q, seed,
+                )
             for k, variant in enumerate(variants):
                 res, pre, q_release, q_end, why = connect(variant)
                 if not why:

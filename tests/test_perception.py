@@ -19,7 +19,9 @@ from nodtamp.perception import (
     frame_points,
     intrinsics_from_fov,
     look_at,
+    register_local,
     render_pybullet,
+    rigid_fit,
     segment_point_clouds,
     voxel_downsample,
 )
@@ -146,3 +148,52 @@ def test_perception_does_not_know_tasks_or_ground_truth():
         a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names
     }
     assert not any(m and (m.startswith("nodtamp.tasks") or m.startswith("nodtamp.shapes")) for m in imported)
+
+
+def _yaw_pose(yaw_deg: float, t) -> np.ndarray:
+    a = np.radians(yaw_deg)
+    R = np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]])
+    return make_pose(R, t)
+
+
+def test_rigid_fit_recovers_a_yaw_and_rejects_unknown_families():
+    rng = np.random.default_rng(0)
+    A = rng.uniform(-0.1, 0.1, (50, 3))
+    T = _yaw_pose(17.0, [0.01, -0.02, 0.005])
+    B = transform_points(T, A)
+    for dof in ("xyz_yaw", "se3"):
+        np.testing.assert_allclose(rigid_fit(A, B, dof), T, atol=1e-9)
+    with pytest.raises(UnknownNameError, match="xyz_yaw"):
+        rigid_fit(A, B, "affine")
+
+
+def _peg(length: float, radius: float = 0.007, n: int = 1500, seed: int = 0) -> np.ndarray:
+    """Points on the upper half of a peg lying along +x from x = 0 to ``length`` (what a camera above
+    sees), its end cap included."""
+    rng = np.random.default_rng(seed)
+    x = rng.uniform(0.0, length, n)
+    phi = rng.uniform(0.0, np.pi, n)
+    side = np.column_stack([x, radius * np.cos(phi), radius * np.sin(phi)])
+    r, a = radius * np.sqrt(rng.uniform(0, 1, 200)), rng.uniform(0.0, np.pi, 200)
+    cap = np.column_stack([np.full(200, length), r * np.cos(a), r * np.abs(np.sin(a))])
+    return np.concatenate([side, cap])
+
+
+def test_register_local_slides_a_peg_end_onto_a_longer_pegs_end():
+    """The demo's tip region of a 21 cm peg, placed 15 mm short of a 23.5 cm peg's tip and turned 5 deg,
+    is registered so that its tip lands on the longer peg's tip (with and without the translation search)."""
+    demo, new = _peg(0.21), _peg(0.235, seed=1)
+    region_centre = np.array([0.17, 0.0, 0.0])
+    T_off = _yaw_pose(5.0, [0.235 - 0.21 - 0.015, 0.002, 0.0])  # tip at 0.22: 15 mm short
+    src = transform_points(T_off, demo)
+    centre = T_off[:3, :3] @ region_centre + T_off[:3, 3]
+    tip_demo = np.array([0.21, 0.0, 0.0])
+    fit = register_local(src, new, centre, 0.07)
+    assert fit is not None
+    tip = transform_points(fit[0] @ T_off, tip_demo[None])[0]
+    assert np.linalg.norm(tip - [0.235, 0.0, 0.0]) < 0.003, tip
+    no_grid = register_local(src, new, centre, 0.07, grid_m=0.0)
+    tip_icp = transform_points(no_grid[0] @ T_off, tip_demo[None])[0]
+    assert np.linalg.norm(tip_icp - [0.235, 0.0, 0.0]) < 0.003, tip_icp
+    # Nothing of the target near the region: no answer rather than a guess.
+    assert register_local(src, new + [1.0, 0.0, 0.0], centre, 0.07) is None

@@ -392,6 +392,35 @@ def test_contact_shift_recentres_the_points_between_the_fingers():
     assert contact_shift(T_demo, wall, far, wall) is None
 
 
+def test_local_correction_registers_the_meeting_region_and_refuses_large_jumps():
+    """A post (the target) observed where the field put it 8 mm and 10 deg off: the correction moves the
+    pose back; an answer 10 cm off is not a refinement and gets None."""
+    from nodtamp.geometry import make_pose, transform_points
+    from nodtamp.skills.adaptation import local_correction
+
+    rng = np.random.default_rng(0)
+    # An upright square post 4 cm wide, 10 cm tall, seen on its top and two sides.
+    top = np.c_[rng.uniform(-0.02, 0.02, 600), rng.uniform(-0.02, 0.02, 600), np.full(600, 0.1)]
+    side_x = np.c_[np.full(400, 0.02), rng.uniform(-0.02, 0.02, 400), rng.uniform(0.0, 0.1, 400)]
+    side_y = np.c_[rng.uniform(-0.02, 0.02, 400), np.full(400, -0.02), rng.uniform(0.0, 0.1, 400)]
+    demo = np.concatenate([top, side_x, side_y])
+    region = demo[demo[:, 2] > 0.06]
+    T_demo = make_pose(None, [0.0, 0.0, 0.12])  # the key pose above the post in the demo
+    a = np.radians(10.0)
+    R = np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]])
+    T_true = make_pose(R, [0.5, 0.1, 0.0])  # where the post is now
+    observed = transform_points(T_true, demo)
+    T_ndf = make_pose(None, [0.5 + 0.008, 0.1, 0.0]) @ T_demo  # the field's answer: no turn, 8 mm off
+    C = local_correction(demo, region, T_demo, T_ndf, observed)
+    assert C is not None
+    fixed = C @ T_ndf
+    want = T_true @ T_demo
+    assert np.linalg.norm(fixed[:3, 3] - want[:3, 3]) < 0.002
+    assert np.degrees(np.arccos(np.clip((np.trace(fixed[:3, :3].T @ want[:3, :3]) - 1) / 2, -1, 1))) < 1.5
+    far = make_pose(None, [0.6, 0.1, 0.0]) @ T_demo
+    assert local_correction(demo, region, T_demo, far, observed) is None
+
+
 def test_library_cache_survives_concurrent_writers(tmp_path, small_model):
     """Trial workers build the same library at once: simultaneous cache writes must not collide."""
     from concurrent.futures import ThreadPoolExecutor

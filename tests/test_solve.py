@@ -6,6 +6,7 @@ import json
 import shutil
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import nodtamp
@@ -107,3 +108,27 @@ def test_table_clear_hard_pairs_handle_with_cabinet_and_rim_with_bin(library):
             assert pairs["place mug_1 bin"] == "mug_bin_place"
         finally:
             sol.close()
+
+
+def test_held_pre_poses_back_off_along_the_demo_motion_before_the_tcp_axis():
+    """A frame stood up in its stand is held with a horizontal TCP axis: every pre-pose along the (vertical)
+    insertion comes before the TCP-axis ones, and a noisy adapted first pose does not tilt the line."""
+    from types import SimpleNamespace
+
+    from nodtamp.geometry import make_pose
+    from nodtamp.solve import _demo_direction, _pre_poses
+
+    R_side = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])  # TCP z along world +x
+    demo_q = np.stack([make_pose(None, [0.6, 0.0, 0.2 - 0.001 * i]) for i in range(18)])
+    adapted_q = demo_q.copy()
+    adapted_q[:, :3, 3] += [0.1, 0.05, 0.0]
+    adapted_q[0, :3, 3] += [0.004, 0.0, 0.0]  # the field's few mm on the first pose
+    ee = np.stack([make_pose(R_side, T[:3, 3]) for T in adapted_q])
+    a = SimpleNamespace(skill=SimpleNamespace(T_world_query=demo_q), T_world_query=adapted_q, T_world_ee=ee)
+    d = _demo_direction(a)
+    np.testing.assert_allclose(d / np.linalg.norm(d), [0.0, 0.0, 1.0], atol=1e-9)
+    pres = _pre_poses(ee, 0.08, pick=False, direction=d)
+    up = [np.allclose(T[:3, 3][:2], ee[0][:3, 3][:2]) for T in pres]
+    n_up = up.index(False)
+    assert n_up >= 5 and not any(up[n_up:])  # the TCP-axis back-offs are last
+    assert all(T[2, 3] > ee[0][2, 3] for T in pres[:n_up])

@@ -19,6 +19,13 @@ the contact is made -- from random starts, the demo trajectory moved rigidly ont
 guess, all poses refined together); ``mode="sequential"`` is the paper's warm-started pose-by-pose
 optimisation.
 
+Local refinement (``AdaptSettings.local_refine``, object-object skills; not in the paper): the field
+places a query frame to about a centimetre, a peg's clearance in its hole is 5 mm. Where the two objects
+meet, the demo's own points are registered onto the observed ones (:func:`local_correction`): the
+held object's part near the target (its query frame, from four headings, the best registration
+winning) and the target's points where they touch (translation only); the query trajectory is then
+the demo's moved rigidly onto the corrected key pose.
+
 Upright prior (``AdaptSettings.dof="xyz_yaw"``, the default): an engineering prior, not part of the
 paper. Objects rest upright on a known, level table, so a demo pose's orientation relative to gravity
 carries over and shape variation mostly changes where it is and its heading. The hand-object key pose,
@@ -83,6 +90,11 @@ class AdaptSettings:
     difference of the cloud means, every heading tried) or ``registration`` (demo poses moved by the
     rigid registration of the demo cloud onto the observed one); with ``registration`` the answer stays
     within ``yaw_window_deg`` of the registered heading (a bound on the result, not only on the starts).
+
+    ``local_refine`` (object-object skills): after ndf-optimize, register the demo's points where the two
+    objects meet onto the observed clouds (:func:`local_correction`) and correct the query frame on the
+    held object and the key pose on the target by it; the query trajectory is then the demo's moved
+    rigidly onto the corrected key pose (``losses`` stay those of the refined poses).
     """
 
     mode: str = "batched"
@@ -95,6 +107,7 @@ class AdaptSettings:
     reference: str = "centroid"
     yaw_window_deg: float = 45.0
     contact_refine: bool = True
+    local_refine: bool = True
 
     def __post_init__(self) -> None:
         if self.mode not in TRAJECTORY_MODES:
@@ -268,6 +281,103 @@ def contact_shift(
     return total if np.any(total) else None
 
 
+# Where two objects meet (metres): the held object's points within LOCAL_RADIUS_M of the target at release,
+# and the target's points within TOUCH_RADIUS_M of the held object there, are the regions the placement is
+# registered on; the balls compared reach LOCAL_MARGIN_M beyond a region so a part's end that lies a little
+# farther out is still in view. Measured on ToolHang stage 1, 12 seeds (peg tip in the query frame / hole in
+# the key pose's frame against the ground truth): the held peg's tip to a median 1.5 mm with 5 cm (10 mm
+# with 1 cm); the stand's hole laterally to a median 0.3 mm, max 1.5, with 1 cm -- with 5 cm the post's
+# sides, seen from one side and of another width than the demo's, pull it a median 8 mm off.
+LOCAL_RADIUS_M = 0.05
+TOUCH_RADIUS_M = 0.01
+LOCAL_MARGIN_M = 0.03
+# Corrections beyond these are not refinements but a different answer; ndf-optimize's pose stands then.
+MAX_LOCAL_SHIFT_M = 0.05
+MAX_LOCAL_TURN_DEG = 45.0
+# Registration passes at most (a pass that moves the region less than 0.5 mm ends them).
+LOCAL_PASSES = 3
+# The target is registered only where the objects touch over at least this many demo points: a mug set
+# into a cabinet or a bin touches it in a few points (7 and 15 of 2000), and the ball around those, mostly
+# walls of another instance's size, moved it off (measured on MugInsertion: 4 of 20 seeds lost); a peg's
+# rim (54) and a hook (120) are what the placement is about.
+TOUCH_MIN_POINTS = 20
+# The held object's meeting region is registered only when it is at most this fraction of its cloud.
+HELD_PART_MAX = 0.5
+# A start turned away from ndf-optimize's answer must register this much better (cost ratio) to replace it.
+TURN_WIN_RATIO = 0.8
+# The turned starts tried for the query frame on the held object (degrees about the vertical).
+HELD_TURNS_DEG = (0.0, 90.0, 180.0, 270.0)
+
+
+def local_correction(
+    demo_points: np.ndarray,
+    region: np.ndarray,
+    T_demo: np.ndarray,
+    T_new: np.ndarray,
+    points: np.ndarray,
+    dof: str = "xyz_yaw",
+    turns_deg: tuple[float, ...] = (0.0,),
+) -> np.ndarray | None:
+    """World correction ``C`` (4, 4) so that ``C @ T_new`` puts the observed ``points`` (M, 3) where the
+    demo's cloud ``demo_points`` (N, 3, world at demo time) was relative to the demo pose ``T_demo``,
+    judged on the ball around ``region`` (R, 3; demo points where the objects meet).
+
+    The demo cloud is carried by ``T_new @ inv(T_demo)`` (where ndf-optimize says the demo relation
+    lands) and its ball registered locally onto the observation (:func:`nodtamp.perception.register_local`):
+    the blurry field finds the right region a centimetre off, the points are sharp -- the object-object
+    counterpart of :func:`contact_shift`. ``turns_deg``: also start from ``T_new`` turned by these angles
+    about the vertical through the observed cloud's mean (the field can put an elongated object's query
+    frame on it the wrong way round); a turned start wins only with a clearly lower registration cost
+    (:data:`TURN_WIN_RATIO`). None when there is too little overlap or the correction is larger than
+    ``MAX_LOCAL_SHIFT_M`` / ``MAX_LOCAL_TURN_DEG`` from its start.
+    """
+    from nodtamp.perception import register_local
+
+    region = np.asarray(region, dtype=float)
+    pts = np.asarray(points, dtype=float)
+    if len(region) < 3:
+        return None
+    radius = float(np.linalg.norm(region - region.mean(0), axis=1).max()) + LOCAL_MARGIN_M
+    pivot = pts.mean(0)
+    best: tuple[float, np.ndarray] | None = None
+    for k, turn_deg in enumerate(turns_deg):
+        a = np.radians(turn_deg)
+        S = np.eye(4)
+        S[:3, :3] = [[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]]
+        S[:3, 3] = pivot - S[:3, :3] @ pivot
+        M = S @ np.asarray(T_new, dtype=float) @ invert_pose(np.asarray(T_demo, dtype=float))
+        src = np.asarray(demo_points, dtype=float) @ M[:3, :3].T + M[:3, 3]
+        c = M[:3, :3] @ region.mean(0) + M[:3, 3]
+        C, cost = np.eye(4), None
+        for _ in range(LOCAL_PASSES):  # the balls are re-cut about the moved region on every pass
+            fit = register_local(src @ C[:3, :3].T + C[:3, 3], pts, C[:3, :3] @ c + C[:3, 3], radius, dof=dof)
+            if fit is None:
+                break
+            C, cost = fit[0] @ C, fit[1]
+            if np.linalg.norm(fit[0][:3, 3]) < 5e-4 and np.allclose(fit[0][:3, :3], np.eye(3), atol=1e-3):
+                break
+        if cost is None:
+            continue
+        # How far the region itself moves (a turn about the world origin, or about a far-away pose origin,
+        # would read as a large shift).
+        shift = np.linalg.norm(C[:3, :3] @ c + C[:3, 3] - c)
+        turn = np.degrees(np.arccos(np.clip((np.trace(C[:3, :3]) - 1.0) / 2.0, -1.0, 1.0)))
+        if shift > MAX_LOCAL_SHIFT_M or turn > MAX_LOCAL_TURN_DEG:
+            continue
+        score = cost if k == 0 else cost / TURN_WIN_RATIO
+        if best is None or score < best[0]:
+            best = (score, C @ S)
+    return None if best is None else best[1]
+
+
+def _near(points: np.ndarray, others: np.ndarray, radius: float) -> np.ndarray:
+    """Rows of ``points`` (N, 3) within ``radius`` of any of ``others`` (M, 3)."""
+    from scipy.spatial import cKDTree
+
+    d, _ = cKDTree(np.asarray(others, dtype=float)).query(np.asarray(points, dtype=float))
+    return np.asarray(points)[d <= radius]
+
+
 def grasp_relation(T_world_ee: np.ndarray, cloud: np.ndarray) -> np.ndarray:
     """``T_obj_ee``: a TCP pose in the reference frame (centroid frame) of an observed object cloud."""
     return invert_pose(centroid_frame(cloud)) @ np.asarray(T_world_ee, dtype=float)
@@ -340,11 +450,43 @@ def adapt_skill(
         yaw_window=_yaw_window(settings),
     )
     T_world_q0 = _clean(q.best_pose)
+    meta: dict = {}
+    demo_h = np.asarray(skill.clouds[skill.params[0]].points, dtype=float)
+    demo_t = np.asarray(skill.clouds[skill.params[1]].points, dtype=float)
+    if settings.local_refine:
+        # The demo's meeting regions: its held points near the target at release, the target's touching them.
+        release = skill.T_world_query[-1] @ invert_pose(skill.T_world_query0)
+        held_release = demo_h @ release[:3, :3].T + release[:3, 3]
+        near_h = _near(held_release, demo_t, LOCAL_RADIUS_M)
+        near_t = _near(demo_t, held_release, TOUCH_RADIUS_M)
+        near_h = (near_h - release[:3, 3]) @ release[:3, :3]  # back to the held object on the demo table
+        # Only a part is registered locally: where the whole held object meets the target (a mug inside a
+        # cabinet), registering the demo's whole object onto another instance turns it by their difference
+        # in shape -- rigid registration of different shapes, which the field is there to avoid (measured
+        # on MugInsertion: 2 of 4 seeds lost).
+        C = None
+        if 0 < len(near_h) <= HELD_PART_MAX * len(demo_h):
+            C = local_correction(
+                demo_h, near_h, skill.T_world_query0, T_world_q0, P_h, settings.dof, HELD_TURNS_DEG
+            )
+        if C is not None:
+            T_world_q0 = C @ T_world_q0
+            meta["held_correction"] = C
     T_obj_q = invert_pose(centroid_frame(P_h)) @ T_world_q0
     T_ee_q = invert_pose(T_obj_ee) @ T_obj_q
-    demo_q = _recentred(skill.T_world_query, skill.clouds[skill.params[1]], P_t, settings.reference)
+    demo_q = _recentred(skill.T_world_query, demo_t, P_t, settings.reference)
     poses, losses = _solve_trajectory(model_t, P_t, skill.features, skill.query_points, demo_q, settings, rng)
     T_world_query = _clean(poses)
+    if settings.local_refine and len(near_t) >= TOUCH_MIN_POINTS:
+        # Translation only: where objects touch is often round (a hole's rim), which fixes no heading.
+        C = local_correction(demo_t, near_t, skill.T_world_query[-1], T_world_query[-1], P_t, "xyz")
+        if C is not None:
+            # The registered key pose is good to a few mm; the poses before it, each refined on its own,
+            # carry the field's noise of the same size, which tilts a short insertion's line by many
+            # degrees. The demo's motion moved rigidly onto the key pose keeps the line straight.
+            T_key = C @ T_world_query[-1]
+            T_world_query = T_key @ invert_pose(skill.T_world_query[-1]) @ skill.T_world_query
+            meta["target_correction"] = C
     T_world_ee = T_world_query @ invert_pose(T_ee_q)
     return AdaptedSkill(
         skill,
@@ -358,6 +500,7 @@ def adapt_skill(
         T_world_query0=T_world_q0,
         T_ee_query=T_ee_q,
         query_loss=q.best_loss,
+        meta=meta,
     )
 
 
