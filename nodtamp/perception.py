@@ -455,15 +455,14 @@ def _best_translation(
         cand = cand[rng.choice(len(cand), 2 * max_points, replace=False)]
     if len(s_ball) < 3 or len(cand) < 3:
         return np.zeros(3), 2 * tau_m
-    tree_c = cKDTree(cand)
+    tree_c, tree_s = cKDTree(cand), cKDTree(s_ball)
 
     def cost(t: np.ndarray) -> float:
-        moved = s_ball + t
-        d1, _ = tree_c.query(moved, distance_upper_bound=tau_m)
+        d1, _ = tree_c.query(s_ball + t, distance_upper_bound=tau_m)
         piece = cand[np.linalg.norm(cand - (centre + t), axis=1) <= radius]
         if len(piece) == 0:
             return 2 * tau_m
-        d2, _ = cKDTree(moved).query(piece, distance_upper_bound=tau_m)
+        d2, _ = tree_s.query(piece - t, distance_upper_bound=tau_m)  # the shifted source, unshifted
         return float(np.minimum(d1, tau_m).mean() + np.minimum(d2, tau_m).mean())
 
     best, half = np.zeros(3), span_m

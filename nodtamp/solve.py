@@ -313,7 +313,7 @@ def _pre_poses(
 def _order_by_next_reach(
     variants: list[np.ndarray], next_cand: Any, target: str, clouds: Mapping[str, Any], state: Mapping,
     method: Any, adapt_settings: Any, model_provider: Any, kin: Any, q: np.ndarray, seed: int,
-) -> list[np.ndarray]:
+) -> tuple[list[np.ndarray], Any]:
     """The grasp variants of a pick (as is, turned half a turn) with those first whose next skill -- an
     object-object skill on the picked object -- ends at a pose the arm can reach.
 
@@ -321,13 +321,15 @@ def _order_by_next_reach(
     carries the object in the hand: with the grasp turned, its TCP poses turn by the same half turn about
     their approach axis (``T_obj_ee`` is post-multiplied by it), which may leave the wrist's range (a
     tool hung on a hook from the far side). Looked ahead by adapting the next skill once (its object
-    poses do not depend on the grasp); the order is kept when every variant or none reaches."""
+    poses do not depend on the grasp); the order is kept when every variant or none reaches. Returns the
+    ordered variants and that adaptation (None when there was none): with ``state`` holding the first
+    variant's grasp it is the next step's own, which then need not adapt again."""
     from nodtamp.skills import GRIPPER, HAND_OBJECT, AdaptationError, grasp_relation
     from nodtamp.skills.baselines import adapt_with
 
     skill = next_cand.skill
     if skill.mode == HAND_OBJECT or next_cand.bindings.get(skill.params[0], skill.params[0]) != target:
-        return variants
+        return variants, None
     look = dict(state)
     look[(target, GRIPPER)] = grasp_relation(variants[0][-1], np.asarray(clouds[target].points))
     try:
@@ -336,12 +338,12 @@ def _order_by_next_reach(
             model_provider=model_provider, settings=adapt_settings,
         )
     except AdaptationError:
-        return variants
+        return variants, None
     T_key = a.T_world_ee[-1]
     reach = [_ik_or_none(kin, T_key @ (HALF_TURN_Z if k else np.eye(4)), q, seed) is not None for k in range(2)]
     if reach[0] or not reach[1]:
-        return variants
-    return [variants[1], variants[0]]
+        return variants, a
+    return [variants[1], variants[0]], a
 
 
 def _ik_or_none(kin: Any, T: np.ndarray, q: np.ndarray, seed: int) -> np.ndarray | None:
@@ -567,13 +569,18 @@ def _plan_motions(
     T_world_ee_grasp: np.ndarray | None = None
     try:
         candidates = list(binding.candidates)
+        # (step index, the state it was adapted in, the adapted skill) from a pick's look-ahead.
+        lookahead: tuple[int, Any, Any] | None = None
         for i_step, (action, cand) in enumerate(zip(skeleton.actions, candidates, strict=True)):
             t0 = time.perf_counter()
             try:
-                a = adapt_with(
-                    method.adaptation, cand.skill, clouds, cand.bindings, state,
-                    model_provider=model_provider, settings=adapt_settings,
-                )
+                if lookahead is not None and lookahead[0] == i_step and lookahead[1] is state:
+                    a = lookahead[2]
+                else:
+                    a = adapt_with(
+                        method.adaptation, cand.skill, clouds, cand.bindings, state,
+                        model_provider=model_provider, settings=adapt_settings,
+                    )
             except AdaptationError as e:
                 timer.add("adaptation", time.perf_counter() - t0)
                 messages.append(f"adaptation of {action} ({cand.label}) failed: {e}")
@@ -625,16 +632,23 @@ def _plan_motions(
             # A parallel-jaw grasp turned half a turn about its approach axis closes on the same contacts;
             # the turned one may be the one the wrist's joint range allows (a pick only: the held object's
             # pose in the hand is what an object-object skill is about).
-            variants = [poses, poses @ HALF_TURN_Z] if pick else [poses]
+            turned = poses @ HALF_TURN_Z
+            variants = [poses, turned] if pick else [poses]
+            lookahead = None
             if pick and i_step + 1 < len(candidates):
-                variants = _order_by_next_reach(
+                t_look = time.perf_counter()
+                variants, look = _order_by_next_reach(
                     variants, candidates[i_step + 1], target, clouds, state, method, adapt_settings,
                     model_provider, kin, q, seed,
                 )
-            for k, variant in enumerate(variants):
+                lookahead = None if look is None else (i_step + 1, state, look)
+                dt = time.perf_counter() - t_look
+                timer.add("adaptation", dt)
+                t0 += dt  # counted as adaptation, not motion
+            for variant in variants:
                 res, pre, q_release, q_end, why = connect(variant)
                 if not why:
-                    if k:
+                    if variant is turned:
                         poses = variant
                         state = dict(state)
                         state[(target, GRIPPER)] = grasp_relation(poses[-1], np.asarray(clouds[target].points))
