@@ -16,7 +16,7 @@ become metric depth ``d = far near / (far - (far - near) b)`` (:func:`depth_buff
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,6 +26,7 @@ from nodtamp.errors import InvalidInputError, NodTampError, UnknownNameError
 from nodtamp.geometry import invert_pose
 
 __all__ = [
+    "coarse_register",
     "CameraSpec",
     "ObjectNotVisibleError",
     "PointCloud",
@@ -475,6 +476,57 @@ def _best_translation(
         best = grid[int(np.argmin(score))]
         half = step
     return best, cost(best)
+
+
+def coarse_register(
+    source: np.ndarray,
+    target: np.ndarray,
+    *,
+    turns_deg: Sequence[float] = tuple(range(0, 360, 15)),
+    span_m: float = 0.04,
+    step_m: float = 0.02,
+    tau_m: float = 0.015,
+    n_points: int = 400,
+    keep: int = 3,
+    seed: int = 0,
+) -> list[tuple[float, np.ndarray]]:
+    """Exhaustive coarse alignment of ``source`` (N, 3) onto ``target`` (M, 3): every turn about the
+    vertical through the source's mean (``turns_deg``) times every shift of the aligned means on a grid
+    within +-``span_m`` (``step_m`` apart), scored by the two-way Chamfer distance truncated at ``tau_m``
+    (metres; of the grid's order, so that a thin part a grid step off still scores). Returns the
+    ``keep`` best ``(cost_m, T_target_source)``, best first, one per turn: starts for a local
+    registration where ICP from the aligned means alone falls into the wrong basin (a thin part seen
+    from other sides than the source, its mean a few centimetres off)."""
+    from scipy.spatial import cKDTree
+
+    src, tgt = np.asarray(source, dtype=float), np.asarray(target, dtype=float)
+    if src.ndim != 2 or src.shape[1] != 3 or tgt.ndim != 2 or tgt.shape[1] != 3 or len(src) < 3 or len(tgt) < 3:
+        raise InvalidInputError("coarse_register inputs", (src.shape, tgt.shape), "two (N >= 3, 3) point sets")
+    rng = np.random.default_rng(seed)
+    src = src[rng.choice(len(src), min(n_points, len(src)), replace=False)]
+    tgt = tgt[rng.choice(len(tgt), min(n_points, len(tgt)), replace=False)]
+    mu_s, mu_t = src.mean(0), tgt.mean(0)
+    tree_t, tree_s = cKDTree(tgt), cKDTree(src - mu_s)
+    ax = np.arange(-span_m, span_m + 1e-9, step_m)
+    shifts = np.stack(np.meshgrid(ax, ax, ax, indexing="ij"), -1).reshape(-1, 3)
+    out = []
+    for turn in turns_deg:
+        a = np.radians(turn)
+        R = np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]])
+        turned = (src - mu_s) @ R.T
+        best = (np.inf, np.zeros(3))
+        for t in shifts:
+            d1, _ = tree_t.query(turned + mu_t + t, distance_upper_bound=tau_m)
+            d2, _ = tree_s.query((tgt - mu_t - t) @ R, distance_upper_bound=tau_m)  # target in the source frame
+            cost = float(np.minimum(d1, tau_m).mean() + np.minimum(d2, tau_m).mean())
+            if cost < best[0]:
+                best = (cost, t)
+        T = np.eye(4)
+        T[:3, :3] = R
+        T[:3, 3] = mu_t + best[1] - R @ mu_s
+        out.append((best[0], T))
+    out.sort(key=lambda c: c[0])
+    return out[:keep]
 
 
 def register_clouds(

@@ -15,6 +15,7 @@ from nodtamp.perception import (
     PointCloud,
     backproject,
     chamfer_distance,
+    coarse_register,
     depth_buffer_to_metric,
     frame_points,
     intrinsics_from_fov,
@@ -197,3 +198,37 @@ def test_register_local_slides_a_peg_end_onto_a_longer_pegs_end():
     assert np.linalg.norm(tip_icp - [0.235, 0.0, 0.0]) < 0.003, tip_icp
     # Nothing of the target near the region: no answer rather than a guess.
     assert register_local(src, new + [1.0, 0.0, 0.0], centre, 0.07) is None
+
+
+def _standing_frame(seed: int, half: bool) -> np.ndarray:
+    """An L of thin cylinders: a vertical peg 20 cm and a horizontal arm 10 cm along +x at its top; with
+    ``half`` only the side facing -y (what one camera sees), else all round."""
+    rng = np.random.default_rng(seed)
+    phi = rng.uniform(-np.pi, 0.0, 2000) if half else rng.uniform(-np.pi, np.pi, 2000)
+    z = rng.uniform(0.0, 0.2, 1400)
+    peg = np.c_[0.007 * np.cos(phi[:1400]), 0.007 * np.sin(phi[:1400]), z]
+    x = rng.uniform(0.0, 0.1, 600)
+    p2 = phi[1400:]
+    arm = np.c_[x, 0.0055 * np.sin(p2), 0.2 + 0.0055 * np.cos(p2)]
+    return np.concatenate([peg, arm])
+
+
+def test_coarse_register_finds_the_basin_of_a_thin_part_seen_from_one_side():
+    """A full L-shaped frame registered onto a half-seen copy (new samples) turned 130 deg and shifted
+    3 cm: the coarse search's best start lies within a turn step of the truth, and local ICP from there
+    puts the arm's tip within 6 mm."""
+    full = _standing_frame(0, half=False)
+    T_true = _yaw_pose(130.0, [0.6, -0.1, 0.03])
+    seen = transform_points(T_true, _standing_frame(1, half=True))
+    starts = coarse_register(full, seen)
+    assert len(starts) == 3 and starts[0][0] <= starts[1][0] <= starts[2][0]
+    cost, T = starts[0]
+    turn = np.degrees(np.arctan2(T[1, 0], T[0, 0]))
+    assert abs((turn - 130.0 + 180.0) % 360.0 - 180.0) <= 15.0
+    fit = register_local(transform_points(T, full), seen, T[:3, 3] + T[:3, :3] @ full.mean(0), 0.3)
+    assert fit is not None
+    T_fit = fit[0] @ T
+    tip = np.array([0.1, 0.0, 0.2])
+    assert np.linalg.norm(transform_points(T_fit, tip[None])[0] - transform_points(T_true, tip[None])[0]) < 0.006
+    with pytest.raises(InvalidInputError):
+        coarse_register(full[:2], seen)

@@ -421,6 +421,79 @@ def test_local_correction_registers_the_meeting_region_and_refuses_large_jumps()
     assert local_correction(demo, region, T_demo, far, observed) is None
 
 
+def _turn_z(deg: float) -> np.ndarray:
+    a = np.radians(deg)
+    return np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]])
+
+
+def _heading_deg(R: np.ndarray) -> float:
+    return float(np.degrees(np.arctan2(R[1, 0], R[0, 0])))
+
+
+def test_target_heading_takes_the_targets_heading_and_breaks_symmetry_ties_by_the_demos():
+    """A key pose on a target whose heading the field got 40 deg wrong: a square stand (four equally good
+    headings) turned 25 deg gives back the pose turned with the stand, not one of its other sides; a round
+    post (every heading alike) keeps the demo's heading in the world."""
+    from nodtamp.geometry import make_pose, transform_points
+    from nodtamp.skills.adaptation import target_heading
+
+    rng = np.random.default_rng(1)
+
+    def stand(n: int = 1) -> np.ndarray:
+        """A square plate 14 cm wide, 1.5 cm thick, seen on its top and two sides, with a 4 cm post on
+        it; every call samples new points (a camera never sees the same points twice)."""
+        plate = np.c_[rng.uniform(-0.07, 0.07, (900, 2)), np.full(900, 0.015)]
+        side_x = np.c_[np.full(300, 0.07), rng.uniform(-0.07, 0.07, 300), rng.uniform(0.0, 0.015, 300)]
+        side_y = np.c_[rng.uniform(-0.07, 0.07, 300), np.full(300, -0.07), rng.uniform(0.0, 0.015, 300)]
+        post = np.c_[rng.uniform(-0.02, 0.02, (300, 2)), np.full(300, 0.1)]
+        post_x = np.c_[np.full(200, 0.02), rng.uniform(-0.02, 0.02, 200), rng.uniform(0.015, 0.1, 200)]
+        return np.concatenate([plate, side_x, side_y, post, post_x])
+
+    def round_post() -> np.ndarray:
+        a, h = rng.uniform(0, 2 * np.pi, 1500), rng.uniform(0.0, 0.1, 1500)
+        return np.c_[0.02 * np.cos(a), 0.02 * np.sin(a), h]
+
+    T_demo = make_pose(_turn_z(-20.0), [0.03, 0.0, 0.15])  # the key pose in the demo (stand at the origin)
+    T_true = make_pose(_turn_z(25.0), [0.55, 0.05, 0.0])  # where the stand is now
+    want = T_true @ T_demo
+    T_ndf = make_pose(_turn_z(40.0), [0.0, 0.0, 0.0])
+    T_ndf[:3, 3] = want[:3, 3] - T_ndf[:3, :3] @ want[:3, 3] + np.array([0.004, -0.003, 0.0])
+    T_ndf = T_ndf @ want  # the field's answer: 40 deg too far round, 5 mm off
+    C = target_heading(stand(), T_demo, T_ndf, transform_points(T_true, stand()))
+    assert C is not None
+    err = _heading_deg((C @ T_ndf)[:3, :3] @ want[:3, :3].T)
+    assert abs(err) < 3.0, err
+
+    # A round post: no heading to register; the demo's world heading (-20 deg) is kept.
+    C = target_heading(round_post(), T_demo, T_ndf, transform_points(T_true, round_post()))
+    assert C is not None
+    err = _heading_deg((C @ T_ndf)[:3, :3]) - _heading_deg(T_demo[:3, :3])
+    assert abs(err) < 5.0, err  # the polish, free in heading, drifts a little where nothing holds it
+
+
+def test_target_registration_recovers_a_key_pose_on_a_thin_target_seen_from_one_side():
+    """The fallback for a field that got the key pose wholly wrong: the demo's L-shaped frame (seen all
+    round) registered onto a half-seen frame turned 130 deg gives the demo's key pose (at the arm's hook
+    point) carried onto the new frame to within 6 mm and 3 deg."""
+    from nodtamp.geometry import make_pose, transform_points
+    from nodtamp.skills.adaptation import target_registration
+
+    def frame(seed: int, half: bool) -> np.ndarray:
+        rng = np.random.default_rng(seed)
+        phi = rng.uniform(-np.pi, 0.0, 2000) if half else rng.uniform(-np.pi, np.pi, 2000)
+        peg = np.c_[0.007 * np.cos(phi[:1400]), 0.007 * np.sin(phi[:1400]), rng.uniform(0.0, 0.2, 1400)]
+        arm = np.c_[rng.uniform(0.0, 0.1, 600), 0.0055 * np.sin(phi[1400:]), 0.2 + 0.0055 * np.cos(phi[1400:])]
+        return np.concatenate([peg, arm])
+
+    T_demo = make_pose(_turn_z(90.0), [0.07, 0.0, 0.19])  # the ring's query frame at the hook in the demo
+    T_true = make_pose(_turn_z(130.0), [0.6, -0.1, 0.03])
+    T_key = target_registration(frame(0, False), T_demo, transform_points(T_true, frame(1, True)))
+    assert T_key is not None
+    want = T_true @ T_demo
+    assert np.linalg.norm(T_key[:3, 3] - want[:3, 3]) < 0.006
+    assert abs(_heading_deg(T_key[:3, :3] @ want[:3, :3].T)) < 3.0
+
+
 def test_library_cache_survives_concurrent_writers(tmp_path, small_model):
     """Trial workers build the same library at once: simultaneous cache writes must not collide."""
     from concurrent.futures import ThreadPoolExecutor

@@ -307,6 +307,84 @@ HELD_PART_MAX = 0.5
 TURN_WIN_RATIO = 0.8
 # The turned starts tried for the query frame on the held object (degrees about the vertical).
 HELD_TURNS_DEG = (0.0, 90.0, 180.0, 270.0)
+# The target-heading search (:func:`target_heading`): headings within HEADING_SPAN_DEG of the field's, every
+# HEADING_STEP_DEG; registration costs within HEADING_TIE_RATIO of the best count as a tie. The whole-cloud
+# costs of another instance's shape differ little between headings (ToolHang stand: 6.8 mm aligned, 7.8 mm
+# at 45 deg off; the noise between neighbouring headings about 0.2 mm), hence the narrow tie.
+HEADING_SPAN_DEG = 60.0
+HEADING_STEP_DEG = 10.0
+HEADING_TIE_RATIO = 0.95
+HEADING_POINTS = 600
+# A key pose whose descriptor distance (unit-norm features, 0-2) ends above this is taken as the field's
+# failure, and the whole-target registration (:func:`target_registration`) replaces it. Measured: found
+# key poses 0.10-0.29 (ToolHang insertion, 6 seeds; the hang on a frame observed standing, 2 seeds); the
+# hang on a frame seen lying and moved by the plan 0.95-0.98, its ring 8-10 cm off.
+FIELD_FAIL_LOSS = 0.6
+# Starts (the best of a coarse yaw x shift search) refined by the whole-target registration fallback.
+FALLBACK_STARTS = 3
+
+
+def _local_fits(
+    demo_points: np.ndarray,
+    region: np.ndarray,
+    T_demo: np.ndarray,
+    T_new: np.ndarray,
+    points: np.ndarray,
+    dof: str,
+    turns_deg: tuple[float, ...],
+    passes: int = LOCAL_PASSES,
+    grid_m: float = 0.02,
+) -> list[tuple[int, float, np.ndarray]]:
+    """The local registrations behind :func:`local_correction`, one per start that passes its gates:
+    ``(index into turns_deg, registration cost, world correction (4, 4))``; ``passes`` and ``grid_m`` (the
+    translation search of :func:`nodtamp.perception.register_local`) as there."""
+    from nodtamp.perception import register_local
+
+    region = np.asarray(region, dtype=float)
+    pts = np.asarray(points, dtype=float)
+    if len(region) < 3:
+        return []
+    radius = float(np.linalg.norm(region - region.mean(0), axis=1).max()) + LOCAL_MARGIN_M
+    pivot = pts.mean(0)
+    out = []
+    for k, turn_deg in enumerate(turns_deg):
+        S = _turn_about(np.radians(turn_deg), pivot)
+        M = S @ np.asarray(T_new, dtype=float) @ invert_pose(np.asarray(T_demo, dtype=float))
+        src = np.asarray(demo_points, dtype=float) @ M[:3, :3].T + M[:3, 3]
+        c = M[:3, :3] @ region.mean(0) + M[:3, 3]
+        C, cost = np.eye(4), None
+        for _ in range(passes):  # the balls are re-cut about the moved region on every pass
+            fit = register_local(
+                src @ C[:3, :3].T + C[:3, 3], pts, C[:3, :3] @ c + C[:3, 3], radius, dof=dof, grid_m=grid_m
+            )
+            if fit is None:
+                break
+            C, cost = fit[0] @ C, fit[1]
+            if np.linalg.norm(fit[0][:3, 3]) < 5e-4 and np.allclose(fit[0][:3, :3], np.eye(3), atol=1e-3):
+                break
+        if cost is None:
+            continue
+        # How far the region itself moves (a turn about the world origin, or about a far-away pose origin,
+        # would read as a large shift).
+        shift = np.linalg.norm(C[:3, :3] @ c + C[:3, 3] - c)
+        turn = np.degrees(np.arccos(np.clip((np.trace(C[:3, :3]) - 1.0) / 2.0, -1.0, 1.0)))
+        if shift > MAX_LOCAL_SHIFT_M or turn > MAX_LOCAL_TURN_DEG:
+            continue
+        out.append((k, float(cost), C @ S))
+    return out
+
+
+def _turn_about(angle: float, pivot: np.ndarray) -> np.ndarray:
+    """(4, 4) turn by ``angle`` (rad) about the vertical through ``pivot`` (3,)."""
+    S = np.eye(4)
+    S[:3, :3] = [[np.cos(angle), -np.sin(angle), 0.0], [np.sin(angle), np.cos(angle), 0.0], [0.0, 0.0, 1.0]]
+    S[:3, 3] = pivot - S[:3, :3] @ pivot
+    return S
+
+
+def _yaw(R: np.ndarray) -> float:
+    """Angle (rad, in [-pi, pi]) of a rotation (3, 3) about the vertical: where it turns the x-axis."""
+    return float(np.arctan2(R[1, 0], R[0, 0]))
 
 
 def local_correction(
@@ -331,43 +409,92 @@ def local_correction(
     (:data:`TURN_WIN_RATIO`). None when there is too little overlap or the correction is larger than
     ``MAX_LOCAL_SHIFT_M`` / ``MAX_LOCAL_TURN_DEG`` from its start.
     """
-    from nodtamp.perception import register_local
-
-    region = np.asarray(region, dtype=float)
-    pts = np.asarray(points, dtype=float)
-    if len(region) < 3:
+    fits = _local_fits(demo_points, region, T_demo, T_new, points, dof, turns_deg)
+    if not fits:
         return None
-    radius = float(np.linalg.norm(region - region.mean(0), axis=1).max()) + LOCAL_MARGIN_M
-    pivot = pts.mean(0)
-    best: tuple[float, np.ndarray] | None = None
-    for k, turn_deg in enumerate(turns_deg):
-        a = np.radians(turn_deg)
-        S = np.eye(4)
-        S[:3, :3] = [[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]]
-        S[:3, 3] = pivot - S[:3, :3] @ pivot
-        M = S @ np.asarray(T_new, dtype=float) @ invert_pose(np.asarray(T_demo, dtype=float))
-        src = np.asarray(demo_points, dtype=float) @ M[:3, :3].T + M[:3, 3]
-        c = M[:3, :3] @ region.mean(0) + M[:3, 3]
-        C, cost = np.eye(4), None
-        for _ in range(LOCAL_PASSES):  # the balls are re-cut about the moved region on every pass
-            fit = register_local(src @ C[:3, :3].T + C[:3, 3], pts, C[:3, :3] @ c + C[:3, 3], radius, dof=dof)
-            if fit is None:
-                break
-            C, cost = fit[0] @ C, fit[1]
-            if np.linalg.norm(fit[0][:3, 3]) < 5e-4 and np.allclose(fit[0][:3, :3], np.eye(3), atol=1e-3):
-                break
-        if cost is None:
-            continue
-        # How far the region itself moves (a turn about the world origin, or about a far-away pose origin,
-        # would read as a large shift).
-        shift = np.linalg.norm(C[:3, :3] @ c + C[:3, 3] - c)
-        turn = np.degrees(np.arccos(np.clip((np.trace(C[:3, :3]) - 1.0) / 2.0, -1.0, 1.0)))
-        if shift > MAX_LOCAL_SHIFT_M or turn > MAX_LOCAL_TURN_DEG:
-            continue
-        score = cost if k == 0 else cost / TURN_WIN_RATIO
-        if best is None or score < best[0]:
-            best = (score, C @ S)
-    return None if best is None else best[1]
+    return min(fits, key=lambda f: f[1] if f[0] == 0 else f[1] / TURN_WIN_RATIO)[2]
+
+
+def target_heading(
+    demo_points: np.ndarray,
+    T_demo: np.ndarray,
+    T_new: np.ndarray,
+    points: np.ndarray,
+) -> np.ndarray | None:
+    """World correction ``C`` (4, 4) of a key pose's heading on its target: the demo's whole target cloud
+    ``demo_points`` (N, 3), carried by the key pose, registered onto the observed target ``points`` (M, 3)
+    from headings around ndf-optimize's and from the demo's own heading in the world.
+
+    The field places a pose on a target to a centimetre but its heading about the vertical only to tens
+    of degrees where the shape near the contact says nothing about it (measured on ToolHang, 4 seeds: the
+    frame in its stand 7-50 deg off the demo relation -- a round peg in a round hole -- which left the
+    hook beyond the arm's reach; the registration cost of the 5 cm about the hole is flat in heading).
+    The whole target does fix it, up to its symmetry (a square stand's four sides). The headings are
+    tried every :data:`HEADING_STEP_DEG` within :data:`HEADING_SPAN_DEG` of the field's (translation-only
+    registrations), the best polished with its heading free; among headings that register about equally
+    well (costs within :data:`HEADING_TIE_RATIO`) the one nearest the demo's world heading is taken -- the
+    demonstrator reached the next skill from there. None when no start registers within the gates of
+    :func:`local_correction`.
+    """
+    rng = np.random.default_rng(0)
+    demo_points, points = np.asarray(demo_points, dtype=float), np.asarray(points, dtype=float)
+    # Headings are told apart by the whole shape; a subsample keeps each of the starts cheap.
+    if len(demo_points) > HEADING_POINTS:
+        demo_points = demo_points[rng.choice(len(demo_points), HEADING_POINTS, replace=False)]
+    if len(points) > HEADING_POINTS:
+        points = points[rng.choice(len(points), HEADING_POINTS, replace=False)]
+    R_demo, R_new = np.asarray(T_demo, dtype=float)[:3, :3], np.asarray(T_new, dtype=float)[:3, :3]
+    # The key poses are searched as the demo's turned about the vertical, so R_new @ R_demo^T is such a turn.
+    to_demo = -float(np.degrees(_yaw(R_new @ R_demo.T)))
+    grid = np.arange(-HEADING_SPAN_DEG, HEADING_SPAN_DEG + 1e-9, HEADING_STEP_DEG)
+    turns = (to_demo, *(float(t) for t in grid))
+    fits = _local_fits(demo_points, demo_points, T_demo, T_new, points, "xyz", turns, passes=1, grid_m=0.0)
+    if not fits:
+        return None
+    best = min(f[1] for f in fits)
+
+    def off_demo(C: np.ndarray) -> float:
+        return abs(_yaw(C[:3, :3] @ R_new @ R_demo.T))
+
+    chosen = min((f for f in fits if f[1] * HEADING_TIE_RATIO <= best), key=lambda f: off_demo(f[2]))[2]
+    polish = _local_fits(demo_points, demo_points, T_demo, chosen @ T_new, points, "xyz_yaw", (0.0,))
+    return polish[0][2] @ chosen if polish else chosen
+
+
+def target_registration(
+    demo_points: np.ndarray,
+    T_demo: np.ndarray,
+    points: np.ndarray,
+) -> np.ndarray | None:
+    """A key pose (4, 4) from the demo relation on the registered target: the demo's whole target cloud
+    ``demo_points`` (N, 3) registered onto the observed ``points`` (M, 3) -- the best
+    :data:`FALLBACK_STARTS` of a coarse search over headings and shifts
+    (:func:`nodtamp.perception.coarse_register`), each refined locally (``xyz_yaw``), the lowest cost
+    polished -- and ``T_demo`` carried by that transform. None when no start registers within the gates
+    of :func:`local_correction`.
+
+    The fallback for a key pose the field got wholly wrong: a frame seen lying on the table and moved by
+    the plan into its stand shows other sides than the standing frame of the demo, and the field put the
+    tool's ring 8-10 cm below the hook and turned half round (ToolHang, 3 seeds; with the frame observed
+    standing, 5-7 mm and 2-4 deg). Shape differences between instances stay unadapted here, which is why it
+    is only the fallback.
+    """
+    demo_points, points = np.asarray(demo_points, dtype=float), np.asarray(points, dtype=float)
+    from nodtamp.perception import coarse_register
+
+    T_demo = np.asarray(T_demo, dtype=float)
+    fits = []
+    for _, M in coarse_register(demo_points, points, keep=FALLBACK_STARTS):
+        T_start = M @ T_demo
+        fits += [(T_start, f) for f in _local_fits(
+            demo_points, demo_points, T_demo, T_start, points, "xyz_yaw", (0.0,), passes=2, grid_m=0.0
+        )]
+    if not fits:
+        return None
+    T_start, (_, _, C) = min(fits, key=lambda f: f[1][1])
+    T_best = C @ T_start
+    polish = _local_fits(demo_points, demo_points, T_demo, T_best, points, "xyz_yaw", (0.0,))
+    return polish[0][2] @ T_best if polish else T_best
 
 
 def _near(points: np.ndarray, others: np.ndarray, radius: float) -> np.ndarray:
@@ -478,15 +605,32 @@ def adapt_skill(
     poses, losses = _solve_trajectory(model_t, P_t, skill.features, skill.query_points, demo_q, settings, rng)
     T_world_query = _clean(poses)
     if settings.local_refine and len(near_t) >= TOUCH_MIN_POINTS:
-        # Translation only: where objects touch is often round (a hole's rim), which fixes no heading.
-        C = local_correction(demo_t, near_t, skill.T_world_query[-1], T_world_query[-1], P_t, "xyz")
+        T_demo_key = skill.T_world_query[-1]
+        T_key = T_world_query[-1]
+        H = None
+        if float(losses[-1]) > FIELD_FAIL_LOSS:
+            # The field did not find the demo's feature on this target: take the key pose from the whole
+            # target's registration and refine that instead.
+            T_reg = target_registration(demo_t, T_demo_key, P_t)
+            if T_reg is not None:
+                T_key = T_reg
+                meta["target_registration"] = T_reg
+        else:
+            # The heading from the whole target, then the position from where the objects touch,
+            # translation only: that is often round (a hole's rim), fixing no heading.
+            H = target_heading(demo_t, T_demo_key, T_key, P_t)
+            if H is not None:
+                T_key = H @ T_key
+                meta["target_heading"] = H
+        C = local_correction(demo_t, near_t, T_demo_key, T_key, P_t, "xyz")
         if C is not None:
+            T_key = C @ T_key
+            meta["target_correction"] = C
+        if H is not None or C is not None or "target_registration" in meta:
             # The registered key pose is good to a few mm; the poses before it, each refined on its own,
             # carry the field's noise of the same size, which tilts a short insertion's line by many
             # degrees. The demo's motion moved rigidly onto the key pose keeps the line straight.
-            T_key = C @ T_world_query[-1]
-            T_world_query = T_key @ invert_pose(skill.T_world_query[-1]) @ skill.T_world_query
-            meta["target_correction"] = C
+            T_world_query = T_key @ invert_pose(T_demo_key) @ skill.T_world_query
     T_world_ee = T_world_query @ invert_pose(T_ee_q)
     return AdaptedSkill(
         skill,
