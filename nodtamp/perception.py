@@ -478,6 +478,20 @@ def _best_translation(
     return best, cost(best)
 
 
+def _registration_inputs(
+    what: str, source: np.ndarray, target: np.ndarray, n_points: int, seed: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Both clouds checked ((N >= 3, 3) each, else an error naming ``what``) and subsampled to at most
+    ``n_points`` (seeded)."""
+    src, tgt = np.asarray(source, dtype=float), np.asarray(target, dtype=float)
+    if src.ndim != 2 or src.shape[1] != 3 or tgt.ndim != 2 or tgt.shape[1] != 3 or len(src) < 3 or len(tgt) < 3:
+        raise InvalidInputError(f"{what} inputs", (src.shape, tgt.shape), "two (N >= 3, 3) point sets")
+    rng = np.random.default_rng(seed)
+    src = src[rng.choice(len(src), min(n_points, len(src)), replace=False)]
+    tgt = tgt[rng.choice(len(tgt), min(n_points, len(tgt)), replace=False)]
+    return src, tgt
+
+
 def coarse_register(
     source: np.ndarray,
     target: np.ndarray,
@@ -499,12 +513,7 @@ def coarse_register(
     from other sides than the source, its mean a few centimetres off)."""
     from scipy.spatial import cKDTree
 
-    src, tgt = np.asarray(source, dtype=float), np.asarray(target, dtype=float)
-    if src.ndim != 2 or src.shape[1] != 3 or tgt.ndim != 2 or tgt.shape[1] != 3 or len(src) < 3 or len(tgt) < 3:
-        raise InvalidInputError("coarse_register inputs", (src.shape, tgt.shape), "two (N >= 3, 3) point sets")
-    rng = np.random.default_rng(seed)
-    src = src[rng.choice(len(src), min(n_points, len(src)), replace=False)]
-    tgt = tgt[rng.choice(len(tgt), min(n_points, len(tgt)), replace=False)]
+    src, tgt = _registration_inputs("coarse_register", source, target, n_points, seed)
     mu_s, mu_t = src.mean(0), tgt.mean(0)
     tree_t, tree_s = cKDTree(tgt), cKDTree(src - mu_s)
     ax = np.arange(-span_m, span_m + 1e-9, step_m)
@@ -541,12 +550,7 @@ def register_clouds(
     """
     from scipy.spatial import cKDTree
 
-    src, tgt = np.asarray(source, dtype=float), np.asarray(target, dtype=float)
-    if src.ndim != 2 or src.shape[1] != 3 or tgt.ndim != 2 or tgt.shape[1] != 3 or len(src) < 3 or len(tgt) < 3:
-        raise InvalidInputError("register_clouds inputs", (src.shape, tgt.shape), "two (N >= 3, 3) point sets")
-    rng = np.random.default_rng(seed)
-    src = src[rng.choice(len(src), min(n_points, len(src)), replace=False)]
-    tgt = tgt[rng.choice(len(tgt), min(n_points, len(tgt)), replace=False)]
+    src, tgt = _registration_inputs("register_clouds", source, target, n_points, seed)
     tree_t = cKDTree(tgt)
     mu_s, mu_t = src.mean(0), tgt.mean(0)
     best_T, best_d = np.eye(4), np.inf

@@ -315,7 +315,8 @@ def _order_by_next_reach(
     method: Any, adapt_settings: Any, model_provider: Any, kin: Any, q: np.ndarray, seed: int,
 ) -> tuple[list[np.ndarray], Any]:
     """The grasp variants of a pick (as is, turned half a turn) with those first whose next skill -- an
-    object-object skill on the picked object -- ends at a pose the arm can reach.
+    object-object skill on the picked object -- the arm can track: its key pose in reach, and its
+    set-points followed from the first one's IK.
 
     A bar or a rim grasped from above closes on the same contacts either way round, but the next skill
     carries the object in the hand: with the grasp turned, its TCP poses turn by the same half turn about
@@ -339,8 +340,15 @@ def _order_by_next_reach(
         )
     except AdaptationError:
         return variants, None
-    T_key = a.T_world_ee[-1]
-    reach = [_ik_or_none(kin, T_key @ (HALF_TURN_Z if k else np.eye(4)), q, seed) is not None for k in range(2)]
+    def reaches(poses: np.ndarray) -> bool:
+        # The key pose, then the skill's set-points tracked up to it from their first pose's IK: a key pose
+        # in reach may still leave the way in beyond the joint limits (a frame carried into its stand).
+        if _ik_or_none(kin, poses[-1], q, seed) is None:
+            return False
+        q_first = _ik_or_none(kin, poses[0], q, seed)
+        return q_first is not None and _follow_ik(kin, q_first, poses) is not None
+
+    reach = [reaches(a.T_world_ee @ (HALF_TURN_Z if k else np.eye(4))) for k in range(2)]
     if reach[0] or not reach[1]:
         return variants, a
     return [variants[1], variants[0]], a
@@ -604,14 +612,33 @@ def _plan_motions(
                 # Pre-poses from the configured distance inwards: one near a wall of another object may
                 # not leave room for the hand; the skill's own approach takes over from whichever is free.
                 res, pre = None, poses[0]
+                why = ""
+                after = _after_skill(poses[-1], pick, settings)
+
+                def track(res: Any, pre: np.ndarray) -> tuple[Any, Any]:
+                    """q at release and at the end, the approach, set-points and retreat tracked by IK from
+                    the motion's last configuration (None where it loses them)."""
+                    path = np.asarray(res.path, dtype=float)
+                    q_release = _follow_ik(kin, path[-1], np.concatenate([_line(pre, poses[0]), poses]))
+                    q_end = None if q_release is None else _follow_ik(kin, q_release, _line(poses[-1], after))
+                    return q_release, q_end
+
                 for pre in _pre_poses(poses, settings.approach_m, pick, direction):
                     if method.motion == "rrt":
                         res = scene.plan_to_pose(q, pre, timeout_s=settings.motion_timeout_s, seed=seed)
                     else:
                         q_pre = _ik_or_none(kin, pre, q, seed)
                         res = None if q_pre is None else scene.straight_line(q, q_pre, check=False)
-                    if res is not None and res.success:
-                        break
+                    if res is None or not res.success:
+                        continue
+                    # The arm reaches the pre-pose in one of its IK branches; the set-points may be out of
+                    # reach from that one (a joint at its limit half-way), and another pre-pose's may not.
+                    q_release, q_end = track(res, pre)
+                    if q_end is not None:
+                        return res, pre, q_release, q_end, ""
+                    why = "the adapted set-points are out of reach"
+                if why:
+                    return res, pre, None, None, why
                 failed = res is None or not res.success
                 if method.motion == "rrt" and failed and "goal" in getattr(res, "message", ""):
                     # Last resort: the held object's (voxel-conservative) model grazes the target.
@@ -621,10 +648,7 @@ def _plan_motions(
                     )
                 if res is None or not res.success:
                     return res, pre, None, None, "no IK for the pre-pose" if res is None else res.message
-                path = np.asarray(res.path, dtype=float)
-                after = _after_skill(poses[-1], pick, settings)
-                q_release = _follow_ik(kin, path[-1], np.concatenate([_line(pre, poses[0]), poses]))
-                q_end = None if q_release is None else _follow_ik(kin, q_release, _line(poses[-1], after))
+                q_release, q_end = track(res, pre)
                 if q_end is None:
                     return res, pre, q_release, None, "the adapted set-points are out of reach"
                 return res, pre, q_release, q_end, ""
