@@ -24,7 +24,11 @@ places a query frame to about a centimetre, a peg's clearance in its hole is 5 m
 meet, the demo's own points are registered onto the observed ones (:func:`local_correction`): the
 held object's part near the target (its query frame, from four headings, the best registration
 winning) and the target's points where they touch (translation only); the query trajectory is then
-the demo's moved rigidly onto the corrected key pose.
+the demo's moved rigidly onto the corrected key pose. Where the objects touch over many points (a peg in
+its hole, a ring on a hook) the key pose first takes the heading the whole demo target registers best at
+(:func:`target_heading`: a round hole fixes none), and a key pose the field failed on (descriptor
+distance above :data:`FIELD_FAIL_LOSS`) is replaced by the demo relation on the registered target
+(:func:`target_registration`, a geometric fallback outside the paper).
 
 Upright prior (``AdaptSettings.dof="xyz_yaw"``, the default): an engineering prior, not part of the
 paper. Objects rest upright on a known, level table, so a demo pose's orientation relative to gravity
@@ -426,8 +430,8 @@ def target_heading(
     from headings around ndf-optimize's and from the demo's own heading in the world.
 
     The field places a pose on a target to a centimetre but its heading about the vertical only to tens
-    of degrees where the shape near the contact says nothing about it (measured on ToolHang, 4 seeds: the
-    frame in its stand 7-50 deg off the demo relation -- a round peg in a round hole -- which left the
+    of degrees where the shape near the contact says nothing about it (measured on ToolHang, 6 seeds: the
+    frame in its stand 10-63 deg off the demo relation -- a round peg in a round hole -- which left the
     hook beyond the arm's reach; the registration cost of the 5 cm about the hole is flat in heading).
     The whole target does fix it, up to its symmetry (a square stand's four sides). The headings are
     tried every :data:`HEADING_STEP_DEG` within :data:`HEADING_SPAN_DEG` of the field's (translation-only
