@@ -10,7 +10,7 @@ from pathlib import Path
 from nodtamp.errors import NodTampError
 
 CATEGORIES = ("mug", "bowl", "bin", "cabinet", "stand", "frame", "tool")
-BENCHES = ("ndf", "planning", "sim", "skills")
+BENCHES = ("ndf", "planning", "sim", "skills", "toolhang")
 
 
 def _cmd_train_ndf(args: argparse.Namespace) -> int:
@@ -59,6 +59,10 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         from nodtamp.sim_bench import run_sim_benchmark
 
         run_sim_benchmark(json_path=args.json, seeds=3 if args.quick else args.seeds)
+    elif args.what == "toolhang":
+        from nodtamp.toolhang_bench import run_toolhang_benchmark
+
+        run_toolhang_benchmark(seeds=1 if args.quick else args.toolhang_seeds, json_path=args.json)
     return 0
 
 
@@ -203,6 +207,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--problem", default="problems/table_clear_hard.pddl", help="planning: the problem to plan")
     p.add_argument("--planning-seeds", type=int, default=4, help="planning: scenes (seeds 0..N-1)")
     p.add_argument("--threads", type=int, default=2, help="planning: torch CPU threads")
+    p.add_argument("--toolhang-seeds", type=int, default=6, help="toolhang: scenes (seeds 0..N-1)")
     p.set_defaults(func=_cmd_bench)
 
     p = sub.add_parser("add-demo", help="extend a domain with the skills of a recorded demo")

@@ -98,7 +98,10 @@ class AdaptSettings:
     ``local_refine`` (object-object skills): after ndf-optimize, register the demo's points where the two
     objects meet onto the observed clouds (:func:`local_correction`) and correct the query frame on the
     held object and the key pose on the target by it; the query trajectory is then the demo's moved
-    rigidly onto the corrected key pose (``losses`` stay those of the refined poses).
+    rigidly onto the corrected key pose (``losses`` stay those of the refined poses). With it, where the
+    objects touch over at least ``TOUCH_MIN_POINTS`` demo points: ``target_heading`` turns the key pose to
+    the whole target's registered heading (:func:`target_heading`), and ``registration_fallback`` replaces
+    a key pose the field failed on by the registered demo relation (:func:`target_registration`).
     """
 
     mode: str = "batched"
@@ -112,6 +115,8 @@ class AdaptSettings:
     yaw_window_deg: float = 45.0
     contact_refine: bool = True
     local_refine: bool = True
+    target_heading: bool = True
+    registration_fallback: bool = True
 
     def __post_init__(self) -> None:
         if self.mode not in TRAJECTORY_MODES:
@@ -612,14 +617,14 @@ def adapt_skill(
         T_demo_key = skill.T_world_query[-1]
         T_key = T_world_query[-1]
         H = None
-        if float(losses[-1]) > FIELD_FAIL_LOSS:
+        if settings.registration_fallback and float(losses[-1]) > FIELD_FAIL_LOSS:
             # The field did not find the demo's feature on this target: take the key pose from the whole
             # target's registration and refine that instead.
             T_reg = target_registration(demo_t, T_demo_key, P_t)
             if T_reg is not None:
                 T_key = T_reg
                 meta["target_registration"] = T_reg
-        else:
+        elif settings.target_heading:
             # The heading from the whole target, then the position from where the objects touch,
             # translation only: that is often round (a hole's rim), fixing no heading.
             H = target_heading(demo_t, T_demo_key, T_key, P_t)
