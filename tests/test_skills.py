@@ -508,3 +508,35 @@ def test_library_cache_survives_concurrent_writers(tmp_path, small_model):
         list(pool.map(lambda _: lib._write_cache("mug_rim_bin", key, arrays), range(32)))
     assert [p.name for p in entry.parent.glob("mug_rim_bin.*")] == [entry.name]  # no temporaries left
     np.testing.assert_array_equal(np.load(entry)["0/x"], np.arange(1000.0))
+
+
+def test_a_grasp_the_field_puts_beside_the_object_falls_back_to_the_registered_demo_grasp():
+    """ToolHang seed 8, the tool lying flat as the cameras see it: the tool field's grasp lands beside the
+    handle bar (nothing between the pads, 54 mm / 150 deg off the ground-truth handle grasp); the fallback
+    takes the demo grasp on the registered tool cloud, within 15 mm (along the bar, where the grasp may
+    slide) and 5 deg."""
+    _require_weights("tool")
+    import nodtamp
+    from nodtamp.perception import segment_point_clouds
+    from nodtamp.tasks.tool_hang import tool_grasp_tcp
+
+    demo = read_demo(DEMO_DIR / "tool_hang.npz")
+    pick = extract_skill(demo, segment_demo(demo)[0], load_model)
+    problem = nodtamp.load_problem(Path(__file__).resolve().parents[1] / "problems" / "tool_hang.pddl")
+    backend = problem.make_backend(8)
+    try:
+        clouds = segment_point_clouds(backend.observe(), 2000, rng=np.random.default_rng(8))
+        T_world_tool = backend.world.get_pose("tool")
+        want = T_world_tool @ tool_grasp_tcp(backend.world.object("tool").instance)
+    finally:
+        backend.close()
+    errors = {}
+    for on in (True, False):
+        a = adapt_skill(pick, clouds, settings=AdaptSettings(registration_fallback=on))
+        assert ("target_registration" in a.meta) is on
+        dt, dr = pose_distance(a.T_world_ee[-1], want)
+        # A parallel-jaw grasp turned half a turn about its approach axis is the same grasp.
+        dr2 = pose_distance(a.T_world_ee[-1] @ np.diag([-1.0, -1.0, 1.0, 1.0]), want)[1]
+        errors[on] = (float(dt) * 1000, float(np.degrees(min(dr, dr2))))
+    assert errors[True][0] < 15.0 and errors[True][1] < 5.0, errors
+    assert errors[False][0] > 30.0, errors

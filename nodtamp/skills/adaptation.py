@@ -257,9 +257,20 @@ def _between_fingers(T_world_ee: np.ndarray, points: np.ndarray) -> np.ndarray:
     return local[np.all(np.abs(local) <= np.asarray(FINGER_BOX_M), axis=1)]
 
 
+def _grasps_nothing(T_demo_ee: np.ndarray, demo_points: np.ndarray, T_world_ee: np.ndarray, points: np.ndarray) -> bool:
+    """The demo's pads held at least :data:`CONTACT_MIN_POINTS` of its object's points and the adapted
+    grasp's hold fewer than that of the observed ones: it would close on air."""
+    demo = _between_fingers(np.asarray(T_demo_ee, dtype=float), demo_points)
+    return len(demo) >= CONTACT_MIN_POINTS and len(_between_fingers(T_world_ee, points)) < CONTACT_MIN_POINTS
+
+
+# Points between the finger pads (:func:`_between_fingers`) that make a grasp of something.
+CONTACT_MIN_POINTS = 8
+
+
 def contact_shift(
     T_demo_ee: np.ndarray, demo_points: np.ndarray, T_world_ee: np.ndarray, points: np.ndarray,
-    iters: int = 4, min_points: int = 8,
+    iters: int = 4, min_points: int = CONTACT_MIN_POINTS,
 ) -> np.ndarray | None:
     """World translation (3,) that puts the observed points between the fingers where the demo had them.
 
@@ -555,8 +566,16 @@ def adapt_skill(
         poses, losses = _solve_trajectory(model, P, skill.features, skill.query_points, demo_traj, settings, rng)
         poses = _clean(poses)
         meta: dict = {}
+        demo_o = np.asarray(skill.clouds[skill.params[0]].points, dtype=float)
+        if settings.registration_fallback and _grasps_nothing(skill.traj[-1], demo_o, poses[-1], P):
+            # The field put the grasp where the observed object is not (between the pads nothing, where the
+            # demo's pads held its object): take the demo grasp on the registered object instead.
+            T_reg = target_registration(demo_o, skill.traj[-1], P)
+            if T_reg is not None:
+                poses = T_reg @ invert_pose(skill.traj[-1]) @ skill.traj
+                meta["target_registration"] = T_reg
         if settings.contact_refine:
-            shift = contact_shift(skill.traj[-1], skill.clouds[skill.params[0]].points, poses[-1], P)
+            shift = contact_shift(skill.traj[-1], demo_o, poses[-1], P)
             if shift is not None:
                 poses[:, :3, 3] += shift
                 meta["contact_shift_m"] = shift
