@@ -87,12 +87,15 @@ class Demo:
 
 @dataclass(frozen=True)
 class DemoSpec:
-    """How to record one demo: its scene factory (seed -> Scene), script and skill labels."""
+    """How to record one demo: its scene factory (seed -> Scene), script and skill labels; ``horizons``:
+    (skill name, rows) for skills whose label sets the rows segmentation keeps (see
+    :func:`nodtamp.skills.segment_demo`)."""
 
     name: str
     make_scene: Callable[[int], Scene]
     script: Callable[[Any, Scene, np.random.Generator, float], Outcome]
     skills: tuple[tuple[str, str, tuple[str, ...]], ...]  # (skill name, mode, objects)
+    horizons: tuple[tuple[str, int], ...] = ()
 
 
 # ----------------------------------------------------------------------------------------------- scripting
@@ -369,6 +372,11 @@ DEMOS: dict[str, DemoSpec] = {
         _tool_scene,
         _script_tool_hang,
         (("tool_pick", "hand-object", ("tool",)), ("tool_hang", "object-object", ("tool", "frame"))),
+        # The ring is threaded over the hook's tip from about 140 rows (7 s) before its release. The default
+        # 20 rows keep only its last drop onto the arm and leave the threading to the motion planner, whose
+        # conservative collision models cannot pass the 3-6 mm the ring has around the tip (measured on
+        # ToolHang seeds 7 and 9: the ring stuck on the tip, 30 mm short of the hook point).
+        horizons=(("tool_hang", 150),),
     ),
 }
 
@@ -385,10 +393,12 @@ def _skill_labels(spec: DemoSpec, steps: RecordedSteps) -> tuple[dict[str, Any],
         )
     close_i, open_i = int(switches[0]), int(switches[1])
     (n0, m0, o0), (n1, m1, o1) = spec.skills
-    return (
+    labels = (
         {"name": n0, "mode": m0, "objects": list(o0), "start": 0, "end": close_i},
         {"name": n1, "mode": m1, "objects": list(o1), "start": close_i, "end": open_i},
     )
+    horizons = dict(spec.horizons)
+    return tuple({**d, "horizon": horizons[d["name"]]} if d["name"] in horizons else d for d in labels)
 
 
 def record_demo(

@@ -87,7 +87,8 @@ def test_segmentation_of_shipped_demos(demos, name):
     assert got == EXPECTED[name]
     closed = demo.steps.gripper_closed
     for s, label in zip(segs, demo.skills, strict=True):
-        assert len(s) == 20 and s.end == s.switch == label["end"]
+        # 20 rows unless the demonstrator's label sets the skill's own horizon (the tool's hang: 150).
+        assert len(s) == label.get("horizon", 20) and s.end == s.switch == label["end"]
         assert closed[s.end] != closed[s.end - 1]  # the segment ends at a gripper switch
     pick, place = segs
     assert place.grasp_row == pick.switch
@@ -95,6 +96,17 @@ def test_segmentation_of_shipped_demos(demos, name):
     full = segment_demo(demo, horizon=None)
     assert [(s.start, s.end) for s in full] == [(0, pick.end), (pick.end, place.end)]
     assert len(segment_demo(demo, horizon=50)[0]) == 50
+
+
+def test_a_skill_label_sets_its_own_horizon(demos):
+    demo = demos["tool_hang"]
+    assert demo.skills[1]["horizon"] == 150
+    assert [len(s) for s in segment_demo(demo)] == [20, 150]
+    assert [len(s) for s in segment_demo(demo, horizon=30)] == [30, 150]  # the label asks for more
+    assert [len(s) for s in segment_demo(demo, horizon=200)] == [81, 200]
+    unlabelled = dataclasses.replace(demo, skills=tuple({k: v for k, v in d.items() if k != "horizon"}
+                                                        for d in demo.skills))
+    assert [len(s) for s in segment_demo(unlabelled)] == [20, 20]
 
 
 def test_segmentation_does_not_need_the_demonstrator_labels(demos):
@@ -130,6 +142,7 @@ def test_bad_demo_files_fail_clearly(tmp_path):
         "no_switch": (dict(arrays={"gripper_closed": np.zeros(T, dtype=bool)}), "never switches"),
         "no_cloud": (dict(drop_arrays=("cloud/bin",)), "cloud"),
         "empty_grasp": (dict(arrays={"finger_contacts": np.zeros_like(fc)}), "touch no object"),
+        "bad_horizon": (dict(meta={"skills": [{"name": "mug_rim_pick", "horizon": 0}]}), "skills[0].horizon"),
     }
     for case, (kw, needle) in cases.items():
         path = _rewrite(src, tmp_path / case, **kw)
@@ -239,7 +252,8 @@ def test_library_cache_is_reused_and_invalidated(tmp_path, small_model):
 
     # Other extraction settings are other features.
     longer = SkillLibrary.from_domain(dom, model_provider=provider, config=SkillConfig(horizon=30))
-    assert longer.stats == {"hits": 0, "misses": 2} and len(longer.skill("tool_hang").traj) == 30
+    assert longer.stats == {"hits": 0, "misses": 2} and len(longer.skill("tool_pick").traj) == 30
+    assert len(longer.skill("tool_hang").traj) == 150  # its demo label sets its own horizon
 
     # add_demo extends a library; re-adding replaces, does not duplicate.
     lib2 = SkillLibrary(model_provider=provider, cache_dir=cache)
@@ -319,7 +333,8 @@ def test_upright_prior_keeps_the_demo_tilt(demos, small_model, mode):
     np.testing.assert_allclose(tilt(a_ins.T_world_query), tilt(ins.T_world_query), atol=1e-4)
     np.testing.assert_allclose(tilt(a_ins.T_world_query0), tilt(ins.T_world_query0), atol=1e-4)
     se3 = adapt_skill(pick, clouds, model_provider=lambda c: small_model,
-                      settings=AdaptSettings(mode=mode, n_starts=3, iters=6, refine_iters=4, dof="se3"))
+                      settings=AdaptSettings(mode=mode, n_starts=3, iters=6, refine_iters=4, dof="se3",
+                                             registration_fallback=False))  # the field's own answer
     assert not np.allclose(tilt(se3.T_world_ee), tilt(pick.traj), atol=1e-3)
 
 

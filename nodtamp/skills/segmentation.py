@@ -7,7 +7,8 @@ object is let go where it has to be). Between a close and the next open the fing
 held object touches (recorded object contacts) during the hold or just after it is let go, or when it
 touches none, the object nearest to it at release. Each segment is trimmed to the last ``horizon``
 control rows before its switch (the paper keeps 20-50), so transit/transfer motion planning does the
-free motion and the skill keeps its contact-rich part.
+free motion and the skill keeps its contact-rich part; a demonstrator's skill label may ask for more
+(its ``horizon``: rows, or null for the whole stretch) where the part that needs the demo is longer.
 
 Only what a teleoperated robot logs is read: TCP poses, gripper commands, contacts and the initial
 object clouds. ``T_world_obj``, ``held_object`` and the ``scene`` record are ground truth and unused.
@@ -155,7 +156,8 @@ def segment_demo(
 
     ``horizon``: rows kept before each switch (``None``: the whole stretch since the previous switch).
     Raises ``DemoFormatError`` when the demo has no gripper switch, or a close where the fingers touch
-    no object. Demonstrator labels (``demo.skills``) only name the segments; they are matched by order.
+    no object. Demonstrator labels (``demo.skills``) name the segments (matched by order) and may ask for
+    a longer horizon.
     """
     where = path or demo.meta.get("path") or f"<demo {demo.name}>"
     if horizon is not None and (int(horizon) != horizon or horizon < 1):
@@ -223,16 +225,33 @@ def segment_demo(
                 grasp_row=c0,
                 contact_row=contact_row,
             )
-        start = prev_end if horizon is None else max(prev_end, row - int(horizon))
+        n = len(segments)
+        keep = _skill_horizon(demo, n, horizon, where)
+        start = prev_end if keep is None else max(prev_end, row - keep)
         if row - start < 1:
             raise DemoFormatError(where, f"switch at row {row} leaves an empty segment")
-        n = len(segments)
         label = labels[n] if n < len(labels) and labels[n] else f"{demo.name}_{n}_{seg['name']}"
         segments.append(
             Segment(label=label, start=start, end=row, switch=row, demo=demo.name, path=path or "", **seg)
         )
         prev_end = row
     return tuple(segments)
+
+
+def _skill_horizon(demo: Demo, n: int, horizon: int | None, where: str) -> int | None:
+    """Rows the ``n``-th segment keeps (None: all since the previous switch): ``horizon``, or more where
+    the demonstrator's label for that skill asks for more (a threading motion whose free part is
+    narrow, e.g. a ring over a hook's tip)."""
+    if horizon is None:
+        return None
+    if n < len(demo.skills) and "horizon" in demo.skills[n]:
+        h = demo.skills[n]["horizon"]
+        if h is not None and (not isinstance(h, int) or isinstance(h, bool) or h < 1):
+            raise DemoFormatError(
+                where, f"skills[{n}].horizon is {h!r}: expected an integer >= 1 (rows kept) or null (all rows)"
+            )
+        return None if h is None else max(h, int(horizon))
+    return int(horizon)
 
 
 def _cloud_distance(a: np.ndarray, b: np.ndarray) -> float:
