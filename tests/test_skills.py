@@ -305,6 +305,19 @@ def test_adaptation_mechanics(demos, small_model):
         settings=AdaptSettings(mode="sequential", n_starts=2, iters=4, refine_iters=2),
     )
     assert seq.mode == "sequential" and seq.T_world_ee.shape == (20, 4, 4)
+    # Rigid approach (default): the pick's poses are the demo's moved rigidly onto the adapted grasp;
+    # without it each pose is the field's own.
+    for a in (a_pick, seq):
+        np.testing.assert_allclose(
+            invert_pose(a.T_world_grasp) @ a.T_world_ee, invert_pose(pick.traj[-1]) @ pick.traj, atol=1e-9
+        )
+    squashed = {"mug_1": demo.clouds["mug"].points.astype(float) * np.array([1.3, 0.8, 1.1])}
+    free = adapt_skill(pick, squashed, {"mug": "mug_1"}, model_provider=kw["model_provider"],
+                       settings=AdaptSettings(n_starts=2, iters=4, refine_iters=40, rigid_approach=False,
+                                              registration_fallback=False))
+    assert not np.allclose(
+        invert_pose(free.T_world_grasp) @ free.T_world_ee, invert_pose(pick.traj[-1]) @ pick.traj, atol=1e-4
+    )
     with pytest.raises(UnknownNameError):
         AdaptSettings(mode="parallel")
     with pytest.raises(UnknownNameError, match="xyz_yaw"):

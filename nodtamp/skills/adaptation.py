@@ -30,6 +30,13 @@ its hole, a ring on a hook) the key pose first takes the heading the whole demo 
 distance above :data:`FIELD_FAIL_LOSS`) is replaced by the demo relation on the registered target
 (:func:`target_registration`, a geometric fallback outside the paper).
 
+Rigid approach (``AdaptSettings.rigid_approach``, hand-object skills; not in the paper): the poses of a
+pick before the grasp are the demo's moved rigidly onto the adapted grasp. Refined one by one, the
+poses high above the object, where the field says little, drifted tens of degrees in heading and swept
+the open hand through the object. A grasp that holds none of the observed points between its pads
+(where the demo's held some) is replaced by the demo grasp on the registered object cloud
+(``registration_fallback``, as for object-object key poses).
+
 Upright prior (``AdaptSettings.dof="xyz_yaw"``, the default): an engineering prior, not part of the
 paper. Objects rest upright on a known, level table, so a demo pose's orientation relative to gravity
 carries over and shape variation mostly changes where it is and its heading. The hand-object key pose,
@@ -82,7 +89,9 @@ class AdaptSettings:
     solves and of the trajectory refinement; ``seed`` for the random starts.
 
     ``contact_refine`` (hand-object skills): after ndf-optimize, shift the trajectory so the observed
-    points between the fingers sit where the demo's did (:func:`contact_shift`).
+    points between the fingers sit where the demo's did (:func:`contact_shift`). ``rigid_approach``
+    (hand-object skills): the trajectory is the demo's moved rigidly onto the adapted key pose (the
+    grasp), not each pose as refined on its own (not in the paper; see the module docstring).
 
     ``dof``: ``xyz_yaw`` (default) searches only translations and rotations about the world z axis of
     the demo poses (the upright prior of the module docstring); ``se3`` the full pose. ``tilt_weight``
@@ -114,6 +123,7 @@ class AdaptSettings:
     reference: str = "centroid"
     yaw_window_deg: float = 45.0
     contact_refine: bool = True
+    rigid_approach: bool = True
     local_refine: bool = True
     target_heading: bool = True
     registration_fallback: bool = True
@@ -565,6 +575,12 @@ def adapt_skill(
         demo_traj = _recentred(skill.traj, skill.clouds[skill.params[0]], P, settings.reference)
         poses, losses = _solve_trajectory(model, P, skill.features, skill.query_points, demo_traj, settings, rng)
         poses = _clean(poses)
+        if settings.rigid_approach:
+            # Each pose refined on its own drifts in heading where the hand is far above the object (the
+            # field says little there): measured 26-54 deg between the first and the last pose on 4 of 16
+            # picks, an open hand sweeping through the object on its way down (ToolHang seed 5: the tool
+            # pushed 65 mm). The demo's approach moved rigidly onto the key pose keeps the line.
+            poses = poses[-1] @ invert_pose(skill.traj[-1]) @ skill.traj
         meta: dict = {}
         demo_o = np.asarray(skill.clouds[skill.params[0]].points, dtype=float)
         if settings.registration_fallback and _grasps_nothing(skill.traj[-1], demo_o, poses[-1], P):
