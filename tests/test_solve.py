@@ -73,7 +73,7 @@ SOLVED_SEEDS = {
     "table_clear": 0,
     "table_clear_hard": 3,
     "three_mugs": 5,
-    "tool_hang": 8,
+    "tool_hang": 0,
 }
 
 
