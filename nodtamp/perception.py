@@ -458,13 +458,18 @@ def _best_translation(
         return np.zeros(3), 2 * tau_m
     tree_c, tree_s = cKDTree(cand), cKDTree(s_ball)
 
-    def cost(t: np.ndarray) -> float:
-        d1, _ = tree_c.query(s_ball + t, distance_upper_bound=tau_m)
-        piece = cand[np.linalg.norm(cand - (centre + t), axis=1) <= radius]
-        if len(piece) == 0:
-            return 2 * tau_m
-        d2, _ = tree_s.query(piece - t, distance_upper_bound=tau_m)  # the shifted source, unshifted
-        return float(np.minimum(d1, tau_m).mean() + np.minimum(d2, tau_m).mean())
+    def costs(ts: np.ndarray) -> np.ndarray:
+        """The distance at each of the translations ``ts`` (G, 3), all in one batched tree query each way
+        (a Python loop over the grid's 700+ translations was most of a registration's time)."""
+        d1, _ = tree_c.query((s_ball[None] + ts[:, None]).reshape(-1, 3), distance_upper_bound=tau_m)
+        c1 = np.minimum(d1, tau_m).reshape(len(ts), len(s_ball)).mean(1)
+        # The target's ball moves with the shift: cand point j counts for shift g when within the radius.
+        inside = np.linalg.norm(cand[None] - (centre + ts)[:, None], axis=2) <= radius  # (G, C)
+        g, j = np.nonzero(inside)
+        d2, _ = tree_s.query(cand[j] - ts[g], distance_upper_bound=tau_m)  # the shifted source, unshifted
+        n = np.bincount(g, minlength=len(ts))
+        c2 = np.bincount(g, weights=np.minimum(d2, tau_m), minlength=len(ts)) / np.maximum(n, 1)
+        return np.where(n > 0, c1 + c2, 2 * tau_m)
 
     best, half = np.zeros(3), span_m
     for step in steps_m if span_m > 0 else ():
@@ -472,10 +477,10 @@ def _best_translation(
         grid = np.stack(np.meshgrid(ax, ax, ax, indexing="ij"), -1).reshape(-1, 3) + best
         # A flat patch costs the same wherever it slides: a small price on the shift keeps it in place
         # (1 cm costs 0.1 mm of Chamfer distance) instead of drifting to the grid's first corner.
-        score = [cost(t) + SHIFT_PRICE * float(np.linalg.norm(t)) for t in grid]
+        score = costs(grid) + SHIFT_PRICE * np.linalg.norm(grid, axis=1)
         best = grid[int(np.argmin(score))]
         half = step
-    return best, cost(best)
+    return best, float(costs(best[None])[0])
 
 
 def _registration_inputs(

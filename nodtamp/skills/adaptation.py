@@ -33,9 +33,14 @@ distance above :data:`FIELD_FAIL_LOSS`) is replaced by the demo relation on the 
 Rigid approach (``AdaptSettings.rigid_approach``, hand-object skills; not in the paper): the poses of a
 pick before the grasp are the demo's moved rigidly onto the adapted grasp. Refined one by one, the
 poses high above the object, where the field says little, drifted tens of degrees in heading and swept
-the open hand through the object. A grasp that holds none of the observed points between its pads
-(where the demo's held some) is replaced by the demo grasp on the registered object cloud
-(``registration_fallback``, as for object-object key poses).
+the open hand through the object.
+
+Grasp check (``AdaptSettings.registration_fallback``, hand-object skills; not in the paper): unless the
+observed points between the adapted grasp's pads lie as the demo object's lay between the demo's
+(:func:`grasp_mismatch` within :data:`GRASP_MISMATCH_OK_M`), the demo grasp on the registered object
+cloud (:func:`target_registration`) is a second candidate, and the one that matches the demo's contact
+better is taken. The blurry field puts some grasps beside the object, or on a mug's rim at a point where
+its heading has the fingers slide along the wall instead of closing across it.
 
 Upright prior (``AdaptSettings.dof="xyz_yaw"``, the default): an engineering prior, not part of the
 paper. Objects rest upright on a known, level table, so a demo pose's orientation relative to gravity
@@ -92,6 +97,7 @@ class AdaptSettings:
     points between the fingers sit where the demo's did (:func:`contact_shift`). ``rigid_approach``
     (hand-object skills): the trajectory is the demo's moved rigidly onto the adapted key pose (the
     grasp), not each pose as refined on its own (not in the paper; see the module docstring).
+    ``registration_fallback`` (hand-object skills): the grasp check of the module docstring.
 
     ``dof``: ``xyz_yaw`` (default) searches only translations and rotations about the world z axis of
     the demo poses (the upright prior of the module docstring); ``se3`` the full pose. ``tilt_weight``
@@ -267,11 +273,40 @@ def _between_fingers(T_world_ee: np.ndarray, points: np.ndarray) -> np.ndarray:
     return local[np.all(np.abs(local) <= np.asarray(FINGER_BOX_M), axis=1)]
 
 
-def _grasps_nothing(T_demo_ee: np.ndarray, demo_points: np.ndarray, T_world_ee: np.ndarray, points: np.ndarray) -> bool:
-    """The demo's pads held at least :data:`CONTACT_MIN_POINTS` of its object's points and the adapted
-    grasp's hold fewer than that of the observed ones: it would close on air."""
+def grasp_mismatch(
+    T_demo_ee: np.ndarray, demo_points: np.ndarray, T_world_ee: np.ndarray, points: np.ndarray,
+    tau_m: float = 0.005,
+) -> float:
+    """How unlike the demo's a grasp is (metres, 0 .. 2 ``tau_m``): the two-way Chamfer distance, truncated
+    at ``tau_m``, between the demo object's points between the finger pads at ``T_demo_ee`` and the
+    observed ``points`` (M, 3) between the pads at ``T_world_ee``, both in their TCP frames. A wall held
+    across its thickness, as demonstrated, scores 2-3 mm on another mug; the same wall slid along, or air
+    (fewer than :data:`CONTACT_MIN_POINTS` points), scores ``2 tau_m``."""
+    from scipy.spatial import cKDTree
+
     demo = _between_fingers(np.asarray(T_demo_ee, dtype=float), demo_points)
-    return len(demo) >= CONTACT_MIN_POINTS and len(_between_fingers(T_world_ee, points)) < CONTACT_MIN_POINTS
+    here = _between_fingers(np.asarray(T_world_ee, dtype=float), points)
+    if len(here) < CONTACT_MIN_POINTS or len(demo) < CONTACT_MIN_POINTS:
+        return 2 * tau_m
+    d1, _ = cKDTree(here).query(demo, distance_upper_bound=tau_m)
+    d2, _ = cKDTree(demo).query(here, distance_upper_bound=tau_m)
+    return float(np.minimum(d1, tau_m).mean() + np.minimum(d2, tau_m).mean())
+
+
+# A grasp that matches the demo's at least this well (grasp_mismatch, metres) is not checked against the
+# registration's: measured on held-out mugs, good field grasps 2.3-2.9 mm, the registration's 2.2-3.7 mm.
+GRASP_MISMATCH_OK_M = 0.0025
+
+
+def _contact_refined(T_demo_ee: np.ndarray, demo_points: np.ndarray, poses: np.ndarray, points: np.ndarray,
+                     meta: dict) -> np.ndarray:
+    """``poses`` (K, 4, 4) moved by :func:`contact_shift` of their last pose (recorded in ``meta``)."""
+    poses = np.array(poses, dtype=float)
+    shift = contact_shift(T_demo_ee, demo_points, poses[-1], points)
+    if shift is not None:
+        poses[:, :3, 3] += shift
+        meta["contact_shift_m"] = shift
+    return poses
 
 
 # Points between the finger pads (:func:`_between_fingers`) that make a grasp of something.
@@ -583,18 +618,26 @@ def adapt_skill(
             poses = poses[-1] @ invert_pose(skill.traj[-1]) @ skill.traj
         meta: dict = {}
         demo_o = np.asarray(skill.clouds[skill.params[0]].points, dtype=float)
-        if settings.registration_fallback and _grasps_nothing(skill.traj[-1], demo_o, poses[-1], P):
-            # The field put the grasp where the observed object is not (between the pads nothing, where the
-            # demo's pads held its object): take the demo grasp on the registered object instead.
-            T_reg = target_registration(demo_o, skill.traj[-1], P)
+        def refined(poses: np.ndarray, meta: dict) -> np.ndarray:
+            return _contact_refined(skill.traj[-1], demo_o, poses, P, meta) if settings.contact_refine else poses
+
+        poses = refined(poses, meta)
+        if settings.registration_fallback:
+            # The field's grasp is checked against a second candidate, the demo grasp on the registered
+            # object cloud, and the one whose pads hold the observed points as the demo's held its object's
+            # wins (:func:`grasp_mismatch`). The field puts a grasp beside the object, or on a mug's rim a
+            # quarter turn round from where its heading fits the wall (closing axis 50-85 deg off the wall's
+            # normal on 7 of 20 TableClear picks, seeds 0-17: the fingers slide along the wall).
+            mis = grasp_mismatch(skill.traj[-1], demo_o, poses[-1], P)
+            T_reg = target_registration(demo_o, skill.traj[-1], P) if mis > GRASP_MISMATCH_OK_M else None
             if T_reg is not None:
-                poses = T_reg @ invert_pose(skill.traj[-1]) @ skill.traj
-                meta["target_registration"] = T_reg
-        if settings.contact_refine:
-            shift = contact_shift(skill.traj[-1], demo_o, poses[-1], P)
-            if shift is not None:
-                poses[:, :3, 3] += shift
-                meta["contact_shift_m"] = shift
+                reg_meta: dict = {}
+                reg = refined(T_reg @ invert_pose(skill.traj[-1]) @ skill.traj, reg_meta)
+                mis_reg = grasp_mismatch(skill.traj[-1], demo_o, reg[-1], P)
+                meta["grasp_mismatch_m"] = {"field": mis, "registration": mis_reg}
+                if mis_reg < mis:
+                    poses, meta = reg, {**reg_meta, "target_registration": T_reg,
+                                        "grasp_mismatch_m": meta["grasp_mismatch_m"]}
         c_acc[(obj, GRIPPER)] = grasp_relation(poses[-1], P)
         return AdaptedSkill(skill, b, poses, losses, c_acc, time.perf_counter() - t0, settings.mode, meta=meta)
 
