@@ -420,6 +420,57 @@ def test_contact_shift_recentres_the_points_between_the_fingers():
     assert contact_shift(T_demo, wall, far, wall) is None
 
 
+def test_grasp_mismatch_tells_a_grasp_across_a_wall_from_one_along_it():
+    """The demo's pads closed across a wall: the same grasp scores near 0, one turned a quarter turn about
+    its approach axis (the pads sliding along the wall) and one closing on air score far worse."""
+    from nodtamp.skills.adaptation import GRASP_MISMATCH_OK_M, grasp_mismatch
+
+    rng = np.random.default_rng(0)
+    wall = np.c_[rng.uniform(-0.03, 0.03, 800), rng.uniform(-0.003, 0.003, 800), rng.uniform(-0.03, 0.03, 800)]
+    other = wall + rng.normal(0.0, 0.0005, wall.shape)  # another sample of the same wall
+    T = np.eye(4)
+    along = make_pose(rot_z(np.pi / 2)[:3, :3], np.zeros(3))
+    air = make_pose(np.eye(3), (0.0, 0.0, 0.3))
+    assert grasp_mismatch(T, wall, T, other) < GRASP_MISMATCH_OK_M  # sparse samples: not 0
+    assert grasp_mismatch(T, wall, along, other) > 0.004
+    assert grasp_mismatch(T, wall, air, other) == pytest.approx(0.01)
+
+
+def test_a_rim_grasp_turned_along_the_wall_loses_to_the_registered_demo_grasp():
+    """TableClear seed 5, mug_0: the mug field puts the rim grasp a quarter turn round the rim from where
+    its heading fits (closing axis 50 deg off the wall's normal: the fingers would slide along the wall).
+    With the grasp check the registered demo grasp wins and closes across the wall."""
+    _require_weights("mug")
+    import nodtamp
+    from nodtamp.perception import segment_point_clouds
+
+    demo = read_demo(DEMO_DIR / "mug_rim_bin.npz")
+    pick = extract_skill(demo, segment_demo(demo)[0], load_model)
+    problem = nodtamp.load_problem(Path(__file__).resolve().parents[1] / "problems" / "table_clear.pddl")
+    backend = problem.make_backend(5)
+    try:
+        clouds = segment_point_clouds(backend.observe(), 2000, rng=np.random.default_rng(5))
+        T_world_mug = backend.world.get_pose("mug_0")
+    finally:
+        backend.close()
+
+    def off_normal_deg(T_world_ee: np.ndarray) -> float:
+        """Angle between the closing axis and the wall's normal (the radial direction) at the grasp."""
+        T = invert_pose(T_world_mug) @ T_world_ee
+        radial = T[:2, 3] / np.linalg.norm(T[:2, 3])
+        closing = T[:2, 1] / np.linalg.norm(T[:2, 1])
+        return float(np.degrees(np.arccos(min(1.0, abs(float(radial @ closing))))))
+
+    angles = {}
+    for on in (True, False):
+        a = adapt_skill(pick, clouds, {"mug": "mug_0"}, settings=AdaptSettings(n_starts=8, iters=80,
+                                                                                refine_iters=40, seed=5,
+                                                                                registration_fallback=on))
+        angles[on] = off_normal_deg(a.T_world_ee[-1])
+        assert ("target_registration" in a.meta) is on, a.meta
+    assert angles[True] < 25.0 and angles[False] > 40.0, angles
+
+
 def test_local_correction_registers_the_meeting_region_and_refuses_large_jumps():
     """A post (the target) observed where the field put it 8 mm and 10 deg off: the correction moves the
     pose back; an answer 10 cm off is not a refinement and gets None."""
