@@ -420,6 +420,23 @@ def test_contact_shift_recentres_the_points_between_the_fingers():
     assert contact_shift(T_demo, wall, far, wall) is None
 
 
+def _pick_scene(demo_file: str, problem_file: str, seed: int, name: str):
+    """The first skill of ``demo_file``, the segmented clouds of ``problem_file``'s scene at ``seed``, and
+    the ground-truth pose (4, 4) and instance of its object ``name``."""
+    import nodtamp
+    from nodtamp.perception import segment_point_clouds
+
+    demo = read_demo(DEMO_DIR / demo_file)
+    pick = extract_skill(demo, segment_demo(demo)[0], load_model)
+    problem = nodtamp.load_problem(Path(__file__).resolve().parents[1] / "problems" / problem_file)
+    backend = problem.make_backend(seed)
+    try:
+        clouds = segment_point_clouds(backend.observe(), 2000, rng=np.random.default_rng(seed))
+        return pick, clouds, backend.world.get_pose(name), backend.world.object(name).instance
+    finally:
+        backend.close()
+
+
 def test_grasp_mismatch_tells_a_grasp_across_a_wall_from_one_along_it():
     """The demo's pads closed across a wall: the same grasp scores near 0, one turned a quarter turn about
     its approach axis (the pads sliding along the wall) and one closing on air score far worse."""
@@ -441,18 +458,7 @@ def test_a_rim_grasp_turned_along_the_wall_loses_to_the_registered_demo_grasp():
     its heading fits (closing axis 50 deg off the wall's normal: the fingers would slide along the wall).
     With the grasp check the registered demo grasp wins and closes across the wall."""
     _require_weights("mug")
-    import nodtamp
-    from nodtamp.perception import segment_point_clouds
-
-    demo = read_demo(DEMO_DIR / "mug_rim_bin.npz")
-    pick = extract_skill(demo, segment_demo(demo)[0], load_model)
-    problem = nodtamp.load_problem(Path(__file__).resolve().parents[1] / "problems" / "table_clear.pddl")
-    backend = problem.make_backend(5)
-    try:
-        clouds = segment_point_clouds(backend.observe(), 2000, rng=np.random.default_rng(5))
-        T_world_mug = backend.world.get_pose("mug_0")
-    finally:
-        backend.close()
+    pick, clouds, T_world_mug, _ = _pick_scene("mug_rim_bin.npz", "table_clear.pddl", 5, "mug_0")
 
     def off_normal_deg(T_world_ee: np.ndarray) -> float:
         """Angle between the closing axis and the wall's normal (the radial direction) at the grasp."""
@@ -595,20 +601,10 @@ def test_a_grasp_the_field_puts_beside_the_object_falls_back_to_the_registered_d
     takes the demo grasp on the registered tool cloud, within 15 mm (along the bar, where the grasp may
     slide) and 5 deg."""
     _require_weights("tool")
-    import nodtamp
-    from nodtamp.perception import segment_point_clouds
     from nodtamp.tasks.tool_hang import tool_grasp_tcp
 
-    demo = read_demo(DEMO_DIR / "tool_hang.npz")
-    pick = extract_skill(demo, segment_demo(demo)[0], load_model)
-    problem = nodtamp.load_problem(Path(__file__).resolve().parents[1] / "problems" / "tool_hang.pddl")
-    backend = problem.make_backend(8)
-    try:
-        clouds = segment_point_clouds(backend.observe(), 2000, rng=np.random.default_rng(8))
-        T_world_tool = backend.world.get_pose("tool")
-        want = T_world_tool @ tool_grasp_tcp(backend.world.object("tool").instance)
-    finally:
-        backend.close()
+    pick, clouds, T_world_tool, tool = _pick_scene("tool_hang.npz", "tool_hang.pddl", 8, "tool")
+    want = T_world_tool @ tool_grasp_tcp(tool)
     errors = {}
     for on in (True, False):
         a = adapt_skill(pick, clouds, settings=AdaptSettings(registration_fallback=on))
