@@ -64,21 +64,30 @@ def _line(T0: np.ndarray, T1: np.ndarray, duration_s: float, hz: float):
     return EESetpoints(interpolate_poses(T0, T1, np.arange(1, n + 1) / n))
 
 
-def _pick_steps(backend: Any, poses: np.ndarray, lift_m: float = 0.15) -> list[Any] | None:
+def _pick_steps(backend: Any, poses: np.ndarray, lift_m: float = 0.15) -> tuple[list[Any] | None, bool]:
+    """Joint move to 5 cm behind the first pose, in along the approach, the set-points ``poses`` (K, 4, 4),
+    close, lift; the grasp turned half a turn about its approach axis (the same contacts, as ``solve``
+    tries it) when the move to the pre-pose has no IK. Returns the steps (None when neither reaches) and
+    whether the grasp was turned (a later skill's TCP poses turn with it)."""
     from nodtamp.backend import EESetpoints, GripperCommand
+    from nodtamp.solve import HALF_TURN_Z
 
     hz = backend.controller.control_hz
-    pre = backed_off(poses[0], 0.05)
-    move = _joint_move(backend, pre)
-    if move is None:
-        return None
+    for turned in (False, True):
+        variant = poses @ HALF_TURN_Z if turned else poses
+        move = _joint_move(backend, backed_off(variant[0], 0.05))
+        if move is not None:
+            poses, pre = variant, backed_off(variant[0], 0.05)
+            break
+    else:
+        return None, False
     return [
         move,
         _line(pre, poses[0], 1.0, hz),
         EESetpoints(poses),
         GripperCommand(True, 40.0, 0.8),
         _line(poses[-1], lifted(poses[-1], lift_m), 1.5, hz),
-    ]
+    ], turned
 
 
 def _rigid_copy(provider: Any, settings: Any) -> dict[str, Any]:
@@ -133,7 +142,7 @@ def _pick(provider: Any, settings: Any, seeds: range, grasp: str = "handle") -> 
             mug = scene.object("mug").instance
             G = b.world.get_pose("mug") @ mug.frame(f"{grasp}_grasp")
             mm, deg = grasp_error(a.T_world_grasp, G)  # angle up to the gripper's half-turn symmetry
-            steps = _pick_steps(b, a.T_world_ee)
+            steps, _ = _pick_steps(b, a.T_world_ee)
             out = b.execute(steps) if steps is not None else None
             trials.append(
                 {
@@ -165,6 +174,7 @@ def _insert(provider: Any, settings: Any, seeds: range) -> dict[str, Any]:
     from nodtamp.backend import EESetpoints, GripperCommand
     from nodtamp.perception import segment_point_clouds
     from nodtamp.skills import adapt_sequence, extract_skill, read_demo, segment_demo
+    from nodtamp.solve import HALF_TURN_Z
     from nodtamp.tasks import get_task
 
     demo = read_demo(DEMO_DIR / "mug_handle_cabinet.npz")
@@ -187,12 +197,12 @@ def _insert(provider: Any, settings: Any, seeds: range) -> dict[str, Any]:
             err_m, err_rad = (float(x) for x in pose_distance(T_planned, T_goal))
             R_rel = T_goal[:3, :3].T @ T_planned[:3, :3]
             yaw_deg = math.degrees(math.atan2(R_rel[1, 0], R_rel[0, 0]))
-            steps = _pick_steps(b, a_pick.T_world_ee)
+            steps, turned = _pick_steps(b, a_pick.T_world_ee)
             out = b.execute(steps, check_goal=False, settle_s=0.0) if steps is not None else None
             success, msg = False, "pick approach unreachable"
             if out is not None and out.completed:
                 hz = b.controller.control_hz
-                P = a_ins.T_world_ee
+                P = a_ins.T_world_ee @ HALF_TURN_Z if turned else a_ins.T_world_ee
                 # Approach along the skill's own direction, 12 cm back from its first pose.
                 d = P[0][:3, 3] - P[-1][:3, 3]
                 d = d / np.linalg.norm(d) if np.linalg.norm(d) > 1e-3 else -P[0][:3, 2]

@@ -473,7 +473,7 @@ def test_a_rim_grasp_turned_along_the_wall_loses_to_the_registered_demo_grasp():
                                                                                 refine_iters=40, seed=5,
                                                                                 registration_fallback=on))
         angles[on] = off_normal_deg(a.T_world_ee[-1])
-        assert ("target_registration" in a.meta) is on, a.meta
+        assert ("grasp_registration" in a.meta) is on, a.meta
     assert angles[True] < 25.0 and angles[False] > 40.0, angles
 
 
@@ -556,6 +556,33 @@ def test_target_heading_takes_the_targets_heading_and_breaks_symmetry_ties_by_th
     assert abs(err) < 5.0, err  # the polish, free in heading, drifts a little where nothing holds it
 
 
+def test_grasp_registration_finds_the_handle_of_another_mug_turned_and_moved():
+    """A cylinder with a vertical bar for a handle, the demo grasp across the bar; another instance (wider,
+    taller, the bar higher and farther out) turned 120 deg and moved: the search by what lies between
+    the pads puts the grasp across the new bar, within 5 mm and 8 deg of the true one."""
+    from nodtamp.geometry import make_pose, transform_points
+    from nodtamp.skills.adaptation import grasp_registration
+
+    def mug(seed: int, r: float, h: float, bar_x: float, bar_z: tuple[float, float]) -> np.ndarray:
+        rng = np.random.default_rng(seed)
+        phi = rng.uniform(-np.pi, np.pi, 2000)
+        body = np.c_[r * np.cos(phi[:1700]), r * np.sin(phi[:1700]), rng.uniform(0.0, h, 1700)]
+        bar = np.c_[bar_x + 0.005 * np.cos(phi[1700:]), 0.005 * np.sin(phi[1700:]), rng.uniform(*bar_z, 300)]
+        return np.concatenate([body, bar]) + rng.normal(0.0, 0.0005, (2000, 3))
+
+    # TCP: pad width along the bar (x = world z), approaching it from outside (z = -world x).
+    R = np.array([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])
+    T_demo_ee = make_pose(R, [0.055, 0.0, 0.055])
+    T_true = make_pose(_turn_z(120.0), [0.5, 0.2, 0.0])
+    observed = transform_points(T_true, mug(1, 0.045, 0.11, 0.062, (0.04, 0.09)))
+    T = grasp_registration(T_demo_ee, mug(0, 0.04, 0.1, 0.055, (0.03, 0.08)), observed)
+    assert T is not None
+    want = T_true @ make_pose(R, [0.062, 0.0, 0.065])
+    local = invert_pose(want) @ T
+    assert np.hypot(local[1, 3], local[2, 3]) < 0.005, local[:3, 3]  # across the bar; along it the grasp may slide
+    assert abs(_heading_deg(T[:3, :3] @ want[:3, :3].T)) < 8.0
+
+
 def test_target_registration_recovers_a_key_pose_on_a_thin_target_seen_from_one_side():
     """The fallback for a field that got the key pose wholly wrong: the demo's L-shaped frame (seen all
     round) registered onto a half-seen frame turned 130 deg gives the demo's key pose (at the arm's hook
@@ -608,7 +635,7 @@ def test_a_grasp_the_field_puts_beside_the_object_falls_back_to_the_registered_d
     errors = {}
     for on in (True, False):
         a = adapt_skill(pick, clouds, settings=AdaptSettings(registration_fallback=on))
-        assert ("target_registration" in a.meta) is on
+        assert ("grasp_registration" in a.meta) is on
         dt, dr = pose_distance(a.T_world_ee[-1], want)
         # A parallel-jaw grasp turned half a turn about its approach axis is the same grasp.
         dr2 = pose_distance(a.T_world_ee[-1] @ np.diag([-1.0, -1.0, 1.0, 1.0]), want)[1]

@@ -37,10 +37,12 @@ the open hand through the object.
 
 Grasp check (``AdaptSettings.registration_fallback``, hand-object skills; not in the paper): unless the
 observed points between the adapted grasp's pads lie as the demo object's lay between the demo's
-(:func:`grasp_mismatch` within :data:`GRASP_MISMATCH_OK_M`), the demo grasp on the registered object
-cloud (:func:`target_registration`) is a second candidate, and the one that matches the demo's contact
-better is taken. The blurry field puts some grasps beside the object, or on a mug's rim at a point where
-its heading has the fingers slide along the wall instead of closing across it.
+(:func:`grasp_mismatch` within :data:`GRASP_MISMATCH_OK_M`), the demo grasp registered by the part it
+holds (:func:`grasp_registration`: a search over headings and shifts for the pose whose pads hold what
+the demo's held, then a local registration of the demo points around the grasp) is a second candidate,
+and the one that matches the demo's contact better is taken. The blurry field puts some grasps beside
+the object, or on a mug's rim at a point where its heading has the fingers slide along the wall instead
+of closing across it, or a handle grasp 2-4 cm off the handle.
 
 Upright prior (``AdaptSettings.dof="xyz_yaw"``, the default): an engineering prior, not part of the
 paper. Objects rest upright on a known, level table, so a demo pose's orientation relative to gravity
@@ -273,9 +275,13 @@ def _between_fingers(T_world_ee: np.ndarray, points: np.ndarray) -> np.ndarray:
     return local[np.all(np.abs(local) <= np.asarray(FINGER_BOX_M), axis=1)]
 
 
+# grasp_mismatch's truncation (metres): the mismatch of a grasp of nothing is twice it.
+GRASP_MISMATCH_TAU_M = 0.005
+
+
 def grasp_mismatch(
     T_demo_ee: np.ndarray, demo_points: np.ndarray, T_world_ee: np.ndarray, points: np.ndarray,
-    tau_m: float = 0.005,
+    tau_m: float = GRASP_MISMATCH_TAU_M,
 ) -> float:
     """How unlike the demo's a grasp is (metres, 0 .. 2 ``tau_m``): the two-way Chamfer distance, truncated
     at ``tau_m``, between the demo object's points between the finger pads at ``T_demo_ee`` and the
@@ -562,6 +568,63 @@ def target_registration(
     return polish[0][2] @ T_best if polish else T_best
 
 
+# The grasp registration's coarse search (:func:`grasp_registration`): headings about the vertical through
+# the observed cloud's mean, and shifts of the aligned means (metres; heights differ most between
+# instances, a handle sits higher on a taller mug); then the demo points within GRASP_REGION_M of the demo
+# TCP are registered locally. Measured (/tmp scripts, against ground truth): on the 9 held-out MugPicking
+# mugs' handle picks 1.0-7.5 mm and 1.8-6.6 deg (the best coarse grasp alone 1.4-9.1 mm, 4-23 deg; a
+# 3 cm region 0.9-8.9 mm); the whole-mug registration (:func:`target_registration`) put 2 of 9 (the
+# field's failures there) 86-108 mm off -- a mug's body fixes no heading, its starts' costs within 1 %.
+# On ToolHang's tool (seeds 0-9) 2-3.5 mm across the bar and 1.0-1.7 deg, 1.8-10.6 mm along it (a 3 cm
+# region: up to 18 mm; the whole-tool registration 2-12 mm), in 0.5-1.6 s (the whole registration 7-12 s).
+GRASP_SEARCH_TURNS_DEG = tuple(range(0, 360, 10))
+GRASP_SEARCH_DZ_M = (-0.02, -0.01, 0.0, 0.01, 0.02)
+GRASP_SEARCH_DXY_M = (-0.015, 0.0, 0.015)
+GRASP_REGION_M = 0.05
+
+
+def grasp_registration(T_demo_ee: np.ndarray, demo_points: np.ndarray, points: np.ndarray) -> np.ndarray | None:
+    """The demo grasp ``T_demo_ee`` (4, 4) placed on the observed object ``points`` (M, 3) where its pads
+    hold what the demo's held in ``demo_points`` (N, 3): every heading and shift of the coarse search
+    (``GRASP_SEARCH_*``) carries the demo grasp, contact-shifted (:func:`contact_shift`), and is scored by
+    :func:`grasp_mismatch`; the best one's demo region around the grasp is then registered onto the
+    observed points (``xyz_yaw``, :func:`local_correction`'s gates). Returns the TCP pose (4, 4), or None
+    when no heading holds anything between the pads.
+
+    The second candidate of the grasp check: it matches the part that is grasped, where the registration
+    of a whole mug's body leaves the handle's heading free."""
+    T_demo_ee = np.asarray(T_demo_ee, dtype=float)
+    demo_points, points = np.asarray(demo_points, dtype=float), np.asarray(points, dtype=float)
+    mu_d, mu_p = demo_points.mean(0), points.mean(0)
+
+    def scored(turn_deg: float, shift: tuple[float, float, float]) -> tuple[float, float, np.ndarray]:
+        a = np.radians(turn_deg)
+        M = np.eye(4)
+        M[:3, :3] = [[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]]
+        M[:3, 3] = mu_p + shift - M[:3, :3] @ mu_d
+        T = M @ T_demo_ee
+        moved = contact_shift(T_demo_ee, demo_points, T, points)
+        if moved is not None:
+            T[:3, 3] += moved
+        return grasp_mismatch(T_demo_ee, demo_points, T, points), turn_deg, T
+
+    # Headings x heights first, then the horizontal shifts about the best three headings only (a tenth of
+    # the evaluations of the full grid; on the 9 held-out mugs the same answers).
+    first = sorted((scored(t, (0.0, 0.0, dz)) for t in GRASP_SEARCH_TURNS_DEG for dz in GRASP_SEARCH_DZ_M),
+                   key=lambda c: c[0])
+    turns = list(dict.fromkeys(c[1] for c in first))[:3]
+    second = [scored(t, (dx, dy, dz)) for t in turns for dx in GRASP_SEARCH_DXY_M for dy in GRASP_SEARCH_DXY_M
+              for dz in GRASP_SEARCH_DZ_M if dx or dy]
+    mis, _, T_best = min(first + second, key=lambda c: c[0])
+    best = (mis, T_best)
+    if best is None or best[0] >= 2 * GRASP_MISMATCH_TAU_M:
+        return None
+    region = _near(demo_points, T_demo_ee[:3, 3][None], GRASP_REGION_M)
+    # No translation grid after the ICP: the contact shift that follows centres the pads.
+    fits = _local_fits(demo_points, region, T_demo_ee, best[1], points, "xyz_yaw", (0.0,), grid_m=0.0)
+    return fits[0][2] @ best[1] if fits else best[1]
+
+
 def _near(points: np.ndarray, others: np.ndarray, radius: float) -> np.ndarray:
     """Rows of ``points`` (N, 3) within ``radius`` of any of ``others`` (M, 3)."""
     from scipy.spatial import cKDTree
@@ -629,14 +692,14 @@ def adapt_skill(
             # quarter turn round from where its heading fits the wall (closing axis 50-85 deg off the wall's
             # normal on 7 of 20 TableClear picks, seeds 0-17: the fingers slide along the wall).
             mis = grasp_mismatch(skill.traj[-1], demo_o, poses[-1], P)
-            T_reg = target_registration(demo_o, skill.traj[-1], P) if mis > GRASP_MISMATCH_OK_M else None
+            T_reg = grasp_registration(skill.traj[-1], demo_o, P) if mis > GRASP_MISMATCH_OK_M else None
             if T_reg is not None:
                 reg_meta: dict = {}
                 reg = refined(T_reg @ invert_pose(skill.traj[-1]) @ skill.traj, reg_meta)
                 mis_reg = grasp_mismatch(skill.traj[-1], demo_o, reg[-1], P)
                 meta["grasp_mismatch_m"] = {"field": mis, "registration": mis_reg}
                 if mis_reg < mis:
-                    poses, meta = reg, {**reg_meta, "target_registration": T_reg,
+                    poses, meta = reg, {**reg_meta, "grasp_registration": T_reg,
                                         "grasp_mismatch_m": meta["grasp_mismatch_m"]}
         c_acc[(obj, GRIPPER)] = grasp_relation(poses[-1], P)
         return AdaptedSkill(skill, b, poses, losses, c_acc, time.perf_counter() - t0, settings.mode, meta=meta)
