@@ -65,19 +65,21 @@ def _line(T0: np.ndarray, T1: np.ndarray, duration_s: float, hz: float):
 
 
 def _pick_steps(backend: Any, poses: np.ndarray, lift_m: float = 0.15) -> tuple[list[Any] | None, bool]:
-    """Joint move to 5 cm behind the first pose, in along the approach, the set-points ``poses`` (K, 4, 4),
-    close, lift; the grasp turned half a turn about its approach axis (the same contacts, as ``solve``
-    tries it) when the move to the pre-pose has no IK. Returns the steps (None when neither reaches) and
+    """Joint move to 5 cm behind the first pose (or to the first pose itself where that has no IK: a hand
+    reaching across the mug, MugPicking test seed 8), in along the approach, the set-points ``poses``
+    (K, 4, 4), close, lift; the grasp turned half a turn about its approach axis (the same contacts, as
+    ``solve`` tries it) when neither pre-pose has an IK. Returns the steps (None when none reaches) and
     whether the grasp was turned (a later skill's TCP poses turn with it)."""
     from nodtamp.backend import EESetpoints, GripperCommand
     from nodtamp.solve import HALF_TURN_Z
 
     hz = backend.controller.control_hz
-    for turned in (False, True):
+    for turned, back_m in ((False, 0.05), (False, 0.0), (True, 0.05), (True, 0.0)):
         variant = poses @ HALF_TURN_Z if turned else poses
-        move = _joint_move(backend, backed_off(variant[0], 0.05))
+        pre = backed_off(variant[0], back_m)
+        move = _joint_move(backend, pre)
         if move is not None:
-            poses, pre = variant, backed_off(variant[0], 0.05)
+            poses = variant
             break
     else:
         return None, False
@@ -154,6 +156,9 @@ def _pick(provider: Any, settings: Any, seeds: range, grasp: str = "handle") -> 
                     "messages": list(out.messages) if out is not None else ["grasp approach unreachable"],
                     "adapt_seconds": a.seconds,
                     "loss": float(a.losses[-1]),
+                    # Which candidate of the grasp check won, and both mismatches (metres).
+                    "grasp": "registration" if "grasp_registration" in a.meta else "field",
+                    "grasp_mismatch_m": a.meta.get("grasp_mismatch_m"),
                 }
             )
         t = trials[-1]
