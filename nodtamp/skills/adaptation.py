@@ -581,6 +581,9 @@ GRASP_SEARCH_TURNS_DEG = tuple(range(0, 360, 10))
 GRASP_SEARCH_DZ_M = (-0.02, -0.01, 0.0, 0.01, 0.02)
 GRASP_SEARCH_DXY_M = (-0.015, 0.0, 0.015)
 GRASP_REGION_M = 0.05
+# Coarse candidates within this fraction of the lowest mismatch tie (rim headings on TableClear seeds 5,
+# 14, 15: the demo's heading 2-5 % above the lowest; the next handle heading on MugPicking seed 0 11 %).
+GRASP_TIE_RATIO = 0.1
 
 
 def grasp_registration(T_demo_ee: np.ndarray, demo_points: np.ndarray, points: np.ndarray) -> np.ndarray | None:
@@ -615,7 +618,12 @@ def grasp_registration(T_demo_ee: np.ndarray, demo_points: np.ndarray, points: n
     turns = list(dict.fromkeys(c[1] for c in first))[:3]
     second = [scored(t, (dx, dy, dz)) for t in turns for dx in GRASP_SEARCH_DXY_M for dy in GRASP_SEARCH_DXY_M
               for dz in GRASP_SEARCH_DZ_M if dx or dy]
-    mis, _, T_best = min(first + second, key=lambda c: c[0])
+    # A rim is the same all round: its headings score within a few per cent of each other, and the lowest
+    # is any rim point -- on TableClear seeds 14-15 one 85 deg round from the demo's, whose place had no
+    # IK. Ties go to the demo's own heading (the turn nearest 0), as in :func:`target_heading`.
+    lowest = min(c[0] for c in first + second)
+    ties = [c for c in first + second if c[0] <= lowest * (1.0 + GRASP_TIE_RATIO)]
+    mis, _, T_best = min(ties, key=lambda c: (abs((c[1] + 180.0) % 360.0 - 180.0), c[0]))
     best = (mis, T_best)
     if best is None or best[0] >= 2 * GRASP_MISMATCH_TAU_M:
         return None
