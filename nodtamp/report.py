@@ -56,8 +56,30 @@ def _rows(results_dir: Path) -> list[dict[str, Any]]:
             key = (r["task"], r["method"], r["seed"], r.get("noise_cm", 0.0))
             if key not in seen:  # the same trial in two files counts once
                 seen.add(key)
-                rows.append(r)
+                rows.append({**r, "_file": str(f.relative_to(results_dir))})
     return rows
+
+
+def _provenance(rows: list[dict[str, Any]]) -> list[str]:
+    """Markdown lines: for every results file, the cells its counted trials fill, the commits that ran
+    them and the ``nodtamp eval`` command that makes such a cell."""
+    cells: dict[str, dict[tuple[str, str, float], list[dict[str, Any]]]] = defaultdict(lambda: defaultdict(list))
+    for r in rows:
+        cells[r["_file"]][(str(r["task"]), str(r["method"]), float(r.get("noise_cm", 0.0)))].append(r)
+    lines = [
+        "## Where the trials come from",
+        "",
+        "Each cell was made by `nodtamp eval --task TASK --method METHOD --trials N --seed 0 --workers 2 "
+        "[--noise-cm SIGMA] --out results/FILE` (TASK a task name or a problem file; the seeds are 0..N-1).",
+        "",
+        "| file | task | method | noise (cm) | trials | commit |",
+        "|---|---|---|---|---|---|",
+    ]
+    for f in sorted(cells):
+        for (task, method, n), rs in sorted(cells[f].items()):
+            commits = ", ".join(sorted({str(r.get("commit") or "?") for r in rs}))
+            lines.append(f"| {f} | {task} | {method} | {n:g} | {len(rs)} | {commits} |")
+    return lines + [""]
 
 
 def _plot_noise(noise: dict[float, tuple[int, int]], path: Path) -> None:
@@ -253,6 +275,8 @@ def build_report(
             lines.append(f"| {n:g} | {sum(noise[n])}/{len(noise[n])} |")
         _plot_noise({k: (sum(v), len(v)) for k, v in noise.items()}, out.parent / "success_vs_noise.png")
         lines += ["", "![success vs noise](success_vs_noise.png)", ""]
+
+    lines += _provenance(rows)
 
     pairing = _pairing(rows)
     if pairing:

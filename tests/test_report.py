@@ -44,6 +44,8 @@ def test_report_figures_and_files(tmp_path):
     assert figs["pairing"] == {"ours": {"paired": 4, "trials": 4}, "o-sr": {"paired": 1, "trials": 4}}
     md = (tmp_path / "docs" / "RESULTS.md").read_text()
     assert f"({PAPER_TABLE['TableClearHard']['ours']:.2f})" in md and "nodtamp report x" in md
+    # Provenance: the duplicate in dup.jsonl is not counted, so only a.jsonl fills cells.
+    assert "| a.jsonl | TableClearHard | ours | 0 | 4 | ? |" in md and "| dup.jsonl |" not in md
     for png in ("time_vs_length.png", "success_vs_noise.png", "compatibility_heatmap.png"):
         assert (tmp_path / "docs" / png).stat().st_size > 1000
     assert json.loads((tmp_path / "r.json").read_text()) == json.loads(json.dumps(figs))
