@@ -624,13 +624,12 @@ def grasp_registration(T_demo_ee: np.ndarray, demo_points: np.ndarray, points: n
     lowest = min(c[0] for c in first + second)
     ties = [c for c in first + second if c[0] <= lowest * (1.0 + GRASP_TIE_RATIO)]
     mis, _, T_best = min(ties, key=lambda c: (abs((c[1] + 180.0) % 360.0 - 180.0), c[0]))
-    best = (mis, T_best)
-    if best is None or best[0] >= 2 * GRASP_MISMATCH_TAU_M:
+    if mis >= 2 * GRASP_MISMATCH_TAU_M:  # nothing between the pads at any heading
         return None
     region = _near(demo_points, T_demo_ee[:3, 3][None], GRASP_REGION_M)
     # No translation grid after the ICP: the contact shift that follows centres the pads.
-    fits = _local_fits(demo_points, region, T_demo_ee, best[1], points, "xyz_yaw", (0.0,), grid_m=0.0)
-    return fits[0][2] @ best[1] if fits else best[1]
+    fits = _local_fits(demo_points, region, T_demo_ee, T_best, points, "xyz_yaw", (0.0,), grid_m=0.0)
+    return fits[0][2] @ T_best if fits else T_best
 
 
 def _near(points: np.ndarray, others: np.ndarray, radius: float) -> np.ndarray:
