@@ -64,7 +64,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from nodtamp.errors import InvalidInputError, NodTampError, UnknownNameError
-from nodtamp.geometry import invert_pose
+from nodtamp.geometry import axis_angle_to_matrix, invert_pose
 from nodtamp.ndf import adapt_trajectory, ndf_optimize
 from nodtamp.ndf.descriptor import centroid_frame
 from nodtamp.ndf.optimize import DOFS, TRAJECTORY_MODES
@@ -601,9 +601,8 @@ def grasp_registration(T_demo_ee: np.ndarray, demo_points: np.ndarray, points: n
     mu_d, mu_p = demo_points.mean(0), points.mean(0)
 
     def scored(turn_deg: float, shift: tuple[float, float, float]) -> tuple[float, float, np.ndarray]:
-        a = np.radians(turn_deg)
         M = np.eye(4)
-        M[:3, :3] = [[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]]
+        M[:3, :3] = axis_angle_to_matrix(np.array([0.0, 0.0, np.radians(turn_deg)]))
         M[:3, 3] = mu_p + shift - M[:3, :3] @ mu_d
         T = M @ T_demo_ee
         moved = contact_shift(T_demo_ee, demo_points, T, points)
