@@ -506,6 +506,39 @@ def test_local_correction_registers_the_meeting_region_and_refuses_large_jumps()
     assert local_correction(demo, region, T_demo, far, observed) is None
 
 
+def _box_floor_and_cup(rng, floor_z, cup_bottom_z, cup_xy=(0.0, 0.0)):
+    """A container's floor (a 16 x 16 cm plate at ``floor_z``) with one wall 9 cm from the cup's axis, and an
+    upright cup (radius 4 cm, height 8 cm; side and rim) standing at ``cup_bottom_z``: (target, held)."""
+    floor = np.c_[rng.uniform(-0.08, 0.08, 800), rng.uniform(-0.08, 0.08, 800), np.full(800, floor_z)]
+    wall = np.c_[np.full(300, 0.09), rng.uniform(-0.08, 0.08, 300), rng.uniform(0.0, 0.1, 300)]
+    a = rng.uniform(0.0, 2 * np.pi, 600)
+    cup = np.c_[0.04 * np.cos(a), 0.04 * np.sin(a), rng.uniform(0.0, 0.08, 600)]
+    cup[:, :2] += cup_xy
+    cup[:, 2] += cup_bottom_z
+    return np.concatenate([floor, wall]), cup
+
+
+def test_support_correction_sets_a_placement_as_high_above_the_floor_as_the_demo():
+    """The demo let a cup go 4 mm above a container's floor; another container (floor 5 mm lower), where
+    the placement would let the cup go 14 mm above its floor, is corrected by -10 mm. A demo that dropped
+    the cup from 5 cm, or a container with no floor under the cup, is left alone."""
+    from nodtamp.skills.adaptation import support_correction, support_height
+
+    rng = np.random.default_rng(0)
+    demo_t, demo_h = _box_floor_and_cup(rng, 0.012, 0.0)  # the cup on the table before the pick
+    new_t, new_h = _box_floor_and_cup(rng, 0.007, 0.0, cup_xy=(0.3, 0.1))
+    T_demo = make_pose(None, [0.0, 0.0, 0.016])  # the demo released it 4 mm above its floor
+    T_new = make_pose(rot_z(0.5), [0.0, 0.0, 0.021]) @ make_pose(None, [-0.3, -0.1, 0.0])
+    surface, bottom = support_height(demo_t, demo_h + [0.0, 0.0, 0.016])
+    assert surface == pytest.approx(0.012, abs=1e-3) and bottom == pytest.approx(0.016, abs=1e-3)
+    dz = support_correction(demo_h, demo_t, T_demo, new_h, new_t, T_new)
+    assert dz == pytest.approx(-0.010, abs=1.5e-3)
+    dropped = make_pose(None, [0.0, 0.0, 0.062])
+    assert support_correction(demo_h, demo_t, dropped, new_h, new_t, T_new) is None
+    no_floor = new_t[new_t[:, 0] > 0.085]  # only the wall seen
+    assert support_correction(demo_h, demo_t, T_demo, new_h, no_floor, T_new) is None
+
+
 def _turn_z(deg: float) -> np.ndarray:
     a = np.radians(deg)
     return np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]])

@@ -28,7 +28,9 @@ the demo's moved rigidly onto the corrected key pose. Where the objects touch ov
 its hole, a ring on a hook) the key pose first takes the heading the whole demo target registers best at
 (:func:`target_heading`: a round hole fixes none), and a key pose the field failed on (descriptor
 distance above :data:`FIELD_FAIL_LOSS`) is replaced by the demo relation on the registered target
-(:func:`target_registration`, a geometric fallback outside the paper).
+(:func:`target_registration`, a geometric fallback outside the paper). Where they touch in few points (a
+mug set on a cabinet's floor) only the placement's height is corrected: the held object ends as high above
+the target's surface under it as the demo's did (:func:`support_correction`; not in the paper either).
 
 Rigid approach (``AdaptSettings.rigid_approach``, hand-object skills; not in the paper): the poses of a
 pick before the grasp are the demo's moved rigidly onto the adapted grasp. Refined one by one, the
@@ -118,7 +120,9 @@ class AdaptSettings:
     rigidly onto the corrected key pose (``losses`` stay those of the refined poses). With it, where the
     objects touch over at least ``TOUCH_MIN_POINTS`` demo points: ``target_heading`` turns the key pose to
     the whole target's registered heading (:func:`target_heading`), and ``registration_fallback`` replaces
-    a key pose the field failed on by the registered demo relation (:func:`target_registration`).
+    a key pose the field failed on by the registered demo relation (:func:`target_registration`); where they
+    touch in fewer, the placement's height above the surface under the held object is the demo's
+    (:func:`support_correction`).
     """
 
     mode: str = "batched"
@@ -639,6 +643,88 @@ def _near(points: np.ndarray, others: np.ndarray, radius: float) -> np.ndarray:
     return np.asarray(points)[d <= radius]
 
 
+# The support-height correction (:func:`support_height`): the target's points under the held object (within
+# its footprint's 90th-percentile radius + SUPPORT_GROW_M about its centre, from SUPPORT_BELOW_M below its
+# lowest point to SUPPORT_ABOVE_M above it), binned by height every SUPPORT_BIN_M; the fullest bin, with at
+# least SUPPORT_MIN_POINTS points, is the surface. It applies where the demo let go of the held object at
+# most SUPPORT_GAP_MAX_M above such a surface, and moves the placement by at most SUPPORT_MAX_SHIFT_M.
+# Measured on MugInsertion seeds 0, 2, 4, 15 (a /tmp probe against ground truth): the cabinet's inner floor
+# found at 12.0 mm above its base on every seed (true 12.0) from 50-98 points (the demo's from 112); the
+# field's release heights 2.9-14.9 mm above the stowed pose became 4.1-5.0 mm -- the demo's own release 4.6
+# mm above the floor. A mug's rim clears the cabinet's top slab by 15 mm at the stowed pose, the insertion
+# lifts it 1 cm, so the field's 10-15 mm had the rim catch the slab's front edge on seeds 2, 4 and 15.
+SUPPORT_GROW_M = 0.06
+SUPPORT_BELOW_M = 0.03
+SUPPORT_ABOVE_M = 0.01
+SUPPORT_BIN_M = 0.002
+SUPPORT_MIN_POINTS = 10
+SUPPORT_GAP_MAX_M = 0.02
+SUPPORT_MAX_SHIFT_M = 0.03
+# The held object's bottom: this percentile of its points' heights (robust to a stray low point).
+BOTTOM_PERCENTILE = 0.5
+
+
+def support_height(target_points: np.ndarray, held_points: np.ndarray) -> tuple[float, float] | None:
+    """(surface z, held bottom z) in metres: the horizontal surface of ``target_points`` (N, 3, world)
+    under ``held_points`` (M, 3, world, the held object where a placement puts it) and the held object's
+    bottom height (``BOTTOM_PERCENTILE`` of its heights); None when no surface holds ``SUPPORT_MIN_POINTS``
+    (see the ``SUPPORT_*`` constants)."""
+    P = np.asarray(target_points, dtype=float)
+    H = np.asarray(held_points, dtype=float)
+    bottom = float(np.percentile(H[:, 2], BOTTOM_PERCENTILE))
+    centre = H[:, :2].mean(axis=0)
+    radius = float(np.percentile(np.linalg.norm(H[:, :2] - centre, axis=1), 90)) + SUPPORT_GROW_M
+    z = P[(np.linalg.norm(P[:, :2] - centre, axis=1) < radius)
+          & (P[:, 2] > bottom - SUPPORT_BELOW_M) & (P[:, 2] < bottom + SUPPORT_ABOVE_M), 2]
+    if len(z) < SUPPORT_MIN_POINTS:
+        return None
+    # A horizontal surface is a peak of the heights; walls inside the window spread over all of them.
+    bins = np.floor((z - z.min()) / SUPPORT_BIN_M).astype(int)
+    counts = np.bincount(bins)
+    peak = int(np.argmax(counts))
+    if counts[peak] < SUPPORT_MIN_POINTS:
+        return None
+    on = z[np.abs(z - (z.min() + (peak + 0.5) * SUPPORT_BIN_M)) <= SUPPORT_BIN_M]
+    return float(np.median(on)), bottom
+
+
+def support_correction(
+    demo_held: np.ndarray,
+    demo_target: np.ndarray,
+    T_demo_release: np.ndarray,
+    held: np.ndarray,
+    target: np.ndarray,
+    T_release: np.ndarray,
+) -> float | None:
+    """Vertical shift (m) of a placement so the held object ends as high above the target's supporting
+    surface as the demo's did: ``T_demo_release`` / ``T_release`` (4, 4) carry the held clouds
+    ``demo_held`` / ``held`` (N, 3, world, as observed before the pick) to where the demo let go and where
+    the adapted placement lets go; ``demo_target`` / ``target`` (M, 3) are the target clouds.
+
+    For a held object set down inside a container it touches in a few points (a mug on a cabinet's floor),
+    where the registration of :func:`local_correction` has nothing to hold on to: the field puts the
+    placement a centimetre or more too high or low, and a container's opening leaves less than that (not
+    in the paper; measured figures at the ``SUPPORT_*`` constants). None when the demo did not let go
+    within ``SUPPORT_GAP_MAX_M`` of a surface, no surface is seen under the adapted placement, or the shift
+    would exceed ``SUPPORT_MAX_SHIFT_M``."""
+
+    def carried(T: np.ndarray, pts: np.ndarray) -> np.ndarray:
+        T = np.asarray(T, dtype=float)
+        return np.asarray(pts, dtype=float) @ T[:3, :3].T + T[:3, 3]
+
+    demo = support_height(demo_target, carried(T_demo_release, demo_held))
+    if demo is None:
+        return None
+    gap = demo[1] - demo[0]
+    if not -SUPPORT_BIN_M <= gap <= SUPPORT_GAP_MAX_M:
+        return None
+    new = support_height(target, carried(T_release, held))
+    if new is None:
+        return None
+    dz = new[0] + gap - new[1]
+    return dz if abs(dz) <= SUPPORT_MAX_SHIFT_M else None
+
+
 def grasp_relation(T_world_ee: np.ndarray, cloud: np.ndarray) -> np.ndarray:
     """``T_obj_ee``: a TCP pose in the reference frame (centroid frame) of an observed object cloud."""
     return invert_pose(centroid_frame(cloud)) @ np.asarray(T_world_ee, dtype=float)
@@ -787,6 +873,17 @@ def adapt_skill(
             # carry the field's noise of the same size, which tilts a short insertion's line by many
             # degrees. The demo's motion moved rigidly onto the key pose keeps the line straight.
             T_world_query = T_key @ invert_pose(T_demo_key) @ skill.T_world_query
+    elif settings.local_refine:
+        # A held object set into a container it touches in few points: only its height above the surface
+        # it rests on is corrected (:func:`support_correction`).
+        dz = support_correction(
+            demo_h, demo_t, skill.T_world_query[-1] @ invert_pose(skill.T_world_query0),
+            P_h, P_t, T_world_query[-1] @ invert_pose(T_world_q0),
+        )
+        if dz is not None:
+            T_world_query = T_world_query.copy()
+            T_world_query[:, 2, 3] += dz
+            meta["support_shift_m"] = dz
     T_world_ee = T_world_query @ invert_pose(T_ee_q)
     return AdaptedSkill(
         skill,
