@@ -16,6 +16,13 @@ A plan is a list of backend steps per skeleton action:
   planning scene) to the pre-pose, straight line in, the adapted set-points, open, retreat ``retreat_m``
   back along the TCP approach axis (and up for a top-down release).
 
+The motion planner checks the way to each pre-pose; the approach, the set-points and the retreat are
+tracked open loop, so they are checked too, in the same planning scene, by the joints IK tracks them
+with (the skill's target and the table left out). Where they sweep the arm into another object, the
+skeleton is set aside without blocking its actions and the next one is asked for in top-k order
+(:meth:`SkeletonGenerator.widen`): that neighbour may be moved first. When every order sweeps into a
+neighbour, the first is planned without the check.
+
 Methods (the same pipeline with parts removed or replaced, for the paper's ablations and baselines):
 ``reasoning`` ``"ucs"`` (ours) or ``"random"`` (o-sr); ``motion`` ``"rrt"`` (ours) or ``"linear"``
 (o-mp: joint-space straight lines, unchecked); ``adaptation`` ``"trajectory"`` (ours, the whole skill
@@ -250,8 +257,9 @@ def _approach_pose(
     return T
 
 
-def _follow_ik(kin: Any, q: np.ndarray, poses: np.ndarray) -> np.ndarray | None:
-    """Joints after tracking ``poses`` from ``q`` the way the controller does (local IK, warm-started)."""
+def _follow_ik(kin: Any, q: np.ndarray, poses: np.ndarray, path: list | None = None) -> np.ndarray | None:
+    """Joints after tracking ``poses`` from ``q`` the way the controller does (local IK, warm-started);
+    each configuration on the way is appended to ``path`` when given."""
     for T in poses:
         res = kin.ik_local(T, q)
         if not res.success:
@@ -259,7 +267,34 @@ def _follow_ik(kin: Any, q: np.ndarray, poses: np.ndarray) -> np.ndarray | None:
         if not res.success:
             return None
         q = res.q
+        if path is not None:
+            path.append(np.asarray(q, dtype=float))
     return q
+
+
+def _sweep_collisions(
+    scene: Any, path: list, ignore: tuple[str, ...], empty_hand: bool = False
+) -> tuple[Any, ...]:
+    """Colliding pairs at the first configuration of ``path`` ((M, 7) joints tracked by IK) that collides
+    in the planning scene with objects other than ``ignore``; () when the sweep is free. The held object
+    is the scene's, or none with ``empty_hand``."""
+    from nodtamp.planning.motion import SCENE_ATTACHMENT
+
+    if len(path) < 1:
+        return ()
+    hit = scene.first_collision(
+        np.asarray(path, dtype=float), ignore=ignore, attached=None if empty_hand else SCENE_ATTACHMENT
+    )
+    return () if hit is None else hit[1]
+
+
+# The start of a motion failure's reason when the set-points sweep the arm into another object (a
+# neighbour a later skill may move away: the skeleton is set aside, its actions not blocked).
+SWEEP_FAILURE = "the adapted set-points sweep the arm into "
+
+
+def _sweep_message(hits: tuple[Any, ...]) -> str:
+    return SWEEP_FAILURE + ", ".join(str(h) for h in hits[:3])
 
 
 def _moved_cloud(cloud: Any, T: np.ndarray) -> Any:
@@ -467,6 +502,7 @@ def solve(
     timer.add("skeleton", time.perf_counter() - t0)
     rng = np.random.default_rng(seed)
     last_status, last_plan = Status.NO_SKELETON, None
+    swept: list[tuple[Any, Any]] = []  # skeletons set aside because their set-points swept into a neighbour
     tried = 0
     while tried < settings.max_skeletons:
         if time.perf_counter() - t_start > settings.timeout_s:
@@ -519,6 +555,23 @@ def solve(
         last_status, last_plan = status, plan
         if failed_action is not None:
             gen.block(failed_action)
+        elif status is Status.MOTION_FAILED:
+            gen.widen()  # another order of the same actions (the set-points' sweep hit a neighbour)
+            swept.append((skeleton, binding))
+    if swept and time.perf_counter() - t_start <= settings.timeout_s:
+        # No order keeps the set-points clear of the neighbours in the (voxel-conservative) planning scene,
+        # which reaches up to a voxel beyond the surfaces: the first such skeleton is planned without the
+        # sweep check, as the plan would be without it (TableClearHard seed 6: both orders graze the other
+        # mug by 0.3-1.6 mm in the scene, and the executed plan succeeds).
+        skeleton, binding = swept[0]
+        messages.append("every order sweeps the arm into a neighbour; planning the first without the sweep check")
+        plan, status, _ = _plan_motions(
+            skeleton, binding, clouds, q_start, backend, method, settings, adapt_settings, model_provider,
+            timer, messages, seed, sweep_check=False,
+        )
+        if status is Status.SOLVED:
+            return finish(Status.SOLVED, plan)
+        last_status, last_plan = status, plan
     if last_status is Status.NO_SKELETON and not any("skeleton" in m for m in messages):
         messages.append("no skeleton")
     return finish(last_status, last_plan)
@@ -556,8 +609,11 @@ def _plan_motions(
     timer: _Timer,
     messages: list[str],
     seed: int,
+    sweep_check: bool = True,
 ) -> tuple[Plan | None, Status, Any]:
-    """Adapt every chosen skill and join them with motion; returns (plan, status, action to block)."""
+    """Adapt every chosen skill and join them with motion; returns (plan, status, action to block).
+    ``sweep_check``: a skill whose tracked set-points sweep the arm into another object fails (motion
+    planning methods only)."""
     from nodtamp.backend import EESetpoints, GripperCommand
     from nodtamp.planning.motion import PlanningScene, to_joint_path
     from nodtamp.sim.kinematics import PandaKinematics
@@ -602,10 +658,12 @@ def _plan_motions(
             t0 = time.perf_counter()
 
             direction = None if pick else _demo_direction(a)
+            # What the retreat may touch: the target, and an object-object skill's released object.
+            after_ignore = (target, "table") if pick else (target, "table", a.bindings[cand.skill.params[0]])
 
             def connect(
                 poses: np.ndarray, q: np.ndarray = q, pick: bool = pick, target: str = target,
-                direction: np.ndarray | None = direction,
+                direction: np.ndarray | None = direction, after_ignore: tuple[str, ...] = after_ignore,
             ) -> tuple[Any, np.ndarray, Any, Any, str]:
                 """Motion to a free pre-pose, then the straight approach, the set-points and the retreat
                 tracked by IK: (motion result, pre-pose, q at release, q at the end, why it failed)."""
@@ -615,13 +673,27 @@ def _plan_motions(
                 why = ""
                 after = _after_skill(poses[-1], pick, settings)
 
-                def track(res: Any, pre: np.ndarray) -> tuple[Any, Any]:
+                def track(res: Any, pre: np.ndarray) -> tuple[Any, Any, tuple[Any, ...]]:
                     """q at release and at the end, the approach, set-points and retreat tracked by IK from
-                    the motion's last configuration (None where it loses them)."""
+                    the motion's last configuration (None where it loses them), and what the arm (and the
+                    held object) sweep into on the way other than the skill's target."""
                     path = np.asarray(res.path, dtype=float)
-                    q_release = _follow_ik(kin, path[-1], np.concatenate([_line(pre, poses[0]), poses]))
-                    q_end = None if q_release is None else _follow_ik(kin, q_release, _line(poses[-1], after))
-                    return q_release, q_end
+                    into: list = []
+                    back: list = []
+                    q_release = _follow_ik(kin, path[-1], np.concatenate([_line(pre, poses[0]), poses]), into)
+                    q_end = None if q_release is None else _follow_ik(kin, q_release, _line(poses[-1], after), back)
+                    hits: tuple[Any, ...] = ()
+                    if q_end is not None and method.motion == "rrt" and sweep_check:
+                        # The motion planner checks only the way to the pre-pose; the adapted set-points
+                        # are tracked open loop, and a neighbour beside the grasp is in their way
+                        # (TableClearHard seeds 0 and 2: the hand hit mug_1 on its way to mug_0's handle and
+                        # pushed mug_0 2 cm). The retreat after a release leaves the object behind.
+                        # The table is left out: a held object's voxel-conservative model reaches a
+                        # centimetre below it, and a mug set into a bin grazes the table plane by that much.
+                        hits = _sweep_collisions(scene, into, (target, "table"))
+                        if not hits:
+                            hits = _sweep_collisions(scene, back, after_ignore, empty_hand=not pick)
+                    return q_release, q_end, hits
 
                 for pre in _pre_poses(poses, settings.approach_m, pick, direction):
                     if method.motion == "rrt":
@@ -633,10 +705,10 @@ def _plan_motions(
                         continue
                     # The arm reaches the pre-pose in one of its IK branches; the set-points may be out of
                     # reach from that one (a joint at its limit half-way), and another pre-pose's may not.
-                    q_release, q_end = track(res, pre)
-                    if q_end is not None:
+                    q_release, q_end, hits = track(res, pre)
+                    if q_end is not None and not hits:
                         return res, pre, q_release, q_end, ""
-                    why = "the adapted set-points are out of reach"
+                    why = _sweep_message(hits) if hits else "the adapted set-points are out of reach"
                 if why:
                     return res, pre, None, None, why
                 failed = res is None or not res.success
@@ -648,9 +720,11 @@ def _plan_motions(
                     )
                 if res is None or not res.success:
                     return res, pre, None, None, "no IK for the pre-pose" if res is None else res.message
-                q_release, q_end = track(res, pre)
+                q_release, q_end, hits = track(res, pre)
                 if q_end is None:
                     return res, pre, q_release, None, "the adapted set-points are out of reach"
+                if hits:
+                    return res, pre, q_release, None, _sweep_message(hits)
                 return res, pre, q_release, q_end, ""
 
             # A parallel-jaw grasp turned half a turn about its approach axis closes on the same contacts;
@@ -681,7 +755,10 @@ def _plan_motions(
             if why:
                 timer.add("motion", time.perf_counter() - t0)
                 messages.append(f"motion to {action} ({cand.label}) failed: {why}")
-                return Plan(skeleton, binding, tuple(steps)), Status.MOTION_FAILED, action
+                # A neighbour in the way of the set-points may be gone in another order of the actions: the
+                # next skeleton is tried without forbidding this action everywhere.
+                movable = why.startswith(SWEEP_FAILURE)
+                return Plan(skeleton, binding, tuple(steps)), Status.MOTION_FAILED, None if movable else action
             path = np.asarray(res.path, dtype=float)
             joint_path = to_joint_path(path, settings.joint_speed_rad_s)
             approach = _line(pre, poses[0])

@@ -189,3 +189,16 @@ def test_planner_output_stays_out_of_the_working_directory(domain, tch, planner,
     sk = SkeletonGenerator(domain, tch, planner=planner).next()
     assert [str(a) for a in sk.actions][:2] == ["pick mug_0", "insert mug_0 cabinet"]
     assert list(tmp_path.iterdir()) == [tmp_path / "output.sas"]
+
+
+def test_widen_gives_another_order_of_the_same_actions(domain, tch):
+    """A skeleton set aside without blocking any action (a neighbour was in the way of one): the one-shot
+    planner has nothing new, the widened (top-k) search gives the same four actions in the other order."""
+    gen = SkeletonGenerator(domain, tch, planner="fast-downward")
+    first = gen.next()
+    with pytest.raises(NoSkeletonError, match="no further skeleton"):
+        gen.next()
+    gen.widen()
+    second = gen.next()
+    assert set(second.actions) == set(first.actions) and second.actions != first.actions
+    assert [str(a) for a in second][0] == "pick mug_1"

@@ -133,3 +133,31 @@ def test_held_pre_poses_back_off_along_the_demo_motion_before_the_tcp_axis():
     n_up = up.index(False)
     assert n_up >= 5 and not any(up[n_up:])  # the TCP-axis back-offs are last
     assert all(T[2, 3] > ee[0][2, 3] for T in pres[:n_up])
+
+
+def test_set_point_sweep_names_the_neighbour_in_the_way_and_leaves_out_the_target():
+    """The TCP moved 20 cm sideways through a box seen as a cloud: the swept joint path (tracked by IK, as
+    the controller will) hits it; with the box as the skill's target (ignored), or moved away, it is free."""
+    from nodtamp.perception import PointCloud
+    from nodtamp.planning.motion import PlanningScene
+    from nodtamp.sim import HOME_JOINTS
+    from nodtamp.sim.kinematics import PandaKinematics
+    from nodtamp.solve import SWEEP_FAILURE, _follow_ik, _line, _sweep_collisions, _sweep_message
+
+    kin = PandaKinematics()
+    T0 = kin.fk(HOME_JOINTS)
+    T1 = T0.copy()
+    T1[1, 3] += 0.2
+    path: list = []
+    assert _follow_ik(kin, HOME_JOINTS, _line(T0, T1), path) is not None and len(path) >= 10
+    rng = np.random.default_rng(0)
+    mid = (T0[:3, 3] + T1[:3, 3]) / 2
+    box = (mid + rng.uniform(-0.03, 0.03, (2000, 3))).astype(np.float32)
+    far = box + np.float32([0.0, 0.0, 0.4])
+    with PlanningScene([PointCloud("box", "bin", box)]) as scene:
+        hits = _sweep_collisions(scene, path, ("table",))
+        assert hits and all(h.b == "box" for h in hits)
+        assert _sweep_message(hits).startswith(SWEEP_FAILURE) and "box" in _sweep_message(hits)
+        assert _sweep_collisions(scene, path, ("box", "table")) == ()
+    with PlanningScene([PointCloud("box", "bin", far)]) as scene:
+        assert _sweep_collisions(scene, path, ("table",)) == ()

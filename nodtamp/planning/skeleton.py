@@ -491,6 +491,15 @@ class SkeletonGenerator:
             self._exhausted = False
             self._k_next = self.k
 
+    def widen(self) -> None:
+        """Ask SymK's top-k search from now on and re-open the search. A skeleton set aside without blocking
+        any of its actions (a neighbour in the way of one of them) needs the same actions in another
+        order, which a one-shot planner gives again only after the blocked facts change."""
+        if self.planner != "symk":
+            self.planner = "symk"
+            self._exhausted = False
+            self._k_next = self.k
+
     # ------------------------------------------------------------------------------------------ planning
 
     def up_problem(self) -> Any:

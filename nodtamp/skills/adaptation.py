@@ -646,8 +646,11 @@ def _near(points: np.ndarray, others: np.ndarray, radius: float) -> np.ndarray:
 # The support-height correction (:func:`support_height`): the target's points under the held object (within
 # its footprint's 90th-percentile radius + SUPPORT_GROW_M about its centre, from SUPPORT_BELOW_M below its
 # lowest point to SUPPORT_ABOVE_M above it), binned by height every SUPPORT_BIN_M; the fullest bin, with at
-# least SUPPORT_MIN_POINTS points, is the surface. It applies where the demo let go of the held object at
-# most SUPPORT_GAP_MAX_M above such a surface, and moves the placement by at most SUPPORT_MAX_SHIFT_M.
+# least SUPPORT_MIN_POINTS points, is the surface. It applies where the demo set the held object down, at
+# most SUPPORT_GAP_MAX_M above such a surface, and moves the placement by at most SUPPORT_MAX_SHIFT_M. A
+# mug the demo dropped into a bin from 12 mm is no such case: there the height matters little, and raising
+# TableClear seed 13's second mug 11.6 mm to the demo's drop (the field had it 0.5 mm above the floor) left
+# it caught on the fingers.
 # Measured on MugInsertion seeds 0, 2, 4, 15 (a /tmp probe against ground truth): the cabinet's inner floor
 # found at 12.0 mm above its base on every seed (true 12.0) from 50-98 points (the demo's from 112); the
 # field's release heights 2.9-14.9 mm above the stowed pose became 4.1-5.0 mm -- the demo's own release 4.6
@@ -658,7 +661,7 @@ SUPPORT_BELOW_M = 0.03
 SUPPORT_ABOVE_M = 0.01
 SUPPORT_BIN_M = 0.002
 SUPPORT_MIN_POINTS = 10
-SUPPORT_GAP_MAX_M = 0.02
+SUPPORT_GAP_MAX_M = 0.008
 SUPPORT_MAX_SHIFT_M = 0.03
 # The held object's bottom: this percentile of its points' heights (robust to a stray low point).
 BOTTOM_PERCENTILE = 0.5
@@ -704,9 +707,9 @@ def support_correction(
     For a held object set down inside a container it touches in a few points (a mug on a cabinet's floor),
     where the registration of :func:`local_correction` has nothing to hold on to: the field puts the
     placement a centimetre or more too high or low, and a container's opening leaves less than that (not
-    in the paper; measured figures at the ``SUPPORT_*`` constants). None when the demo did not let go
-    within ``SUPPORT_GAP_MAX_M`` of a surface, no surface is seen under the adapted placement, or the shift
-    would exceed ``SUPPORT_MAX_SHIFT_M``."""
+    in the paper; measured figures at the ``SUPPORT_*`` constants). None when the demo did not set it down
+    (let go within ``SUPPORT_GAP_MAX_M`` of a surface), no surface is seen under the adapted placement, or
+    the shift would exceed ``SUPPORT_MAX_SHIFT_M``."""
 
     def carried(T: np.ndarray, pts: np.ndarray) -> np.ndarray:
         T = np.asarray(T, dtype=float)
