@@ -64,6 +64,8 @@ __all__ = [
 
 PLANNERS = ("symk", "fast-downward")
 MAX_K = 1024
+# Seconds one SymK run may take (the shipped problems' top-k runs take 1-2 s; a stuck run is retried once).
+SYMK_RUN_S = 20.0
 PLANNER_HASH_SEED = "0"
 
 
@@ -569,27 +571,13 @@ class SkeletonGenerator:
             return False
         while True:
             asked = self._k_next
-            plans: list[Skeleton] = []
-            complete = True
-            self.stats["calls"] += 1
-            try:
-                with tempfile.TemporaryDirectory(prefix="nodtamp-symk-") as sas_dir:
-                    params = {
-                        "number_of_plans": asked,
-                        "loopless": True,
-                        "symk_driver_options": ["--sas-file", os.path.join(sas_dir, "output.sas")],
-                    }
-                    with self.up.env.factory.AnytimePlanner(name="symk", params=params) as pl:
-                        for res in pl.get_solutions(problem, timeout=self.timeout_s):
-                            if res.status.name == "TIMEOUT":
-                                complete = False
-                            if res.plan is not None:
-                                sk = self._to_skeleton(res.plan)
-                                if sk not in plans:
-                                    plans.append(sk)
-            except Exception as e:  # noqa: BLE001 -- a crashed or killed SymK run: keep what it gave
-                complete = False
-                self._note = f"symk stopped: {type(e).__name__}: {str(e).splitlines()[0][:200]}"
+            plans, complete = self._symk_plans(problem, asked)
+            if not plans and not complete:
+                # A SymK run now and then gives nothing until its timeout, where the next run of the same
+                # task answers in 1-2 s (measured: the first run of two processes started together, both
+                # 61 s and empty, the second 1.5-1.9 s); one more try.
+                self.stats["symk_retries"] = self.stats.get("symk_retries", 0) + 1
+                plans, complete = self._symk_plans(problem, asked)
             if not plans:
                 plans = [probe]
                 complete = False
@@ -603,6 +591,33 @@ class SkeletonGenerator:
                 self._exhausted = True
                 return False
             self._k_next = min(MAX_K, asked * 2)
+
+    def _symk_plans(self, problem: Any, asked: int) -> tuple[list[Skeleton], bool]:
+        """Up to ``asked`` distinct skeletons from one SymK top-k run (at most :data:`SYMK_RUN_S` seconds)
+        and whether the run completed (no timeout, no crash)."""
+        plans: list[Skeleton] = []
+        complete = True
+        self.stats["calls"] += 1
+        timeout = SYMK_RUN_S if self.timeout_s is None else min(self.timeout_s, SYMK_RUN_S)
+        try:
+            with tempfile.TemporaryDirectory(prefix="nodtamp-symk-") as sas_dir:
+                params = {
+                    "number_of_plans": asked,
+                    "loopless": True,
+                    "symk_driver_options": ["--sas-file", os.path.join(sas_dir, "output.sas")],
+                }
+                with self.up.env.factory.AnytimePlanner(name="symk", params=params) as pl:
+                    for res in pl.get_solutions(problem, timeout=timeout):
+                        if res.status.name == "TIMEOUT":
+                            complete = False
+                        if res.plan is not None:
+                            sk = self._to_skeleton(res.plan)
+                            if sk not in plans:
+                                plans.append(sk)
+        except Exception as e:  # noqa: BLE001 -- a crashed or killed SymK run: keep what it gave
+            complete = False
+            self._note = f"symk stopped: {type(e).__name__}: {str(e).splitlines()[0][:200]}"
+        return plans, complete
 
     def _to_skeleton(self, plan: Any) -> Skeleton:
         acts = []
