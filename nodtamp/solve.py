@@ -687,7 +687,7 @@ def _plan_motions(
                         # The motion planner checks only the way to the pre-pose; the adapted set-points
                         # are tracked open loop, and a neighbour beside the grasp is in their way
                         # (TableClearHard seeds 0 and 2: the hand hit mug_1 on its way to mug_0's handle and
-                        # pushed mug_0 2 cm). The retreat after a release leaves the object behind.
+                        # pushed mug_0 1-6 cm). The retreat after a release leaves the object behind.
                         # The table is left out: a held object's voxel-conservative model reaches a
                         # centimetre below it, and a mug set into a bin grazes the table plane by that much.
                         hits = _sweep_collisions(scene, into, (target, "table"))
