@@ -66,7 +66,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from nodtamp.errors import InvalidInputError, NodTampError, UnknownNameError
-from nodtamp.geometry import axis_angle_to_matrix, invert_pose
+from nodtamp.geometry import axis_angle_to_matrix, invert_pose, transform_points
 from nodtamp.ndf import adapt_trajectory, ndf_optimize
 from nodtamp.ndf.descriptor import centroid_frame
 from nodtamp.ndf.optimize import DOFS, TRAJECTORY_MODES
@@ -710,18 +710,13 @@ def support_correction(
     in the paper; measured figures at the ``SUPPORT_*`` constants). None when the demo did not set it down
     (let go within ``SUPPORT_GAP_MAX_M`` of a surface), no surface is seen under the adapted placement, or
     the shift would exceed ``SUPPORT_MAX_SHIFT_M``."""
-
-    def carried(T: np.ndarray, pts: np.ndarray) -> np.ndarray:
-        T = np.asarray(T, dtype=float)
-        return np.asarray(pts, dtype=float) @ T[:3, :3].T + T[:3, 3]
-
-    demo = support_height(demo_target, carried(T_demo_release, demo_held))
+    demo = support_height(demo_target, transform_points(T_demo_release, demo_held))
     if demo is None:
         return None
     gap = demo[1] - demo[0]
     if not -SUPPORT_BIN_M <= gap <= SUPPORT_GAP_MAX_M:
         return None
-    new = support_height(target, carried(T_release, held))
+    new = support_height(target, transform_points(T_release, held))
     if new is None:
         return None
     dz = new[0] + gap - new[1]
@@ -879,10 +874,7 @@ def adapt_skill(
     elif settings.local_refine:
         # A held object set into a container it touches in few points: only its height above the surface
         # it rests on is corrected (:func:`support_correction`).
-        dz = support_correction(
-            demo_h, demo_t, skill.T_world_query[-1] @ invert_pose(skill.T_world_query0),
-            P_h, P_t, T_world_query[-1] @ invert_pose(T_world_q0),
-        )
+        dz = support_correction(demo_h, demo_t, release, P_h, P_t, T_world_query[-1] @ invert_pose(T_world_q0))
         if dz is not None:
             T_world_query = T_world_query.copy()
             T_world_query[:, 2, 3] += dz
