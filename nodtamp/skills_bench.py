@@ -12,12 +12,13 @@ Figures (JSON keys):
   PyBullet (joint move to the first pose, the adapted set-points, close, lift 15 cm): the mug held
   >= 5 cm above the table (the task's goal).
 * ``rim_pick.*``: the same for the adapted ``mug_rim_pick`` against the rim grasp frame.
-* ``insert.success`` / ``insert.trials``: MugInsertion test scenes: adapted handle pick, lift, then the
-  adapted ``mug_cabinet_insert`` (approached from 12 cm back along its own direction), release, retreat;
-  goal checked. ``insert.planned_error_mm`` / ``planned_error_deg`` / ``planned_yaw_error_deg``
-  (median; ``per_trial`` has each): where the adapted plan puts the mug at release -- its true initial
-  pose carried by the adapted insert's last TCP pose times the inverse of the adapted grasp -- against
-  the ground-truth stowed pose; the error of the adaptation alone, before execution.
+* ``insert.success`` / ``insert.trials``: MugInsertion test scenes (seeds 0..8), planned and executed by
+  ``solve`` with this bench's adaptation settings -- the adapted handle pick and ``mug_cabinet_insert``
+  joined by the motion planner, release, retreat -- goal checked. ``insert.planned_error_mm`` /
+  ``planned_error_deg`` / ``planned_yaw_error_deg`` (median; ``per_trial`` has each): where the adapted
+  plan puts the mug at release -- its true initial pose carried by the adapted insert's last TCP pose
+  times the inverse of the adapted grasp -- against the ground-truth stowed pose; the error of the
+  adaptation alone, before execution.
 
 Ground truth is read here only to judge (handle frames, success predicates); adaptation sees the
 segmented clouds of one observation.
@@ -176,66 +177,61 @@ def _pick(provider: Any, settings: Any, seeds: range, grasp: str = "handle") -> 
 
 
 def _insert(provider: Any, settings: Any, seeds: range) -> dict[str, Any]:
-    from nodtamp.backend import EESetpoints, GripperCommand
-    from nodtamp.perception import segment_point_clouds
-    from nodtamp.skills import adapt_sequence, extract_skill, read_demo, segment_demo
-    from nodtamp.solve import HALF_TURN_Z
-    from nodtamp.tasks import get_task
-
-    demo = read_demo(DEMO_DIR / "mug_handle_cabinet.npz")
-    pick, ins = (extract_skill(demo, s, provider) for s in segment_demo(demo))
+    from nodtamp.evaluate import problem_path
     from nodtamp.geometry import invert_pose, pose_distance
+    from nodtamp.planning.problem import load_problem
+    from nodtamp.skills import SkillLibrary
+    from nodtamp.solve import SolveSettings, Status, solve
     from nodtamp.tasks.mug_insertion import mug_cabinet_pose
+    from nodtamp.tasks.task import make_scene_backend
 
-    task = get_task("MugInsertion")
+    problem = load_problem(problem_path("MugInsertion"))
+    library = SkillLibrary.from_domain(problem.domain_dir, model_provider=provider)
     ok, per = 0, []
     for seed in seeds:
-        scene = task.make_scene(seed, split="test")
-        with task.make_backend(scene) as b:
-            clouds = segment_point_clouds(b.observe(), 2000, rng=seed)
-            a_pick, a_ins = adapt_sequence(
-                [(pick, None), (ins, None)], clouds, model_provider=provider, settings=settings
-            )
+        scene = problem.make_scene(seed)
+        # The adapted skills are joined and executed as solve does (motion planned to a pre-pose along the
+        # demo's direction, the held object in the planning scene): the bench's earlier open-loop joint
+        # moves carried the mug into the cabinet's front on 7 of 9 seeds, which says nothing of the
+        # adaptation.
+        sol = solve(
+            problem, seed=seed, settings=SolveSettings(adapt=settings), library=library,
+            model_provider=provider, backend=make_scene_backend(scene),
+        )
+        try:
             inst = {o.name: o.instance for o in scene.objects}
-            T_goal = mug_cabinet_pose(inst["mug"], inst["cabinet"], b.world.get_pose("cabinet"))
-            T_planned = a_ins.T_world_ee[-1] @ invert_pose(a_pick.T_world_ee[-1]) @ b.world.get_pose("mug")
-            err_m, err_rad = (float(x) for x in pose_distance(T_planned, T_goal))
-            R_rel = T_goal[:3, :3].T @ T_planned[:3, :3]
-            yaw_deg = math.degrees(math.atan2(R_rel[1, 0], R_rel[0, 0]))
-            steps, turned = _pick_steps(b, a_pick.T_world_ee)
-            out = b.execute(steps, check_goal=False, settle_s=0.0) if steps is not None else None
-            success, msg = False, "pick approach unreachable"
-            if out is not None and out.completed:
-                hz = b.controller.control_hz
-                P = a_ins.T_world_ee @ HALF_TURN_Z if turned else a_ins.T_world_ee
-                # Approach along the skill's own direction, 12 cm back from its first pose.
-                d = P[0][:3, 3] - P[-1][:3, 3]
-                d = d / np.linalg.norm(d) if np.linalg.norm(d) > 1e-3 else -P[0][:3, 2]
-                pre = P[0].copy()
-                pre[:3, 3] += 0.12 * d
-                move = _joint_move(b, lifted(pre, 0.08), 3.0)
-                if move is not None:
-                    rest = [
-                        move,
-                        _line(lifted(pre, 0.08), pre, 1.5, hz),
-                        _line(pre, P[0], 1.5, hz),
-                        EESetpoints(P),
-                        GripperCommand(False, 40.0, 0.8),
-                        _line(P[-1], backed_off(P[-1], 0.10), 2.0, hz),
-                    ]
-                    res = b.execute(rest)
-                    success, msg = bool(res.success), "; ".join(res.messages)
-                else:
-                    msg = "insert approach unreachable"
-            elif out is not None:
-                msg = "; ".join(out.messages)
+            rec: dict[str, Any] = {"seed": seed, "mug": inst["mug"].name}
+            if sol.status is Status.SOLVED:
+                a_pick, a_ins = (s.adapted for s in sol.plan.steps)
+                # The TCP at the grasp and at the release as commanded: solve may have turned the grasp half a
+                # turn about its approach axis, and the adapted pick's poses are then not the executed ones.
+                T_grasp, T_release = (s.commands[2].T_world_ee[-1] for s in sol.plan.steps)
+                # Ground truth, to judge only: where the plan puts the mug at release, against the stowed pose.
+                world = sol.backend.world
+                T_goal = mug_cabinet_pose(inst["mug"], inst["cabinet"], world.get_pose("cabinet"))
+                T_planned = T_release @ invert_pose(T_grasp) @ world.get_pose("mug")
+                err_m, err_rad = (float(x) for x in pose_distance(T_planned, T_goal))
+                R_rel = T_goal[:3, :3].T @ T_planned[:3, :3]
+                rec.update(
+                    planned_error_mm=round(err_m * 1000, 1), planned_error_deg=round(math.degrees(err_rad), 1),
+                    planned_yaw_error_deg=round(math.degrees(math.atan2(R_rel[1, 0], R_rel[0, 0])), 1),
+                    adapt_seconds=round(a_pick.seconds + a_ins.seconds, 2),
+                )
+                out = sol.execute()
+                success, msg = bool(out.success), "; ".join(out.messages)
+            else:
+                success, msg = False, f"{sol.status.value}: {sol.messages[-1] if sol.messages else ''}"
+        finally:
+            sol.close()
         ok += success
-        per.append({"seed": seed, "success": success, "message": msg, "planned_error_mm": round(err_m * 1000, 1),
-                    "planned_error_deg": round(math.degrees(err_rad), 1), "planned_yaw_error_deg": round(yaw_deg, 1)})
-        print(f"insert seed {seed}: success={success} planned error {err_m * 1000:.1f} mm / "
-              f"{math.degrees(err_rad):.1f} deg (yaw {yaw_deg:.1f}) {msg}")
-    med = {k: float(np.median([abs(p[k]) for p in per])) if per else None
-           for k in ("planned_error_mm", "planned_error_deg", "planned_yaw_error_deg")}
+        rec.update(success=success, message=msg)
+        per.append(rec)
+        print(f"insert seed {seed} ({rec['mug']}): success={success} planned error "
+              f"{rec.get('planned_error_mm')} mm / {rec.get('planned_error_deg')} deg {msg}")
+    med = {
+        k: float(np.median([abs(p[k]) for p in per if k in p])) if any(k in p for p in per) else None
+        for k in ("planned_error_mm", "planned_error_deg", "planned_yaw_error_deg")
+    }
     return {"success": ok, "trials": len(per), **med, "per_trial": per}
 
 

@@ -190,3 +190,22 @@ def test_every_pybullet_call_names_its_client():
             ):
                 missing.append(f"{f.name}:{n.lineno} p.{n.func.attr}")
     assert missing == []
+
+
+def test_the_goal_is_judged_once_a_dropped_object_has_come_to_rest():
+    from nodtamp.sim.backend import GoalReport
+
+    seen = []
+
+    def goal(backend):
+        seen.append(backend.world.at_rest("mug", 0.01, 0.1))
+        return GoalReport(seen[-1], {})
+
+    for check_goal in (False, True):
+        with PyBulletBackend(settle_s=0.05, settle_max_s=3.0, goal=goal) as b:
+            b.world.add_object(get_family("mug").demo_instance(), make_pose(_rz(0.3), [0.5, 0.0, 0.10]), name="mug")
+            out = b.execute([], check_goal=check_goal)
+            falling = not b.world.at_rest("mug", 0.01, 0.1)
+        # Without a goal to judge the backend holds only settle_s: the mug is still falling then.
+        assert falling != check_goal
+    assert seen == [True] and out.success

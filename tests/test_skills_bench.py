@@ -1,4 +1,4 @@
-"""Skills benchmark: the insertion section on one real MugInsertion scene (adapt, execute, judge)."""
+"""Skills benchmark: the insertion section on one real MugInsertion scene (adapt, plan, execute, judge)."""
 
 from __future__ import annotations
 
@@ -15,10 +15,13 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def test_insert_section_reports_success_and_the_planned_error(monkeypatch):
     monkeypatch.chdir(ROOT)  # the demos are read from domains/tabletop/demos
-    fast = AdaptSettings(n_starts=4, iters=40, refine_iters=10)
+    from nodtamp.solve import FAST_ADAPT
+
+    fast = AdaptSettings(n_starts=FAST_ADAPT[0], iters=FAST_ADAPT[1], refine_iters=FAST_ADAPT[2])
     out = skills_bench._insert(default_model_provider, fast, range(1))
     (trial,) = out["per_trial"]
-    assert out["trials"] == 1 and out["success"] == int(trial["success"])
+    # Seed 0 (mug_test_00) is stowed by solve at these settings; the ground truth judged it.
+    assert out["trials"] == 1 and out["success"] == 1 and trial["success"], trial["message"]
     for key in ("planned_error_mm", "planned_error_deg", "planned_yaw_error_deg"):
         assert math.isfinite(trial[key]) and out[key] == pytest.approx(abs(trial[key]))
     assert 0.0 <= trial["planned_error_deg"] <= 180.0 and abs(trial["planned_yaw_error_deg"]) <= 180.0

@@ -19,6 +19,9 @@ from nodtamp.sim.grasp import GraspManager
 from nodtamp.sim.robot import PandaRobot
 from nodtamp.sim.world import World
 
+# Before the goal is judged: every loose object below these speeds (m/s, rad/s), checked this often (s).
+REST_LIN_TOL, REST_ANG_TOL, REST_CHECK_S = 0.01, 0.1, 0.05
+
 __all__ = ["GoalReport", "PyBulletBackend", "tabletop_cameras"]
 
 
@@ -70,6 +73,10 @@ class PyBulletBackend:
             success predicate); without one, success means every step completed.
         control_hz: controller rate (physics runs at the world's time step).
         settle_s: seconds simulated after the steps (arm holding still) before the goal is judged.
+        settle_max_s: before judging the goal, the arm keeps holding still until every loose object is at
+            rest (:data:`REST_LIN_TOL` / :data:`REST_ANG_TOL`) or this many seconds passed in all: a tool
+            hung on a hook swings like a lightly damped pendulum for a few seconds (measured: 5 cm/s one
+            second after the release, still at 4.5 s), and a fixed second judged it mid-swing.
     """
 
     def __init__(
@@ -81,6 +88,7 @@ class PyBulletBackend:
         *,
         control_hz: float = 20.0,
         settle_s: float = 1.0,
+        settle_max_s: float = 6.0,
         gui: bool = False,
         mesh_cache_dir: str | os.PathLike[str] | None = None,
     ):
@@ -91,6 +99,7 @@ class PyBulletBackend:
         self.cameras = tuple(cameras) if cameras is not None else tabletop_cameras()
         self.goal = goal
         self.settle_s = settle_s
+        self.settle_max_s = settle_max_s
         self.grasp = GraspManager(self.world, self.robot)
         self.controller = Controller(self.world, self.robot, self.grasp, control_hz=control_hz)
         self.timings: dict[str, list[float]] = {"render_s": [], "control_step_s": []}
@@ -132,7 +141,8 @@ class PyBulletBackend:
         self, steps: Sequence[Step], *, check_goal: bool = True, settle_s: float | None = None
     ) -> Outcome:
         """Run ``steps`` in order (stopping at the first aborted one), hold still ``settle_s`` seconds
-        (default: the backend's), then judge the goal (if any and ``check_goal``)."""
+        (default: the backend's), then judge the goal (if any and ``check_goal``) once the scene is at rest
+        (at most ``settle_max_s`` seconds after the steps)."""
         settle_s = self.settle_s if settle_s is None else settle_s
         reports: list[StepReport] = []
         messages: list[str] = []
@@ -146,6 +156,11 @@ class PyBulletBackend:
                 break
         if settle_s > 0:
             self.controller.hold(settle_s)
+        judge = self.goal is not None and check_goal
+        waited = settle_s
+        while judge and waited < self.settle_max_s and not self._scene_at_rest():
+            self.controller.hold(REST_CHECK_S)
+            waited += REST_CHECK_S
         n_ctrl = max(1, self.controller.step_index - n0)
         self.timings["control_step_s"].append((time.perf_counter() - t0) / n_ctrl)
         completed = all(r.completed for r in reports)
@@ -162,6 +177,10 @@ class PyBulletBackend:
                 messages.append(report.message)
             success = completed and report.success
         return Outcome(success, tuple(messages), tuple(reports), info)
+
+
+    def _scene_at_rest(self) -> bool:
+        return all(self.world.at_rest(n, REST_LIN_TOL, REST_ANG_TOL) for n in self.world.objects)
 
 
 def _pose_record(T: np.ndarray) -> dict[str, list[float]]:
