@@ -675,3 +675,36 @@ def test_a_grasp_the_field_puts_beside_the_object_falls_back_to_the_registered_d
         errors[on] = (float(dt) * 1000, float(np.degrees(min(dr, dr2))))
     assert errors[True][0] < 15.0 and errors[True][1] < 5.0, errors
     assert errors[False][0] > 30.0, errors
+
+
+def test_a_held_frame_the_field_misplaces_is_placed_by_registering_the_demo_frame():
+    """ToolHang seed 3: the frame field's query frame on the held frame ends at descriptor distance 0.89
+    and beyond the local correction's reach, and the plan put the peg 70 mm from the stand's hole. With the
+    registration fallback the demo's whole frame registered onto the observed one places it, and the peg's
+    planned tip is within a few mm of the ground truth."""
+    _require_weights("frame", "stand")
+    import nodtamp
+    from nodtamp.perception import segment_point_clouds
+    from nodtamp.skills import adapt_sequence
+    from nodtamp.solve import SolveSettings
+    from nodtamp.tasks.tool_hang import frame_stand_pose
+
+    problem = nodtamp.load_problem(Path(__file__).resolve().parents[1] / "problems" / "tool_hang.pddl")
+    backend = problem.make_backend(3)
+    try:  # the clouds as solve makes them
+        clouds = segment_point_clouds(backend.observe(), SolveSettings().n_points, rng=np.random.default_rng(3))
+        T_world_frame, T_world_stand = backend.world.get_pose("frame"), backend.world.get_pose("stand")
+        frame, stand = backend.world.object("frame").instance, backend.world.object("stand").instance
+    finally:
+        backend.close()
+    T_tip = frame_stand_pose(frame, stand, T_world_stand) @ frame.frame("peg_tip")
+    skills = {s.label: s for s in SkillLibrary.from_domain(problem.domain_dir).skills}  # the skills solve uses
+    pick, insert = skills["frame_pick"], skills["frame_stand_insert"]
+    tips = {}
+    for on in (True, False):
+        settings = AdaptSettings(n_starts=8, iters=80, refine_iters=40, seed=3, registration_fallback=on)
+        a_pick, a_ins = adapt_sequence([(pick, None), (insert, None)], clouds, settings=settings)
+        assert ("held_registration" in a_ins.meta) is on, a_ins.meta
+        T_plan = a_ins.T_world_ee[-1] @ invert_pose(a_pick.T_world_ee[-1]) @ T_world_frame
+        tips[on] = 1000 * float(np.linalg.norm((T_plan @ frame.frame("peg_tip"))[:3, 3] - T_tip[:3, 3]))
+    assert tips[True] < 6.0 and tips[False] > 30.0, tips

@@ -836,6 +836,19 @@ def adapt_skill(
             C = local_correction(
                 demo_h, near_h, skill.T_world_query0, T_world_q0, P_h, settings.dof, HELD_TURNS_DEG
             )
+            if C is None and settings.registration_fallback and float(q.best_loss) > FIELD_FAIL_LOSS:
+                # The field did not find the query frame on the held object, and its answer is beyond the
+                # local correction's reach (ToolHang seed 3: descriptor distance 0.89, the frame planned
+                # 70 mm off in its stand): the demo's whole held object registered onto the observed one
+                # places it instead, refined where the objects meet. Only then: a high distance alone is
+                # common where the correction succeeds (held mugs and tools 0.2-0.9, measured on 20 seeds).
+                T_reg = target_registration(demo_h, skill.T_world_query0, P_h)
+                if T_reg is not None:
+                    T_world_q0 = T_reg
+                    meta["held_registration"] = T_reg
+                    C = local_correction(
+                        demo_h, near_h, skill.T_world_query0, T_world_q0, P_h, settings.dof, HELD_TURNS_DEG
+                    )
         if C is not None:
             T_world_q0 = C @ T_world_q0
             meta["held_correction"] = C
