@@ -178,7 +178,6 @@ class PyBulletBackend:
             success = completed and report.success
         return Outcome(success, tuple(messages), tuple(reports), info)
 
-
     def _scene_at_rest(self) -> bool:
         return all(self.world.at_rest(n, REST_LIN_TOL, REST_ANG_TOL) for n in self.world.objects)
 
