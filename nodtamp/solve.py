@@ -61,9 +61,10 @@ class Status(enum.Enum):
 # Finger opening the planning scene assumes while an object is held (the plan is open loop: the true
 # width is only known when executing) and when the hand is empty.
 HELD_GRIPPER_WIDTH_M = 0.02
-# ndf-optimize budget of solve (random starts, iterations, refinement iterations): a third of the
+# ndf-optimize budget of solve (random starts, iterations, refinement steps): a third of the
 # AdaptSettings defaults' time at the same grasp errors on the held-out mugs (measured, see docs).
-FAST_ADAPT = (8, 80, 40)
+# Refinement steps None: the refiner's default (8 Gauss-Newton steps; it was 40 Adam steps).
+FAST_ADAPT = (8, 80, None)
 HALF_TURN_Z = np.diag([-1.0, -1.0, 1.0, 1.0])  # a TCP frame turned by pi about its approach (z) axis
 OPEN_GRIPPER_WIDTH_M = 0.08
 

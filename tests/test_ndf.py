@@ -202,6 +202,42 @@ def test_restricted_dof_keeps_the_tilt_and_finds_a_yawed_pose(mug_model, demo_mu
         ndf_optimize(mug_model, Pg, z, qp, n_starts=2, iters=1, dof="yaw")
 
 
+def test_gauss_newton_refinement_converges_in_few_steps_and_keeps_its_bounds(mug_model, demo_mug):
+    """Gauss-Newton from 1 cm / 6 deg off the grasp whose descriptor is the target: 8 steps land where Adam's
+    150 do, on the grasp; ``xyz_yaw`` keeps the tilt and ``max_turn`` bounds the turn."""
+    from nodtamp.geometry import axis_angle_to_matrix
+    from nodtamp.ndf.optimize import gauss_newton_poses, optimize_poses
+
+    rng = np.random.default_rng(11)
+    qp, P, T_grasp, z = _handle_grasp_descriptor(mug_model, demo_mug, rng)
+    field = DescriptorField.build(mug_model, P, qp)
+    off = make_pose(axis_angle_to_matrix(np.radians(6.0) * np.array([0.6, 0.0, 0.8])), [0.006, -0.005, 0.006])
+    init = (off @ T_grasp)[None]
+    zt = torch.as_tensor(z[None], dtype=torch.float32)
+    gn, gn_loss = gauss_newton_poses(field, zt, init, 8)
+    adam, adam_loss = optimize_poses(field, zt, init, 150)
+    mm, deg = grasp_error(gn[0], T_grasp)
+    assert mm <= 2.0 and deg <= 2.0, (mm, deg)
+    assert gn_loss[0] <= adam_loss[0] + 0.01 and gn_loss[0] < 0.5 * descriptor_distance(field, zt, init)
+    # Restricted family: the tilt stays the init's, the yaw stays within max_turn of the init.
+    up = np.array([0.0, 0.0, 1.0])
+    yawed = make_pose(axis_angle_to_matrix(np.array([0.0, 0.0, 0.3])), [0.0, 0.0, 0.0]) @ T_grasp
+    yawed[:3, 3] = T_grasp[:3, 3]
+    r, _ = gauss_newton_poses(field, zt, yawed[None], 8, dof="xyz_yaw", max_turn=0.1)
+    assert np.allclose(r[0, :3, :3].T @ up, yawed[:3, :3].T @ up, atol=1e-4)
+    from nodtamp.ndf.optimize import yaw_offsets
+
+    turn = yaw_offsets(r, yawed)[0]
+    assert -0.1 - 1e-4 <= turn <= 0.1 + 1e-4 and turn < -0.05, turn  # turned back toward the grasp, bounded
+    with pytest.raises(UnknownNameError, match="gauss_newton"):
+        adapt_trajectory(mug_model, P, z[None], qp, refiner="newton")
+
+
+def descriptor_distance(field, z, T) -> float:
+    with torch.no_grad():
+        return float((field(torch.as_tensor(T, dtype=torch.float32)) - z).norm(dim=-1)[0])
+
+
 def test_batched_trajectory_follows_a_moved_cloud(mug_model, demo_mug):
     rng = np.random.default_rng(4)
     qp = gripper_query_points()

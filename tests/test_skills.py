@@ -313,7 +313,7 @@ def test_adaptation_mechanics(demos, small_model):
         )
     squashed = {"mug_1": demo.clouds["mug"].points.astype(float) * np.array([1.3, 0.8, 1.1])}
     free = adapt_skill(pick, squashed, {"mug": "mug_1"}, model_provider=kw["model_provider"],
-                       settings=AdaptSettings(n_starts=2, iters=4, refine_iters=40, rigid_approach=False,
+                       settings=AdaptSettings(n_starts=2, iters=4, refine_iters=10, rigid_approach=False,
                                               registration_fallback=False))
     assert not np.allclose(
         invert_pose(free.T_world_grasp) @ free.T_world_ee, invert_pose(pick.traj[-1]) @ pick.traj, atol=1e-4
@@ -470,7 +470,7 @@ def test_a_rim_grasp_turned_along_the_wall_loses_to_the_registered_demo_grasp():
     angles = {}
     for on in (True, False):
         a = adapt_skill(pick, clouds, {"mug": "mug_0"}, settings=AdaptSettings(n_starts=8, iters=80,
-                                                                                refine_iters=40, seed=5,
+                                                                                seed=5,
                                                                                 registration_fallback=on))
         angles[on] = off_normal_deg(a.T_world_ee[-1])
         assert ("grasp_registration" in a.meta) is on, a.meta
@@ -702,7 +702,7 @@ def test_a_held_frame_the_field_misplaces_is_placed_by_registering_the_demo_fram
     pick, insert = skills["frame_pick"], skills["frame_stand_insert"]
     tips = {}
     for on in (True, False):
-        settings = AdaptSettings(n_starts=8, iters=80, refine_iters=40, seed=3, registration_fallback=on)
+        settings = AdaptSettings(n_starts=8, iters=80, seed=3, registration_fallback=on)
         a_pick, a_ins = adapt_sequence([(pick, None), (insert, None)], clouds, settings=settings)
         assert ("held_registration" in a_ins.meta) is on, a_ins.meta
         T_plan = a_ins.T_world_ee[-1] @ invert_pose(a_pick.T_world_ee[-1]) @ T_world_frame

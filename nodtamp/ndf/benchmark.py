@@ -183,8 +183,13 @@ def approach_trajectory(T_world_grasp: np.ndarray, n: int = 20, back_off: float 
 
 
 def trajectory_speed(model, rng: np.random.Generator, n_poses: int = 20, n_starts: int = 16, iters: int = 300,
-                     refine_iters: int = 150) -> dict:
-    """Batched vs sequential adaptation of a 20-pose handle approach to a held-out mug."""
+                     refine_iters: int | None = None) -> dict:
+    """Batched vs sequential adaptation of a 20-pose handle approach to a held-out mug.
+
+    ``batched`` refines by Gauss-Newton and ``sequential`` by Adam (each mode's default, the latter the
+    paper's reference); ``sequential_gn`` is the sequential mode with the Gauss-Newton refiner, to show
+    how much of the gain is the refiner and how much the batch. ``refine_iters`` None: each refiner's
+    default number of steps."""
     from nodtamp.shapes import get_family
 
     fam = get_family("mug")
@@ -200,13 +205,14 @@ def trajectory_speed(model, rng: np.random.Generator, n_poses: int = 20, n_start
     P = surface_cloud(mug, T_world_mug, 1024, rng)
     gt = approach_trajectory(T_world_mug @ mug.frame("handle_grasp"), n_poses)
     out = {}
-    for mode in ("batched", "sequential"):
+    for name, mode, refiner in (("batched", "batched", None), ("sequential", "sequential", None),
+                                ("sequential_gn", "sequential", "gauss_newton")):
         res = adapt_trajectory(model, P, Z, qp, demo_poses=demo_traj, mode=mode, rng=np.random.default_rng(1),
-                               n_starts=n_starts, iters=iters, refine_iters=refine_iters)
+                               n_starts=n_starts, iters=iters, refine_iters=refine_iters, refiner=refiner)
         err = np.mean(pose_distance(res.poses, gt)[0]) * 1000
-        out[f"{mode}_s"] = res.seconds
-        out[f"{mode}_localize_s"] = res.localize_seconds
-        out[f"{mode}_err_mm"] = float(err)
+        out[f"{name}_s"] = res.seconds
+        out[f"{name}_localize_s"] = res.localize_seconds
+        out[f"{name}_err_mm"] = float(err)
     out["ratio"] = out["sequential_s"] / out["batched_s"]
     # The random-start localisation is the same work in both modes; this ratio is the adaptation alone.
     out["adapt_only_ratio"] = (out["sequential_s"] - out["sequential_localize_s"]) / max(
@@ -279,7 +285,8 @@ def format_table(f: dict) -> str:
     s = f["speed"]
     lines.append(f"20-pose trajectory: batched {s['batched_s']:.2f} s ({s['batched_err_mm']:.1f} mm), "
                  f"sequential {s['sequential_s']:.2f} s ({s['sequential_err_mm']:.1f} mm), "
-                 f"ratio {s['ratio']:.1f}x (adaptation after localisation: {s['adapt_only_ratio']:.1f}x)")
+                 f"ratio {s['ratio']:.1f}x (adaptation after localisation: {s['adapt_only_ratio']:.1f}x); "
+                 f"sequential with Gauss-Newton {s['sequential_gn_s']:.2f} s ({s['sequential_gn_err_mm']:.1f} mm)")
     if f.get("diagnostics"):
         lines.append("latent spectrum (s1 s2 s3) and decoder-frame spread over resamples, median / max deg")
         for cat, d in f["diagnostics"].items():

@@ -28,6 +28,7 @@ from nodtamp.ndf.model import NDFModel
 
 ROTATIONS = ("axis_angle", "6d")
 TRAJECTORY_MODES = ("batched", "sequential")
+REFINERS = ("gauss_newton", "adam")
 DOFS = ("se3", "xyz_yaw")
 WORLD_UP = (0.0, 0.0, 1.0)
 
@@ -93,6 +94,11 @@ def _check_targets(target_z: np.ndarray | torch.Tensor, dim: int, batch: int) ->
 def _check_dof(dof: str) -> None:
     if dof not in DOFS:
         raise UnknownNameError("pose family (dof)", dof, DOFS)
+
+
+def _check_refiner(refiner: str) -> None:
+    if refiner not in REFINERS:
+        raise UnknownNameError("pose refiner", refiner, REFINERS)
 
 
 def _unit_axis(axis) -> np.ndarray:
@@ -178,6 +184,112 @@ def optimize_poses(field: DescriptorField, targets: torch.Tensor, init_poses: np
     return T.double().numpy(), losses.double().numpy()
 
 
+# Forward-difference steps of the Gauss-Newton Jacobian (metres, radians): small against the field's
+# length scale (centimetres) and far above float32 round-off of the descriptor.
+GN_STEP_M = 1e-3
+GN_STEP_RAD = 1e-2
+# Largest step of one Gauss-Newton update (metres, radians): a trust region, so a refinement moves
+# within the basin it starts in.
+GN_MAX_STEP_M = 0.01
+GN_MAX_STEP_RAD = 0.1
+GAUSS_NEWTON_ITERS = 8
+# Adam steps of a trajectory refinement (the paper's gradient-descent reference).
+ADAM_REFINE_ITERS = 150
+
+
+def gauss_newton_poses(field: DescriptorField, targets: torch.Tensor, init_poses: np.ndarray,
+                       iters: int = GAUSS_NEWTON_ITERS, *, dof: str = "se3", axis=WORLD_UP, tilt_weight: float = 0.0,
+                       max_turn: float | None = None, yaw_anchor: np.ndarray | None = None
+                       ) -> tuple[np.ndarray, np.ndarray]:
+    """Levenberg-Marquardt from each init pose (B, 4, 4) toward its target (B, D); returns poses, losses.
+
+    The same objective, pose family and bounds as :func:`optimize_poses` (``dof``, ``axis``,
+    ``tilt_weight``, ``max_turn``, ``yaw_anchor``), solved by second-order steps on the residual
+    psi(T) - z instead of Adam on its norm: a refinement that starts near its minimum converges in a
+    few steps where Adam needs a hundred. The Jacobian (D x 6, or D x 4 for ``xyz_yaw``) is taken by
+    forward differences, every perturbed copy of every pose in one batched forward pass, so an
+    iteration costs two forward passes and no backward pass. Steps are pose increments on the left
+    (translation in metres, rotation in radians about the query origin, world axes), clipped to a
+    trust region; each pose keeps its own damping, and a step that does not lower its cost is refused.
+    The tilt prior enters as extra residuals weighted ``2 * tilt_weight * |psi - z|`` so that the
+    stationary points are those of Adam's ``|psi - z| + tilt_weight * tilt^2``. Returned losses are the
+    descriptor distances alone. ``iters >= 0``; 0 returns the init poses with their losses.
+    """
+    _check_dof(dof)
+    T = torch.as_tensor(np.asarray(init_poses), dtype=torch.float32).clone()
+    B = len(T)
+    a = torch.as_tensor(_unit_axis(axis), dtype=torch.float32)
+    restricted = dof == "xyz_yaw"
+    n = 4 if restricted else 6
+    up0 = T[:, :3, :3].transpose(1, 2) @ a
+    penalise = not restricted and tilt_weight > 0
+    if restricted and max_turn is not None:
+        W = float(max_turn)
+        phi0 = np.zeros(B) if yaw_anchor is None else yaw_offsets(np.asarray(init_poses), yaw_anchor, axis)
+        lo = torch.as_tensor(-W - phi0, dtype=torch.float32)  # bounds of the yaw added to each init pose
+        hi = torch.as_tensor(W - phi0, dtype=torch.float32)
+    else:
+        lo = hi = None
+    turned = torch.zeros(B)
+
+    def moved(T: torch.Tensor, dx: torch.Tensor) -> torch.Tensor:
+        """Poses T (M, 4, 4) after left increments dx (M, n)."""
+        w = dx[:, 3:4] * a if restricted else dx[:, 3:]
+        out = T.clone()
+        out[:, :3, :3] = axis_angle_to_matrix_torch(w) @ T[:, :3, :3]
+        out[:, :3, 3] = T[:, :3, 3] + dx[:, :3]
+        return out
+
+    def residuals(T: torch.Tensor, copies: int = 1) -> tuple[torch.Tensor, torch.Tensor]:
+        """Residuals (M, D [+ 3]) and descriptor distances (M,) of poses T (M = B * copies, 4, 4), pose b's
+        copies in rows b * copies .. (b + 1) * copies - 1."""
+        r = field(T) - targets.repeat_interleave(copies, 0)
+        dist = r.norm(dim=-1)
+        if tilt_w is not None:
+            up = T[:, :3, :3].transpose(1, 2) @ a
+            tilt = (up - up0.repeat_interleave(copies, 0)) * tilt_w.sqrt().repeat_interleave(copies)[:, None]
+            r = torch.cat([r, tilt], dim=1)
+        return r, dist
+
+    steps = torch.tensor([GN_STEP_M] * 3 + [GN_STEP_RAD] * (n - 3))
+    lam = torch.full((B,), 1e-3)
+    with torch.no_grad():
+        tilt_w = None
+        r, dist = residuals(T)
+        if penalise:
+            tilt_w = 2 * tilt_weight * dist.clamp_min(1e-6)
+            r, dist = residuals(T)
+        for _ in range(int(iters)):
+            cost = r.pow(2).sum(-1)
+            eye = torch.eye(n)
+            dX = (eye * steps).repeat(B, 1)  # (B*n, n): pose b's copies b*n .. b*n + n - 1
+            Tp = moved(T.repeat_interleave(n, 0), dX)
+            rp, _ = residuals(Tp, n)
+            J = ((rp.view(B, n, -1) - r[:, None]) / steps[None, :, None]).transpose(1, 2)  # (B, D, n)
+            H = J.transpose(1, 2) @ J
+            g = (J.transpose(1, 2) @ r[..., None])[..., 0]
+            diag = torch.diagonal(H, dim1=1, dim2=2)
+            A = H + (lam[:, None] * diag + 1e-9)[..., None] * eye
+            dx = -torch.linalg.solve(A, g)
+            # trust region on the translation and rotation parts
+            st = dx[:, :3].norm(dim=1, keepdim=True)
+            dx[:, :3] *= (GN_MAX_STEP_M / st.clamp_min(1e-12)).clamp(max=1.0)
+            sr = dx[:, 3:].norm(dim=1, keepdim=True)
+            dx[:, 3:] *= (GN_MAX_STEP_RAD / sr.clamp_min(1e-12)).clamp(max=1.0)
+            if lo is not None:
+                dx[:, 3] = (turned + dx[:, 3]).clamp(lo, hi) - turned
+            Tn = moved(T, dx)
+            rn, dn = residuals(Tn)
+            better = rn.pow(2).sum(-1) < cost
+            T = torch.where(better[:, None, None], Tn, T)
+            r = torch.where(better[:, None], rn, r)
+            dist = torch.where(better, dn, dist)
+            if restricted:
+                turned = torch.where(better, turned + dx[:, 3], turned)
+            lam = torch.where(better, (lam / 3).clamp_min(1e-7), (lam * 4).clamp_max(1e7))
+    return T.double().numpy(), dist.double().numpy()
+
+
 def random_start_poses(cloud: np.ndarray, n: int, rng: np.random.Generator, spread: float | None = None) -> np.ndarray:
     """(n, 4, 4) uniform rotations, positions around the cloud (Gaussian, std = half its extent)."""
     cloud = np.asarray(cloud, dtype=float)
@@ -261,7 +373,7 @@ def ndf_optimize(model: NDFModel, cloud: np.ndarray, target_z: np.ndarray, query
                  rng: np.random.Generator | None = None, rotation: str = "axis_angle",
                  coarse_points: int = 64, keep: int = 4, fine_fraction: float = 0.4,
                  dof: str = "se3", reference_pose: np.ndarray | None = None, axis=WORLD_UP,
-                 yaw_window: float | None = None) -> OptimizeResult:
+                 yaw_window: float | None = None, fine_refiner: str = "adam") -> OptimizeResult:
     """argmin_T ||target_z - psi(T | cloud)|| from ``n_starts`` random starts (or ``init_poses``) at once.
 
     cloud: (N, 3) metres, world frame. target_z: (Q*D,) descriptor (from :func:`descriptor`).
@@ -270,7 +382,12 @@ def ndf_optimize(model: NDFModel, cloud: np.ndarray, target_z: np.ndarray, query
     Coarse to fine: all starts descend on a random subset of ``coarse_points`` query points
     (cheap: most starts only need to find their basin) for ``(1 - fine_fraction) * iters`` steps;
     the ``keep`` best then continue on every query point for the rest. Set ``coarse_points=0``
-    for a single stage on all points. Losses are always the full descriptor distance.
+    for a single stage on all points. Losses are always the full descriptor distance. The fine stage is
+    Adam (``fine_refiner="adam"``, default, ``fine_fraction * iters`` steps) or Gauss-Newton
+    (``"gauss_newton"``, :data:`GAUSS_NEWTON_ITERS` steps, see :func:`gauss_newton_poses`). Measured on
+    the 9 held-out mugs (seed 5, 16 starts, 300 steps), both give the same handle and rim transfers and
+    upright mug-in-cabinet placements; Adam's longer fine stage is better on the frame-in-stand SE(3)
+    search (median 14.7 mm / 14.9 deg against 17.5 mm / 19.0 deg), hence the default.
 
     ``dof="xyz_yaw"`` searches the restricted family T = [R_axis(theta) | t] @ ``reference_pose``
     (translation and a rotation about the fixed world ``axis``, default +z): an engineering prior for
@@ -296,7 +413,7 @@ def ndf_optimize(model: NDFModel, cloud: np.ndarray, target_z: np.ndarray, query
     bounded = dof == "xyz_yaw" and yaw_window is not None and reference_pose is not None
     res = solve_field(field, targets, init_poses, iters, rotation, coarse_points, keep, fine_fraction,
                       dof=dof, axis=axis, max_turn=yaw_window if bounded else None,
-                      yaw_anchor=reference_pose if bounded else None)
+                      yaw_anchor=reference_pose if bounded else None, fine_refiner=fine_refiner)
     if bounded:
         res = within_yaw_window(res, reference_pose, yaw_window, axis)
     return res
@@ -305,9 +422,14 @@ def ndf_optimize(model: NDFModel, cloud: np.ndarray, target_z: np.ndarray, query
 def solve_field(field: DescriptorField, targets: torch.Tensor, init_poses: np.ndarray, iters: int,
                 rotation: str = "axis_angle", coarse_points: int = 64, keep: int = 4,
                 fine_fraction: float = 0.4, *, dof: str = "se3", axis=WORLD_UP,
-                max_turn: float | None = None, yaw_anchor: np.ndarray | None = None) -> OptimizeResult:
+                max_turn: float | None = None, yaw_anchor: np.ndarray | None = None,
+                fine_refiner: str = "adam") -> OptimizeResult:
     """:func:`ndf_optimize` on an already encoded field; targets (S, Q*D), init_poses (S, 4, 4);
-    ``max_turn``, ``yaw_anchor``: see :func:`optimize_poses`."""
+    ``max_turn``, ``yaw_anchor``: see :func:`optimize_poses`. ``fine_refiner``: the fine stage on every
+    query point is Adam for ``fine_fraction * iters`` steps (``adam``, default) or
+    :func:`gauss_newton_poses` (:data:`GAUSS_NEWTON_ITERS` steps); the coarse stage is always Adam,
+    which finds basins from far away where a Gauss-Newton step is not to be trusted."""
+    _check_refiner(fine_refiner)
     S = len(init_poses)
     Q = field.query_points.shape[0]
     kw = dict(rotation=rotation, dof=dof, axis=axis, max_turn=max_turn, yaw_anchor=yaw_anchor)
@@ -319,7 +441,11 @@ def solve_field(field: DescriptorField, targets: torch.Tensor, init_poses: np.nd
         with torch.no_grad():
             full = (field(torch.as_tensor(poses, dtype=torch.float32)) - targets).norm(dim=-1).numpy()
         best = np.argsort(full)[:keep]
-        fine_poses, fine_losses = optimize_poses(field, targets[best], poses[best], n_fine, **kw)
+        if fine_refiner == "gauss_newton":
+            fine_poses, fine_losses = gauss_newton_poses(field, targets[best], poses[best], dof=dof, axis=axis,
+                                                         max_turn=max_turn, yaw_anchor=yaw_anchor)
+        else:
+            fine_poses, fine_losses = optimize_poses(field, targets[best], poses[best], n_fine, **kw)
         losses = full.astype(float)
         poses[best], losses[best] = fine_poses, fine_losses
         return OptimizeResult(poses=poses, losses=losses)
@@ -329,10 +455,10 @@ def solve_field(field: DescriptorField, targets: torch.Tensor, init_poses: np.nd
 
 def adapt_trajectory(model: NDFModel, cloud: np.ndarray, target_zs: np.ndarray, query_points: np.ndarray, *,
                      demo_poses: np.ndarray | None = None, mode: str = "batched", key_index: int = -1,
-                     n_starts: int = 16, iters: int = 300, refine_iters: int = 150,
+                     n_starts: int = 16, iters: int = 300, refine_iters: int | None = None,
                      rng: np.random.Generator | None = None, rotation: str = "axis_angle",
                      dof: str = "se3", tilt_weight: float | None = None, axis=WORLD_UP,
-                     yaw_window: float | None = None) -> TrajectoryResult:
+                     yaw_window: float | None = None, refiner: str | None = None) -> TrajectoryResult:
     """Adapt a feature trajectory Z (K, Q*D) to a new cloud: poses (K, 4, 4) T_world_query.
 
     ``batched`` (default): solve the key pose (where contact happens, ``key_index``) from random
@@ -349,12 +475,21 @@ def adapt_trajectory(model: NDFModel, cloud: np.ndarray, target_zs: np.ndarray, 
     the squared tilt change from the restricted solution (``0``: unpenalised). In ``sequential`` mode
     pose k starts from the previous solution's yaw and translation applied to demo pose k.
     ``se3`` (default): unrestricted, ``tilt_weight`` unused.
+
+    ``refiner``: how the poses are refined after the localisation -- ``gauss_newton``
+    (:func:`gauss_newton_poses`, ``refine_iters`` steps, default :data:`GAUSS_NEWTON_ITERS`) or
+    ``adam`` (:func:`optimize_poses`, default 150 steps). Default: Gauss-Newton for ``batched``, Adam
+    for ``sequential``, the paper's gradient-descent reference. Either refiner serves either mode.
     """
     import time
 
     if mode not in TRAJECTORY_MODES:
         raise UnknownNameError("trajectory mode", mode, TRAJECTORY_MODES)
     _check_dof(dof)
+    refiner = refiner or ("gauss_newton" if mode == "batched" else "adam")
+    _check_refiner(refiner)
+    if refine_iters is None:
+        refine_iters = GAUSS_NEWTON_ITERS if refiner == "gauss_newton" else ADAM_REFINE_ITERS
     rng = rng or np.random.default_rng(0)
     t_start = time.perf_counter()
     field = DescriptorField.build(model, cloud, query_points)
@@ -372,9 +507,16 @@ def adapt_trajectory(model: NDFModel, cloud: np.ndarray, target_zs: np.ndarray, 
         # must not re-localise (measured on the cabinet insertion: refinement alone turned a key pose
         # found 10 deg from the registration's heading to 49 deg).
         max_turn = None if yaw_window is None else min(REFINE_MAX_TURN_RAD, yaw_window)
-        refine = dict(rotation=rotation, dof="xyz_yaw", axis=axis, max_turn=max_turn)
+        refine = dict(dof="xyz_yaw", axis=axis, max_turn=max_turn)
     else:
-        refine = dict(rotation=rotation, dof="se3", axis=axis, tilt_weight=float(tilt_weight or 0.0))
+        refine = dict(dof="se3", axis=axis, tilt_weight=float(tilt_weight or 0.0))
+    if refiner == "adam":
+        refine["rotation"] = rotation
+
+    def refined(init: np.ndarray, z: torch.Tensor) -> tuple[np.ndarray, np.ndarray]:
+        if refiner == "gauss_newton":
+            return gauss_newton_poses(field, z, init, refine_iters, **refine)
+        return optimize_poses(field, z, init, refine_iters, **refine)
 
     def solve_from_random_starts(k: int) -> np.ndarray:
         if restricted:
@@ -395,7 +537,7 @@ def adapt_trajectory(model: NDFModel, cloud: np.ndarray, target_zs: np.ndarray, 
             init = np.tile(T_key, (K, 1, 1))
         else:
             init = compose(T_key @ invert_pose(demo_poses[key]), demo_poses)
-        poses, losses = optimize_poses(field, Z, init, refine_iters, **refine)
+        poses, losses = refined(init, Z)
     else:
         out_poses, out_losses = [], []
         prev = solve_from_random_starts(0)
@@ -403,7 +545,7 @@ def adapt_trajectory(model: NDFModel, cloud: np.ndarray, target_zs: np.ndarray, 
         for k in range(K):
             if restricted and k > 0:
                 prev = out_poses[-1] @ invert_pose(demo_poses[k - 1]) @ demo_poses[k]
-            p, l = optimize_poses(field, Z[k : k + 1], prev[None], refine_iters, **refine)
+            p, l = refined(prev[None], Z[k : k + 1])
             prev = p[0]
             out_poses.append(p[0])
             out_losses.append(l[0])

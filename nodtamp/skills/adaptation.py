@@ -16,8 +16,8 @@ before; never meshes, semantic frames or object poses.
 
 Trajectories are solved in one batch by default (``mode="batched"``: the key pose -- the last one, where
 the contact is made -- from random starts, the demo trajectory moved rigidly onto it as the initial
-guess, all poses refined together); ``mode="sequential"`` is the paper's warm-started pose-by-pose
-optimisation.
+guess, all poses refined together by Gauss-Newton steps); ``mode="sequential"`` is the paper's
+warm-started pose-by-pose optimisation.
 
 Local refinement (``AdaptSettings.local_refine``, object-object skills; not in the paper): the field
 places a query frame to about a centimetre, a peg's clearance in its hole is 5 mm. Where the two objects
@@ -69,7 +69,7 @@ from nodtamp.errors import InvalidInputError, NodTampError, UnknownNameError
 from nodtamp.geometry import axis_angle_to_matrix, invert_pose, transform_points
 from nodtamp.ndf import adapt_trajectory, ndf_optimize
 from nodtamp.ndf.descriptor import centroid_frame
-from nodtamp.ndf.optimize import DOFS, TRAJECTORY_MODES
+from nodtamp.ndf.optimize import DOFS, REFINERS, TRAJECTORY_MODES
 from nodtamp.perception import PointCloud
 from nodtamp.skills.segmentation import HAND_OBJECT
 from nodtamp.skills.skill import GRIPPER, ModelProvider, Skill, default_model_provider, resolve_model
@@ -95,7 +95,9 @@ class AdaptationError(NodTampError):
 @dataclass(frozen=True)
 class AdaptSettings:
     """ndf-optimize settings: ``mode`` batched / sequential; random starts, iterations of the random-start
-    solves and of the trajectory refinement; ``seed`` for the random starts.
+    solves and of the trajectory refinement; ``seed`` for the random starts. ``refiner``: the trajectory
+    refinement's optimiser, ``gauss_newton`` (default) or ``adam`` (see :func:`nodtamp.ndf.adapt_trajectory`);
+    ``refine_iters`` None takes that refiner's default number of steps.
 
     ``contact_refine`` (hand-object skills): after ndf-optimize, shift the trajectory so the observed
     points between the fingers sit where the demo's did (:func:`contact_shift`). ``rigid_approach``
@@ -128,7 +130,8 @@ class AdaptSettings:
     mode: str = "batched"
     n_starts: int = 16
     iters: int = 300
-    refine_iters: int = 150
+    refine_iters: int | None = None
+    refiner: str = "gauss_newton"
     seed: int = 0
     dof: str = "xyz_yaw"
     tilt_weight: float | None = None
@@ -149,9 +152,12 @@ class AdaptSettings:
             raise UnknownNameError("pose family (dof)", self.dof, DOFS)
         if self.tilt_weight is not None and not float(self.tilt_weight) >= 0:
             raise InvalidInputError("tilt_weight", self.tilt_weight, "None or a number >= 0")
+        if self.refiner not in REFINERS:
+            raise UnknownNameError("pose refiner", self.refiner, REFINERS)
         for k in ("n_starts", "iters", "refine_iters"):
-            if int(getattr(self, k)) < 1:
-                raise InvalidInputError(k, getattr(self, k), "an integer >= 1")
+            v = getattr(self, k)
+            if (v is not None or k != "refine_iters") and int(v) < 1:
+                raise InvalidInputError(k, v, "an integer >= 1" + (" or None" if k == "refine_iters" else ""))
 
 
 @dataclass(frozen=True, eq=False)
@@ -256,6 +262,7 @@ def _solve_trajectory(
         n_starts=settings.n_starts,
         iters=settings.iters,
         refine_iters=settings.refine_iters,
+        refiner=settings.refiner,
         rng=rng,
         dof=settings.dof,
         tilt_weight=settings.tilt_weight,
