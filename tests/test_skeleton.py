@@ -202,3 +202,17 @@ def test_widen_gives_another_order_of_the_same_actions(domain, tch):
     second = gen.next()
     assert set(second.actions) == set(first.actions) and second.actions != first.actions
     assert [str(a) for a in second][0] == "pick mug_1"
+
+
+def test_a_symk_run_stopped_at_its_limit_does_not_end_the_search(domain, tch, monkeypatch):
+    """A SymK run that hits its time limit (under load it sometimes stalls after one plan) gives no proof that
+    the plans it returned are all there are: the next request runs SymK again instead of giving up."""
+    import nodtamp.planning.skeleton as skeleton
+
+    monkeypatch.setattr(skeleton, "SYMK_RUN_S", 1e-3)  # every SymK run stops at once; the probe still answers
+    gen = SkeletonGenerator(domain, tch, planner="symk", k=8)
+    first = gen.next()
+    assert "stopped at its" in gen._note
+    monkeypatch.setattr(skeleton, "SYMK_RUN_S", 20.0)
+    second = gen.next()  # before the fix: NoSkeletonError, one order only
+    assert second.actions != first.actions and set(second.actions) == set(first.actions)

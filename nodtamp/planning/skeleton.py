@@ -581,16 +581,25 @@ class SkeletonGenerator:
             if not plans:
                 plans = [probe]
                 complete = False
+            if not complete:
+                self._note = f"a SymK run stopped at its {self._symk_timeout():g} s limit"
             new = [s for s in plans if s.actions not in self._given]
             self._queue.extend(new)
             if new:
-                if len(plans) < asked:
-                    self._exhausted = True  # SymK returned every plan there is (or was stopped)
+                # Fewer plans than asked from a run that completed: SymK gave every plan there is. A run
+                # stopped at its time limit says nothing about the rest, so the next request runs SymK
+                # again (measured under load: a run stalled after the first plan on 4 of 14 TableClearHard
+                # trials, which then had only that one order to try).
+                if len(plans) < asked and complete:
+                    self._exhausted = True
                 return True
             if len(plans) < asked or not complete or asked >= MAX_K:
                 self._exhausted = True
                 return False
             self._k_next = min(MAX_K, asked * 2)
+
+    def _symk_timeout(self) -> float:
+        return SYMK_RUN_S if self.timeout_s is None else min(self.timeout_s, SYMK_RUN_S)
 
     def _symk_plans(self, problem: Any, asked: int) -> tuple[list[Skeleton], bool]:
         """Up to ``asked`` distinct skeletons from one SymK top-k run (at most :data:`SYMK_RUN_S` seconds)
@@ -598,7 +607,7 @@ class SkeletonGenerator:
         plans: list[Skeleton] = []
         complete = True
         self.stats["calls"] += 1
-        timeout = SYMK_RUN_S if self.timeout_s is None else min(self.timeout_s, SYMK_RUN_S)
+        timeout = self._symk_timeout()
         try:
             with tempfile.TemporaryDirectory(prefix="nodtamp-symk-") as sas_dir:
                 params = {
