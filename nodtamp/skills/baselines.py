@@ -53,11 +53,16 @@ def adapt_replay(skill: Skill, clouds: Mapping, bindings=None, constraints=None,
     T_obs_demo, _ = register_clouds(np.asarray(skill.clouds[ref].points, dtype=float), P_obs)
     poses = T_obs_demo @ skill.traj
     c_acc = {k: np.array(v, dtype=float) for k, v in (constraints or {}).items()}
+    T_world_query = None
     if skill.mode == HAND_OBJECT:
         c_acc[(b[ref], GRIPPER)] = grasp_relation(poses[-1], P_obs)
     else:
         c_acc.pop((b[skill.params[0]], GRIPPER), None)
-    return AdaptedSkill(skill, b, poses, np.zeros(len(poses)), c_acc, time.perf_counter() - t0, "replay")
+        # The held object's query frames move with the TCP poses (the grasp is assumed to be the demo's);
+        # solve reads the skill's direction of motion from them.
+        T_world_query = T_obs_demo @ skill.T_world_query
+    return AdaptedSkill(skill, b, poses, np.zeros(len(poses)), c_acc, time.perf_counter() - t0, "replay",
+                        T_world_query=T_world_query)
 
 
 def adapt_with(kind: str, skill: Skill, clouds: Mapping, bindings=None, constraints=None, **kwargs) -> AdaptedSkill:
