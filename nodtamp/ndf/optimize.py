@@ -214,8 +214,9 @@ def gauss_newton_poses(field: DescriptorField, targets: torch.Tensor, init_poses
     iteration costs two forward passes and no backward pass. Steps are pose increments on the left
     (translation in metres, rotation in radians about the query origin, world axes), clipped to a
     trust region; each pose keeps its own damping, and a step that does not lower its cost is refused.
-    The tilt prior enters as extra residuals weighted ``2 * tilt_weight * |psi - z|`` so that the
-    stationary points are those of Adam's ``|psi - z| + tilt_weight * tilt^2``. Returned losses are the
+    The tilt prior enters as extra residuals weighted ``2 * tilt_weight * |psi - z|``, the distance taken at
+    the init pose and then held, so that near the init the stationary points are about those of Adam's
+    ``|psi - z| + tilt_weight * tilt^2``. Returned losses are the
     descriptor distances alone. ``iters >= 0`` is the most steps; it stops sooner once no pose's squared
     residual falls by more than ``rel_tol`` of itself in a step. 0 returns the init poses with their losses.
     """
