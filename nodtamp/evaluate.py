@@ -10,8 +10,8 @@ not on which executor or worker ran it (timings aside).
 
 A trial line: ``task``, ``problem``, ``method``, ``seed``, ``objects`` (name -> instance name), ``status``
 (the planner's), ``success`` (ground truth after execution), ``failure_stage`` (``skeleton``,
-``binding``, ``adaptation``, ``motion``, ``execution`` or null), ``skeleton``, ``chosen_demos``,
-``timings`` (planning stages, ``execution``, ``total``), ``noise_cm``, ``messages``.
+``binding``, ``adaptation``, ``motion``, ``timeout``, ``execution``, ``error`` (the trial raised) or null),
+``skeleton``, ``chosen_demos``, ``timings`` (planning stages, ``execution``, ``total``), ``noise_cm``, ``messages``.
 """
 
 from __future__ import annotations
@@ -60,31 +60,52 @@ def problem_path(task: str, problems_dir: str | os.PathLike[str] = "problems") -
 def run_trial(
     task: str, method: str, seed: int, noise_cm: float = 0.0, gif: str | None = None, problem: str | None = None
 ) -> dict[str, Any]:
-    """Plan and execute one trial; never raises for planning or execution failures (they are recorded).
-    ``problem``: the problem file (default: ``problem_path(task)``, relative to the working directory)."""
+    """Plan and execute one trial; never raises for what happens in the trial: planning and execution
+    failures are recorded, and so is an exception (``status`` ``ERROR``, ``failure_stage`` ``error``, the
+    exception and its innermost frames in ``messages``) so that one crashing trial does not end a sweep.
+    A problem file that does not load still raises. ``problem``: the problem file (default:
+    ``problem_path(task)``, relative to the working directory)."""
     import torch
 
     from nodtamp.planning.problem import load_problem
-    from nodtamp.solve import SolveSettings, Status, solve
+    from nodtamp.solve import get_method
 
     torch.set_num_threads(1)  # trials run side by side on few cores
     t0 = time.perf_counter()
     problem = load_problem(problem or problem_path(task))
+    rec: dict[str, Any] = {
+        "commit": _commit(),
+        "task": task,
+        "problem": problem.name,
+        "method": get_method(method).name,
+        "seed": int(seed),
+        "noise_cm": float(noise_cm),
+    }
+    try:
+        rec.update(_plan_and_execute(problem, method, seed, noise_cm, gif))
+    except Exception as e:  # noqa: BLE001 -- any crash is this trial's result, the sweep goes on
+        import traceback
+
+        frames = traceback.format_exception(e)[-4:]
+        rec.update(
+            status="ERROR", success=False, failure_stage="error", skeleton=[], chosen_demos=[],
+            timings={"total": round(time.perf_counter() - t0, 3)}, trajectory_poses=0,
+            messages=[f"error: {type(e).__name__}: {e}", "".join(frames).strip()], cost_tables=[],
+        )
+    rec["timings"]["total"] = round(time.perf_counter() - t0, 3)
+    return rec
+
+
+def _plan_and_execute(problem: Any, method: str, seed: int, noise_cm: float, gif: str | None) -> dict[str, Any]:
+    """The outcome fields of a trial line (everything but its identity)."""
+    from nodtamp.solve import SolveSettings, Status, solve
     from nodtamp.tasks.task import make_scene_backend
 
     settings = SolveSettings(noise_sigma_m=noise_cm / 100.0)
     scene = problem.make_scene(seed)
     sol = solve(problem, seed=seed, method=method, settings=settings, backend=make_scene_backend(scene))
-    rec: dict[str, Any] = {
-        "commit": _commit(),
-        "task": task,
-        "problem": problem.name,
-        "method": sol.method.name,
-        "seed": int(seed),
-        "noise_cm": float(noise_cm),
-    }
     try:
-        rec["objects"] = {o.name: o.instance.name for o in scene.objects}
+        objects = {o.name: o.instance.name for o in scene.objects}
         outcome = None
         t_exec = time.perf_counter()
         if sol.status is Status.SOLVED:
@@ -94,19 +115,18 @@ def run_trial(
         sol.close()
     d = sol.to_dict(outcome)
     success = bool(outcome is not None and outcome.success)
-    stage = None if success else FAILURE_STAGE.get(sol.status.value, "execution")
-    rec.update(
+    return dict(
+        objects=objects,
         status=d["status"],
         success=success,
-        failure_stage=stage,
+        failure_stage=None if success else FAILURE_STAGE.get(sol.status.value, "execution"),
         skeleton=d["skeleton"],
         chosen_demos=d["chosen_demos"],
-        timings={**d["timings"], "execution": round(exec_s, 3), "total": round(time.perf_counter() - t0, 3)},
+        timings={**d["timings"], "execution": round(exec_s, 3)},
         trajectory_poses=int(sum(len(s.adapted.T_world_ee) for s in sol.plan.steps)) if sol.plan else 0,
         messages=d["messages"] + d.get("outcome_messages", []),
         cost_tables=d.get("cost_tables", []),
     )
-    return rec
 
 
 def _commit() -> str | None:

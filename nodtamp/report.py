@@ -108,8 +108,8 @@ def _plot_time(rows: list[dict[str, Any]], path: Path) -> None:
 
     fig, ax = plt.subplots(figsize=(4.5, 3.2))
     for task in sorted({r["task"] for r in rows}):
-        pts = [(r["trajectory_poses"], r["timings"]["planning_total"]) for r in rows if r["task"] == task]
-        pts = [p for p in pts if p[0] > 0]
+        pts = [(r["trajectory_poses"], r["timings"].get("planning_total")) for r in rows if r["task"] == task]
+        pts = [p for p in pts if p[0] > 0 and p[1] is not None]  # a trial that raised has no plan
         if pts:
             x, y = zip(*pts, strict=True)
             ax.scatter(x, y, s=12, label=task)

@@ -92,3 +92,37 @@ def test_bad_names():
         problem_path("MugPickin")
     with pytest.raises(UnknownNameError, match="ours"):
         run_trials("MugPicking", "best", 1, "unused.jsonl")
+
+
+def test_a_trial_that_raises_is_recorded_and_the_sweep_goes_on(tmp_path, monkeypatch):
+    # Fault injection into the real harness: building one seed's scene raises (as the MimicGen+ replay
+    # once did on ToolHang, inside solve); that trial becomes an ERROR line, the other trial still runs.
+    from nodtamp.planning.problem import Problem
+
+    real_make_scene = Problem.make_scene
+
+    def make_scene_that_fails_on_seed_3(self, seed, *a, **kw):
+        if seed == 3:
+            raise TypeError("injected failure")
+        return real_make_scene(self, seed, *a, **kw)
+
+    monkeypatch.setattr(Problem, "make_scene", make_scene_that_fails_on_seed_3)
+    out = tmp_path / "r.jsonl"
+    rows = run_trials("MugPicking", "ours", 2, out, seed=2, progress=False)
+    by_seed = {r["seed"]: r for r in rows}
+    assert set(by_seed) == {2, 3}
+    err = by_seed[3]
+    assert err["status"] == "ERROR" and err["success"] is False and err["failure_stage"] == "error"
+    assert err["messages"][0] == "error: TypeError: injected failure"
+    assert "make_scene_that_fails_on_seed_3" in err["messages"][1]
+    assert err["method"] == "ours" and err["timings"]["total"] >= 0
+    assert by_seed[2]["status"] != "ERROR" and by_seed[2]["skeleton"] == ["pick mug"]
+    # The recorded error is a finished trial: a rerun runs nothing.
+    assert len(run_trials("MugPicking", "ours", 2, out, seed=2, progress=False)) == 2
+    assert len(read_results(out)) == 2
+    # The report reads a file with an ERROR line: the trial counts as a failure at stage "error".
+    from nodtamp.report import build_report
+
+    figures = build_report(tmp_path, out=tmp_path / "report" / "RESULTS.md")
+    assert figures["trials"]["MugPicking"]["ours"] == 2
+    assert "| error | 1 |" in (tmp_path / "report" / "RESULTS.md").read_text()
