@@ -89,7 +89,7 @@ def run_trial(
         frames = traceback.format_exception(e)[-4:]
         rec.update(
             status="ERROR", success=False, failure_stage="error", skeleton=[], chosen_demos=[],
-            timings={"total": round(time.perf_counter() - t0, 3)}, trajectory_poses=0,
+            timings={}, trajectory_poses=0,
             messages=[f"error: {type(e).__name__}: {e}", "".join(frames).strip()], cost_tables=[],
         )
     rec["timings"]["total"] = round(time.perf_counter() - t0, 3)
@@ -103,7 +103,12 @@ def _plan_and_execute(problem: Any, method: str, seed: int, noise_cm: float, gif
 
     settings = SolveSettings(noise_sigma_m=noise_cm / 100.0)
     scene = problem.make_scene(seed)
-    sol = solve(problem, seed=seed, method=method, settings=settings, backend=make_scene_backend(scene))
+    backend = make_scene_backend(scene)
+    try:
+        sol = solve(problem, seed=seed, method=method, settings=settings, backend=backend)
+    except BaseException:
+        backend.close()  # the Solution that would own it was never made: close its PyBullet client here
+        raise
     try:
         objects = {o.name: o.instance.name for o in scene.objects}
         outcome = None

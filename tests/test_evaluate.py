@@ -126,3 +126,33 @@ def test_a_trial_that_raises_is_recorded_and_the_sweep_goes_on(tmp_path, monkeyp
     figures = build_report(tmp_path, out=tmp_path / "report" / "RESULTS.md")
     assert figures["trials"]["MugPicking"]["ours"] == 2
     assert "| error | 1 |" in (tmp_path / "report" / "RESULTS.md").read_text()
+
+
+def test_a_solve_that_raises_closes_its_pybullet_client(monkeypatch):
+    # The backend is built before solve; if solve raises there is no Solution to close it, so run_trial
+    # must, or each crashed trial leaks one physics client in the worker process.
+    import importlib
+
+    import pybullet as p
+
+    from nodtamp.evaluate import run_trial
+
+    # importlib, not attribute access: the package's ``solve`` attribute is the function, not the module.
+    solve_module, task_module = importlib.import_module("nodtamp.solve"), importlib.import_module("nodtamp.tasks.task")
+
+    opened = []
+    real_make_backend = task_module.make_scene_backend
+
+    def make_backend_and_remember(scene, *a, **kw):
+        backend = real_make_backend(scene, *a, **kw)
+        opened.append(backend)  # held here, so only an explicit close (not garbage collection) disconnects
+        return backend
+
+    def solve_that_raises(*a, **kw):
+        raise RuntimeError("injected failure inside solve")
+
+    monkeypatch.setattr(task_module, "make_scene_backend", make_backend_and_remember)
+    monkeypatch.setattr(solve_module, "solve", solve_that_raises)
+    rec = run_trial("MugPicking", "ours", 0)
+    assert rec["status"] == "ERROR" and "injected failure inside solve" in rec["messages"][0]
+    assert len(opened) == 1 and not p.isConnected(physicsClientId=opened[0].world.client)

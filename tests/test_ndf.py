@@ -262,13 +262,15 @@ def test_benchmark_pieces_run_and_score(small_model):
     d = demo_toolhang()
     tests = [toolhang_set(i, split="test") for i in range(2)]
     out = placement_transfer(small_model, (d[1], d[0]), [(s[1], s[0]) for s in tests], frame_in_stand,
-                             rng, n_starts=4, iters=4, label="frame_in_stand", progress=False)
+                             rng, n_starts=4, iters=4, label="frame_in_stand", progress=False, free_axis=2)
     assert set(out) >= {"median_mm", "max_mm", "median_deg", "max_deg"} and len(out["per_trial_mm"]) == 2
+    # Modulo the free peg axis an angle error can only shrink: the full angle bounds it from above.
+    assert all(a <= f + 1e-6 for a, f in zip(out["per_trial_deg"], out["per_trial_full_deg"], strict=True))
     up = placement_transfer(small_model, (d[1], d[0]), [(s[1], s[0]) for s in tests], frame_in_stand,
                             rng, n_starts=4, iters=4, label="frame_in_stand", progress=False, upright=True,
-                            tilt_axis=2)
+                            free_axis=2)
     # Upright stands and a yaw-only search: the peg axis keeps the demo's (vertical) tilt whatever the field.
-    assert len(up["per_trial_mm"]) == 2 and up["max_tilt_deg"] < 1.0
+    assert len(up["per_trial_mm"]) == 2 and up["max_deg"] < 1.0
     speed = trajectory_speed(small_model, rng, n_poses=3, n_starts=4, iters=4, refine_iters=2)
     assert speed["batched_s"] > 0 and speed["sequential_s"] > 0 and speed["ratio"] > 0
 

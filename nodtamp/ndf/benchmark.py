@@ -62,21 +62,25 @@ def axis_tilt_deg(T_pred: np.ndarray, T_gt: np.ndarray, axis: int = 2) -> float:
     return float(np.degrees(np.arccos(c)))
 
 
-def _summary(errors: list[tuple[float, float]], tilts: list[float] | None = None) -> dict:
+def _summary(errors: list[tuple[float, float]], free_axis_tilts: list[float] | None = None) -> dict:
+    """Median / worst position (mm) and angle (deg) errors. ``free_axis_tilts``: the errors' angles taken
+    modulo rotation about a body axis the target leaves free (the tilt of that axis); the full angles
+    are then kept as ``*_full_deg``."""
     mm = np.array([e[0] for e in errors])
     deg = np.array([e[1] for e in errors])
     extra = {}
-    if tilts is not None:
-        extra = {"median_tilt_deg": float(np.median(tilts)), "max_tilt_deg": float(np.max(tilts)),
-                 "per_trial_tilt_deg": [round(float(x), 2) for x in tilts]}
-    return extra | {
+    if free_axis_tilts is not None:
+        extra = {"median_full_deg": float(np.median(deg)), "max_full_deg": float(deg.max()),
+                 "per_trial_full_deg": [round(float(x), 2) for x in deg]}
+        deg = np.asarray(free_axis_tilts, dtype=float)
+    return {
         "median_mm": float(np.median(mm)),
         "max_mm": float(mm.max()),
         "median_deg": float(np.median(deg)),
         "max_deg": float(deg.max()),
         "per_trial_mm": [round(float(x), 2) for x in mm],
         "per_trial_deg": [round(float(x), 2) for x in deg],
-    }
+    } | extra
 
 
 def invariance_error(model, rng: np.random.Generator, trials: int = 10) -> float:
@@ -118,15 +122,18 @@ def grasp_transfer(model, frame_name: str, rng: np.random.Generator, n_starts: i
 
 def placement_transfer(target_model, demo_pair, test_pairs, T_target_obj_fn, rng: np.random.Generator,
                        n_starts: int, iters: int, label: str, progress: bool = True,
-                       tilt_axis: int | None = None, upright: bool = False) -> dict:
+                       free_axis: int | None = None, upright: bool = False) -> dict:
     """Transfer an object-object relative pose (in-hand object placed on/in a target) to new targets.
 
     demo_pair / test_pairs: (in_hand_instance, target_instance); ``T_target_obj_fn(obj, target)``
     gives the ground-truth placement of the in-hand object in the target frame. The query points
     are the demo in-hand object's points near the target (its contact region), in the object's
     centroid frame; the result is scored as the pose of the demo object placed in the new target.
-    ``tilt_axis``: also report the angle of that body axis alone (a peg in a round hole has no
-    observable rotation about its own axis, so the full angle error says little there).
+    ``free_axis``: a body axis of the in-hand object about which the placement is free (a round peg in a
+    round hole: every turn about the peg's axis is the same placement, and no descriptor of the target
+    can see it). Angle errors are then taken modulo that rotation, which leaves the tilt of the axis
+    (the smallest rotation in the coset {R_err Rz(theta)} is the one that tilts the axis back), the same
+    way grasp errors are taken modulo the gripper's half turn; the full angles are reported beside them.
     ``upright``: targets stand upright at a random yaw (as on a table) and the search is
     ``dof="xyz_yaw"`` about the demo's query tilt, the prior Algorithm 1 uses by default. Without
     it, targets take any rotation and the search is over SE(3); there a target with a half-turn
@@ -162,9 +169,9 @@ def placement_transfer(target_model, demo_pair, test_pairs, T_target_obj_fn, rng
         T_pred = res.best_pose @ T_q_obj
         T_gt = T_world_tgt @ T_target_obj_fn(obj_d, tgt)
         errors.append(grasp_error(T_pred, T_gt, symmetric=False))
-        if tilt_axis is not None:
-            tilts.append(axis_tilt_deg(T_pred, T_gt, tilt_axis))
-    return _summary(errors, tilts if tilt_axis is not None else None)
+        if free_axis is not None:
+            tilts.append(axis_tilt_deg(T_pred, T_gt, free_axis))
+    return _summary(errors, tilts if free_axis is not None else None)
 
 
 def mug_in_cabinet(obj, cabinet) -> np.ndarray:
@@ -252,11 +259,12 @@ def run_ndf_benchmark(json_path: str | Path | None = None, seed: int = 0, quick:
 
         d = demo_toolhang()
         tests = [toolhang_set(i, split="test") for i in range(9)]
-        transfer["frame_in_stand"] = placement_transfer(
-            load_model("stand"), (d[1], d[0]), [(s[1], s[0]) for s in tests], frame_in_stand,
-            rng, n_starts, iters, "frame_in_stand", progress, tilt_axis=2)
+        for key, upright in (("frame_in_stand", False), ("frame_in_stand_upright", True)):
+            transfer[key] = placement_transfer(
+                load_model("stand"), (d[1], d[0]), [(s[1], s[0]) for s in tests], frame_in_stand,
+                rng, n_starts, iters, key, progress, free_axis=2, upright=upright)
     else:
-        transfer["frame_in_stand"] = None
+        transfer["frame_in_stand"] = transfer["frame_in_stand_upright"] = None
     figures["transfer"] = transfer
     figures["speed"] = trajectory_speed(mug_model, rng)
     figures["diagnostics"] = run_diagnostics(instances=1 if quick else 3, seed=seed)
@@ -278,8 +286,8 @@ def format_table(f: dict) -> str:
         if v is None:
             lines.append(f"  {k:<22} (no trained weights for this category)")
         else:
-            tilt = (f"   (axis tilt median {v['median_tilt_deg']:.1f}, max {v['max_tilt_deg']:.1f} deg)"
-                    if "median_tilt_deg" in v else "")
+            tilt = (f"   (modulo the free axis; full angle median {v['median_full_deg']:.1f}, "
+                    f"max {v['max_full_deg']:.1f} deg)" if "median_full_deg" in v else "")
             lines.append(f"  {k:<22} {v['median_mm']:9.1f} {v['max_mm']:7.1f} {v['median_deg']:11.1f} "
                          f"{v['max_deg']:8.1f}{tilt}")
     s = f["speed"]
