@@ -247,10 +247,17 @@ def test_batched_trajectory_follows_a_moved_cloud(mug_model, demo_mug):
     traj = approach_trajectory(demo_mug.frame("handle_grasp"), n=6, back_off=0.04)
     Z = descriptor(mug_model, P, traj, qp)
     g = random_pose(rng, 0.3)
-    res = adapt_trajectory(mug_model, P @ g[:3, :3].T + g[:3, 3], Z, qp, demo_poses=traj, rng=rng, dof="se3")
+    moved = P @ g[:3, :3].T + g[:3, 3]
+    res = adapt_trajectory(mug_model, moved, Z, qp, demo_poses=traj, rng=np.random.default_rng(5), dof="se3")
     dt, _ = pose_distance(res.poses, g @ traj)
     assert res.poses.shape == (6, 4, 4)
     assert np.max(dt) < 0.01, dt
+    # The localisation's fine stage by Gauss-Newton instead of Adam finds the same trajectory.
+    gn = adapt_trajectory(mug_model, moved, Z, qp, demo_poses=traj, rng=np.random.default_rng(5), dof="se3",
+                          localize_refiner="gauss_newton")
+    assert np.max(pose_distance(gn.poses, g @ traj)[0]) < 0.01
+    with pytest.raises(UnknownNameError, match="localize|pose refiner"):
+        adapt_trajectory(mug_model, moved, Z, qp, demo_poses=traj, localize_refiner="lbfgs")
 
 
 def test_benchmark_pieces_run_and_score(small_model):

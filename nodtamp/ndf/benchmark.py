@@ -195,8 +195,9 @@ def trajectory_speed(model, rng: np.random.Generator, n_poses: int = 20, n_start
 
     ``batched`` refines by Gauss-Newton and ``sequential`` by Adam (each mode's default, the latter the
     paper's reference); ``sequential_gn`` is the sequential mode with the Gauss-Newton refiner, to show
-    how much of the gain is the refiner and how much the batch. ``refine_iters`` None: each refiner's
-    default number of steps."""
+    how much of the gain is the refiner and how much the batch; ``batched_gn_localize`` is the batched mode
+    whose random-start localisation also ends in Gauss-Newton (not what the skills run: a measurement of
+    what the shared localisation costs). ``refine_iters`` None: each refiner's default number of steps."""
     from nodtamp.shapes import get_family
 
     fam = get_family("mug")
@@ -212,10 +213,13 @@ def trajectory_speed(model, rng: np.random.Generator, n_poses: int = 20, n_start
     P = surface_cloud(mug, T_world_mug, 1024, rng)
     gt = approach_trajectory(T_world_mug @ mug.frame("handle_grasp"), n_poses)
     out = {}
-    for name, mode, refiner in (("batched", "batched", None), ("sequential", "sequential", None),
-                                ("sequential_gn", "sequential", "gauss_newton")):
+    for name, mode, refiner, localize in (("batched", "batched", None, "adam"),
+                                          ("sequential", "sequential", None, "adam"),
+                                          ("sequential_gn", "sequential", "gauss_newton", "adam"),
+                                          ("batched_gn_localize", "batched", None, "gauss_newton")):
         res = adapt_trajectory(model, P, Z, qp, demo_poses=demo_traj, mode=mode, rng=np.random.default_rng(1),
-                               n_starts=n_starts, iters=iters, refine_iters=refine_iters, refiner=refiner)
+                               n_starts=n_starts, iters=iters, refine_iters=refine_iters, refiner=refiner,
+                               localize_refiner=localize)
         err = np.mean(pose_distance(res.poses, gt)[0]) * 1000
         out[f"{name}_s"] = res.seconds
         out[f"{name}_localize_s"] = res.localize_seconds
@@ -294,7 +298,9 @@ def format_table(f: dict) -> str:
     lines.append(f"20-pose trajectory: batched {s['batched_s']:.2f} s ({s['batched_err_mm']:.1f} mm), "
                  f"sequential {s['sequential_s']:.2f} s ({s['sequential_err_mm']:.1f} mm), "
                  f"ratio {s['ratio']:.1f}x (adaptation after localisation: {s['adapt_only_ratio']:.1f}x); "
-                 f"sequential with Gauss-Newton {s['sequential_gn_s']:.2f} s ({s['sequential_gn_err_mm']:.1f} mm)")
+                 f"sequential with Gauss-Newton {s['sequential_gn_s']:.2f} s ({s['sequential_gn_err_mm']:.1f} mm); "
+                 f"batched with a Gauss-Newton localisation {s['batched_gn_localize_s']:.2f} s "
+                 f"({s['batched_gn_localize_err_mm']:.1f} mm)")
     if f.get("diagnostics"):
         lines.append("latent spectrum (s1 s2 s3) and decoder-frame spread over resamples, median / max deg")
         for cat, d in f["diagnostics"].items():

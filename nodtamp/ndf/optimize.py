@@ -467,7 +467,8 @@ def adapt_trajectory(model: NDFModel, cloud: np.ndarray, target_zs: np.ndarray, 
                      n_starts: int = 16, iters: int = 300, refine_iters: int | None = None,
                      rng: np.random.Generator | None = None, rotation: str = "axis_angle",
                      dof: str = "se3", tilt_weight: float | None = None, axis=WORLD_UP,
-                     yaw_window: float | None = None, refiner: str | None = None) -> TrajectoryResult:
+                     yaw_window: float | None = None, refiner: str | None = None,
+                     localize_refiner: str = "adam") -> TrajectoryResult:
     """Adapt a feature trajectory Z (K, Q*D) to a new cloud: poses (K, 4, 4) T_world_query.
 
     ``batched`` (default): solve the key pose (where contact happens, ``key_index``) from random
@@ -489,6 +490,8 @@ def adapt_trajectory(model: NDFModel, cloud: np.ndarray, target_zs: np.ndarray, 
     (:func:`gauss_newton_poses`, ``refine_iters`` steps, default :data:`GAUSS_NEWTON_ITERS`) or
     ``adam`` (:func:`optimize_poses`, default 150 steps). Default: Gauss-Newton for ``batched``, Adam
     for ``sequential``, the paper's gradient-descent reference. Either refiner serves either mode.
+    ``localize_refiner``: the fine stage of the one random-start localisation (``fine_refiner`` of
+    :func:`solve_field`); Adam by default in both modes.
     """
     import time
 
@@ -497,6 +500,7 @@ def adapt_trajectory(model: NDFModel, cloud: np.ndarray, target_zs: np.ndarray, 
     _check_dof(dof)
     refiner = refiner or ("gauss_newton" if mode == "batched" else "adam")
     _check_refiner(refiner)
+    _check_refiner(localize_refiner)
     if refine_iters is None:
         refine_iters = GAUSS_NEWTON_ITERS if refiner == "gauss_newton" else ADAM_REFINE_ITERS
     rng = rng or np.random.default_rng(0)
@@ -533,7 +537,8 @@ def adapt_trajectory(model: NDFModel, cloud: np.ndarray, target_zs: np.ndarray, 
         else:
             starts = random_start_poses(np.asarray(cloud), n_starts, rng)
         res = solve_field(field, Z[k : k + 1].expand(n_starts, -1), starts, iters, rotation, dof=dof, axis=axis,
-                          max_turn=yaw_window if restricted else None, yaw_anchor=demo_poses[k] if restricted else None)
+                          max_turn=yaw_window if restricted else None, yaw_anchor=demo_poses[k] if restricted else None,
+                          fine_refiner=localize_refiner)
         if restricted:
             res = within_yaw_window(res, demo_poses[k], yaw_window, axis)
         return res.best_pose
