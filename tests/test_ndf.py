@@ -273,13 +273,15 @@ def test_benchmark_pieces_run_and_score(small_model):
     assert set(out) >= {"median_mm", "max_mm", "median_deg", "max_deg"} and len(out["per_trial_mm"]) == 2
     # Modulo the free peg axis an angle error can only shrink: the full angle bounds it from above.
     assert all(a <= f + 1e-6 for a, f in zip(out["per_trial_deg"], out["per_trial_full_deg"], strict=True))
+    # The part of the position error across the axis is at most all of it.
+    assert all(r <= m + 0.01 for r, m in zip(out["per_trial_radial_mm"], out["per_trial_mm"], strict=True))
     up = placement_transfer(small_model, (d[1], d[0]), [(s[1], s[0]) for s in tests], frame_in_stand,
                             rng, n_starts=4, iters=4, label="frame_in_stand", progress=False, upright=True,
                             free_axis=2)
     # Upright stands and a yaw-only search: the peg axis keeps the demo's (vertical) tilt whatever the field.
     assert len(up["per_trial_mm"]) == 2 and up["max_deg"] < 1.0
-    speed = trajectory_speed(small_model, rng, n_poses=3, n_starts=4, iters=4, refine_iters=2)
-    assert speed["batched_s"] > 0 and speed["sequential_s"] > 0 and speed["ratio"] > 0
+    speed = trajectory_speed(small_model, rng, n_poses=3, n_starts=4, iters=4, refine_iters=2, repeats=2)
+    assert speed["batched_s"] > 0 and speed["sequential_s"] > 0 and speed["ratio"] > 0 and speed["repeats"] == 2
 
 
 def test_yaw_window_keeps_the_starts_near_the_reference_heading():

@@ -154,7 +154,7 @@ def placement_transfer(target_model, demo_pair, test_pairs, T_target_obj_fn, rng
     qp = object_query_points(contact_region_points(P_obj, P_tgt), T_world_q)
     z = descriptor(target_model, P_tgt, T_world_q, qp)
     T_q_obj = invert_pose(T_world_q) @ T_world_obj
-    errors, tilts = [], []
+    errors, tilts, radial = [], [], []
     for _obj, tgt in tqdm(test_pairs, desc=f"transfer {label}", disable=not progress, leave=False):
         T_world_tgt = target_pose()
         P = surface_cloud(tgt, T_world_tgt, 2048, rng)
@@ -171,7 +171,16 @@ def placement_transfer(target_model, demo_pair, test_pairs, T_target_obj_fn, rng
         errors.append(grasp_error(T_pred, T_gt, symmetric=False))
         if free_axis is not None:
             tilts.append(axis_tilt_deg(T_pred, T_gt, free_axis))
-    return _summary(errors, tilts if free_axis is not None else None)
+            # The position error across the true axis: off the hole's line by more than the clearance
+            # the peg cannot go in, while an error along it is only the depth.
+            d = T_pred[:3, 3] - T_gt[:3, 3]
+            a = T_gt[:3, free_axis]
+            radial.append(float(np.linalg.norm(d - (d @ a) * a) * 1000))
+    out = _summary(errors, tilts if free_axis is not None else None)
+    if free_axis is not None:
+        out |= {"median_radial_mm": float(np.median(radial)), "max_radial_mm": float(np.max(radial)),
+                "per_trial_radial_mm": [round(x, 2) for x in radial]}
+    return out
 
 
 def mug_in_cabinet(obj, cabinet) -> np.ndarray:
@@ -190,14 +199,15 @@ def approach_trajectory(T_world_grasp: np.ndarray, n: int = 20, back_off: float 
 
 
 def trajectory_speed(model, rng: np.random.Generator, n_poses: int = 20, n_starts: int = 16, iters: int = 300,
-                     refine_iters: int | None = None) -> dict:
+                     refine_iters: int | None = None, repeats: int = 3) -> dict:
     """Batched vs sequential adaptation of a 20-pose handle approach to a held-out mug.
 
     ``batched`` refines by Gauss-Newton and ``sequential`` by Adam (each mode's default, the latter the
     paper's reference); ``sequential_gn`` is the sequential mode with the Gauss-Newton refiner, to show
     how much of the gain is the refiner and how much the batch; ``batched_gn_localize`` is the batched mode
     whose random-start localisation also ends in Gauss-Newton (not what the skills run: a measurement of
-    what the shared localisation costs). ``refine_iters`` None: each refiner's default number of steps."""
+    what the shared localisation costs). ``refine_iters`` None: each refiner's default number of steps.
+    Seconds are medians over ``repeats`` interleaved rounds."""
     from nodtamp.shapes import get_family
 
     fam = get_family("mug")
@@ -212,18 +222,31 @@ def trajectory_speed(model, rng: np.random.Generator, n_poses: int = 20, n_start
     T_world_mug = random_pose(rng, 0.3)
     P = surface_cloud(mug, T_world_mug, 1024, rng)
     gt = approach_trajectory(T_world_mug @ mug.frame("handle_grasp"), n_poses)
+    runs = (("batched", "batched", None, "adam"), ("sequential", "sequential", None, "adam"),
+            ("sequential_gn", "sequential", "gauss_newton", "adam"),
+            ("batched_gn_localize", "batched", None, "gauss_newton"))
+
+    def run(mode: str, refiner: str | None, localize: str):
+        # The same seed every time: each repeat of a mode computes the same poses, only the clock differs.
+        return adapt_trajectory(model, P, Z, qp, demo_poses=demo_traj, mode=mode, rng=np.random.default_rng(1),
+                                n_starts=n_starts, iters=iters, refine_iters=refine_iters, refiner=refiner,
+                                localize_refiner=localize)
+
+    # One untimed run first: the process's first optimisation pays one-off costs (allocator, kernels'
+    # first calls) that made whichever mode ran first up to 2x slower. The modes then take turns,
+    # ``repeats`` rounds, and each reports its median, so a noisy spell hits every mode alike.
+    run("batched", None, "adam")
+    seconds: dict[str, list[tuple[float, float]]] = {name: [] for name, *_ in runs}
     out = {}
-    for name, mode, refiner, localize in (("batched", "batched", None, "adam"),
-                                          ("sequential", "sequential", None, "adam"),
-                                          ("sequential_gn", "sequential", "gauss_newton", "adam"),
-                                          ("batched_gn_localize", "batched", None, "gauss_newton")):
-        res = adapt_trajectory(model, P, Z, qp, demo_poses=demo_traj, mode=mode, rng=np.random.default_rng(1),
-                               n_starts=n_starts, iters=iters, refine_iters=refine_iters, refiner=refiner,
-                               localize_refiner=localize)
-        err = np.mean(pose_distance(res.poses, gt)[0]) * 1000
-        out[f"{name}_s"] = res.seconds
-        out[f"{name}_localize_s"] = res.localize_seconds
-        out[f"{name}_err_mm"] = float(err)
+    for _ in range(max(int(repeats), 1)):
+        for name, mode, refiner, localize in runs:
+            res = run(mode, refiner, localize)
+            seconds[name].append((res.seconds, res.localize_seconds))
+            out[f"{name}_err_mm"] = float(np.mean(pose_distance(res.poses, gt)[0]) * 1000)
+    for name, times in seconds.items():
+        out[f"{name}_s"] = float(np.median([t[0] for t in times]))
+        out[f"{name}_localize_s"] = float(np.median([t[1] for t in times]))
+    out["repeats"] = max(int(repeats), 1)
     out["ratio"] = out["sequential_s"] / out["batched_s"]
     # The random-start localisation is the same work in both modes; this ratio is the adaptation alone.
     out["adapt_only_ratio"] = (out["sequential_s"] - out["sequential_localize_s"]) / max(
@@ -270,7 +293,8 @@ def run_ndf_benchmark(json_path: str | Path | None = None, seed: int = 0, quick:
     else:
         transfer["frame_in_stand"] = transfer["frame_in_stand_upright"] = None
     figures["transfer"] = transfer
-    figures["speed"] = trajectory_speed(mug_model, rng)
+    # Its own stream: adding or dropping a section above must not move the speed case (poses, mug).
+    figures["speed"] = trajectory_speed(mug_model, np.random.default_rng([seed, 1]), repeats=1 if quick else 3)
     figures["diagnostics"] = run_diagnostics(instances=1 if quick else 3, seed=seed)
     figures["total_s"] = time.time() - t0
     print(format_table(figures))
@@ -291,7 +315,8 @@ def format_table(f: dict) -> str:
             lines.append(f"  {k:<22} (no trained weights for this category)")
         else:
             tilt = (f"   (modulo the free axis; full angle median {v['median_full_deg']:.1f}, "
-                    f"max {v['max_full_deg']:.1f} deg)" if "median_full_deg" in v else "")
+                    f"max {v['max_full_deg']:.1f} deg; across the axis median {v['median_radial_mm']:.1f}, "
+                    f"max {v['max_radial_mm']:.1f} mm)" if "median_full_deg" in v else "")
             lines.append(f"  {k:<22} {v['median_mm']:9.1f} {v['max_mm']:7.1f} {v['median_deg']:11.1f} "
                          f"{v['max_deg']:8.1f}{tilt}")
     s = f["speed"]
