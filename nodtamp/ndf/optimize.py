@@ -257,6 +257,8 @@ def gauss_newton_poses(field: DescriptorField, targets: torch.Tensor, init_poses
         return r, dist
 
     steps = torch.tensor([GN_STEP_M] * 3 + [GN_STEP_RAD] * (n - 3))
+    eye = torch.eye(n)
+    dX = (eye * steps).repeat(B, 1)  # (B*n, n): pose b's copies b*n .. b*n + n - 1, the same every step
     lam = torch.full((B,), 1e-3)
     with torch.no_grad():
         tilt_w = None
@@ -266,8 +268,6 @@ def gauss_newton_poses(field: DescriptorField, targets: torch.Tensor, init_poses
             r, dist = residuals(T)
         for _ in range(int(iters)):
             cost = r.pow(2).sum(-1)
-            eye = torch.eye(n)
-            dX = (eye * steps).repeat(B, 1)  # (B*n, n): pose b's copies b*n .. b*n + n - 1
             Tp = moved(T.repeat_interleave(n, 0), dX)
             rp, _ = residuals(Tp, n)
             J = ((rp.view(B, n, -1) - r[:, None]) / steps[None, :, None]).transpose(1, 2)  # (B, D, n)
