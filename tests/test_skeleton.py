@@ -216,3 +216,23 @@ def test_a_symk_run_stopped_at_its_limit_does_not_end_the_search(domain, tch, mo
     monkeypatch.setattr(skeleton, "SYMK_RUN_S", 20.0)
     second = gen.next()  # before the fix: NoSkeletonError, one order only
     assert second.actions != first.actions and set(second.actions) == set(first.actions)
+
+
+def test_a_symk_run_that_stalls_after_the_given_plans_is_tried_once_more(domain, tch):
+    """A run stopped at its limit with only plans already given (seen once in a clean-clone `make test`)
+    is retried like an empty one, not taken as the end of the search."""
+    gen = SkeletonGenerator(domain, tch, planner="symk", k=1)
+    first = gen.next()
+    real = gen._symk_plans
+    calls = []
+
+    def stalls_once(problem, asked):
+        calls.append(asked)
+        if len(calls) == 1:
+            return [first], False  # what a stalled run returns: the first order again, incomplete
+        return real(problem, asked)
+
+    gen._symk_plans = stalls_once
+    second = gen.next()
+    assert second.actions != first.actions and set(second.actions) == set(first.actions)
+    assert calls[:2] == [1, 1] and gen.stats["symk_retries"] == 1  # the retry, then k doubles as usual

@@ -572,12 +572,15 @@ class SkeletonGenerator:
         while True:
             asked = self._k_next
             plans, complete = self._symk_plans(problem, asked)
-            if not plans and not complete:
+            if not complete and all(s.actions in self._given for s in plans):
                 # A SymK run now and then gives nothing until its timeout, where the next run of the same
                 # task answers in 1-2 s (measured: the first run of two processes started together, both
-                # 61 s and empty, the second 1.5-1.9 s); one more try.
+                # 61 s and empty, the second 1.5-1.9 s), or stalls after the plans already given (a
+                # clean-clone `make test` once stopped at 20 s with only the first order); one more try,
+                # keeping what either run gave.
                 self.stats["symk_retries"] = self.stats.get("symk_retries", 0) + 1
-                plans, complete = self._symk_plans(problem, asked)
+                again, complete = self._symk_plans(problem, asked)
+                plans = plans + [s for s in again if s not in plans]
             if not plans:
                 plans = [probe]
                 complete = False
