@@ -68,3 +68,16 @@ def test_report_on_shipped_weights_has_every_figure():
     assert len(d["latent_spectrum"]) == 3 and d["latent_spectrum"][0] == pytest.approx(1.0)
     for view in ("full", "partial"):
         assert 0.0 <= d["frame_spread_deg"][view]["median"] <= d["frame_spread_deg"][view]["max"] <= 180.0
+
+
+def test_resample_iou_and_single_shape_fit_run(small_model):
+    from nodtamp.ndf.diagnostics import resample_iou, single_shape_fit
+
+    inst = get_family("mug").train_instances()[1]
+    ious = resample_iou(small_model, inst, resamples=2, n_points=256)
+    assert len(ious) == 2 and all(0.0 <= x <= 1.0 for x in ious)
+    fit = single_shape_fit("mug", index=1, steps=2, poses=2, hidden=16, latent_channels=8, encoder_channels=8)
+    assert fit["instance"] == inst.name and fit["steps"] == 2 and len(fit["iou"]) == 2
+    assert 0.0 <= fit["iou_mean"] <= 1.0
+    with pytest.raises(InvalidInputError, match="index"):
+        single_shape_fit("mug", index=999, steps=1)

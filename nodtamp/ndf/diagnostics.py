@@ -95,3 +95,87 @@ def run_diagnostics(categories: list[str] | None = None, instances: int = 3, see
             },
         }
     return out
+
+
+def resample_iou(model: NDFModel, instance, resamples: int = 5, n_points: int = 1024, seed: int = 0) -> list[float]:
+    """Occupancy IoU of one shape in one pose on the same queries, from ``resamples`` random subsamples of
+    ``n_points`` of its surface: how much of an IoU figure is the cloud sample rather than the model."""
+    from nodtamp.ndf.evaluation import occupancy_iou
+
+    if resamples < 1:
+        raise InvalidInputError("resamples", resamples, "an integer >= 1")
+    surface = np.asarray(instance.mesh().sample(20000, seed=seed))
+    out = []
+    for k in range(resamples):
+        cloud = surface[np.random.default_rng([seed, k]).choice(len(surface), n_points, replace=False)]
+        out.append(occupancy_iou(model, instance, cloud, np.random.default_rng([seed, 100])))  # same pose, queries
+    return out
+
+
+def single_shape_fit(category: str, index: int = 1, steps: int = 1500, batch_size: int = 4, poses: int = 4,
+                     run_dir: str | None = None, seed: int = 0, progress: bool = False, **model_overrides) -> dict:
+    """Fit the NDF architecture to ONE training instance alone (full clouds, no scale jitter) and score its
+    IoU on that same shape in ``poses`` random poses and subsamples: a ceiling for what the architecture's
+    global latent reaches on the shape, which separates capacity from multi-shape underfitting.
+    ``model_overrides``: ``NDFConfig`` fields (e.g. ``hidden=192``, ``fourier_scale=15.0``). Returns
+    ``{"instance", "wall_m", "steps", "train_s", "iso_level_m", "iou", "iou_mean"}``."""
+    import dataclasses
+    import tempfile
+    import time
+
+    from nodtamp.ndf.evaluation import calibrate_iso_level, occupancy_iou
+    from nodtamp.ndf.model import NDFConfig
+    from nodtamp.ndf.training import TrainConfig, train
+    from nodtamp.shapes import get_family
+
+    instances = get_family(category).train_instances()
+    if not 0 <= index < len(instances):
+        raise InvalidInputError("index", index, f"0 .. {len(instances) - 1} (the {category} training instances)")
+    inst = instances[index]
+    cfg = TrainConfig(category=category, steps=steps, batch_size=batch_size, partial_fraction=0.0,
+                      scale_jitter=(1.0, 1.0), views_per_instance=1, seed=seed,
+                      model=NDFConfig(**model_overrides))
+    t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory(prefix="nodtamp-fit-one-") as tmp:
+        model = train(cfg, run_dir or tmp, instances=[inst], progress=progress)
+    train_s = time.perf_counter() - t0
+    level, _ = calibrate_iso_level(model, [inst], seed=seed, levels_m=np.linspace(-0.001, 0.004, 11))
+    model.cfg = dataclasses.replace(model.cfg, iso_level_m=level)
+    rng = np.random.default_rng([seed, 3])
+    ious = []
+    for _ in range(poses):
+        surface = np.asarray(inst.mesh().sample(4096, seed=int(rng.integers(2**31))))
+        ious.append(occupancy_iou(model, inst, surface[rng.choice(4096, 1024, replace=False)], rng))
+    return {"instance": inst.name, "wall_m": getattr(inst, "wall", None), "steps": steps, "train_s": train_s,
+            "iso_level_m": level, "iou": ious, "iou_mean": float(np.mean(ious))}
+
+
+if __name__ == "__main__":  # python -m nodtamp.ndf.diagnostics fit-one|resample-iou ...
+    import argparse
+    import json
+
+    ap = argparse.ArgumentParser(prog="python -m nodtamp.ndf.diagnostics", description=__doc__.splitlines()[0])
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    fit = sub.add_parser("fit-one", help="fit the architecture to one training shape, IoU on it")
+    fit.add_argument("--category", default="mug")
+    fit.add_argument("--index", type=int, default=1)
+    fit.add_argument("--steps", type=int, default=1500)
+    fit.add_argument("--hidden", type=int, default=None)
+    fit.add_argument("--fourier-scale", type=float, default=None)
+    res = sub.add_parser("resample-iou", help="IoU of the shipped weights over cloud resamples, per shape")
+    res.add_argument("--category", default="mug")
+    res.add_argument("--split", choices=("train", "test"), default="test")
+    res.add_argument("--count", type=int, default=3)
+    args = ap.parse_args()
+    torch.set_num_threads(1)
+    if args.cmd == "fit-one":
+        over = {k: v for k, v in (("hidden", args.hidden), ("fourier_scale", args.fourier_scale)) if v is not None}
+        print(json.dumps(single_shape_fit(args.category, args.index, args.steps, progress=True, **over), indent=1))
+    else:
+        from nodtamp.ndf.training import load_model
+        from nodtamp.shapes import get_family
+
+        fam, model = get_family(args.category), load_model(args.category)
+        insts = fam.test_instances() if args.split == "test" else fam.train_instances()
+        for inst in insts[: args.count]:
+            print(inst.name, getattr(inst, "wall", None), [round(x, 3) for x in resample_iou(model, inst)])
