@@ -236,9 +236,10 @@ def trajectory_speed(model, rng: np.random.Generator, n_poses: int = 20, n_start
     # first calls) that made whichever mode ran first up to 2x slower. The modes then take turns,
     # ``repeats`` rounds, and each reports its median, so a noisy spell hits every mode alike.
     run("batched", None, "adam")
+    repeats = max(int(repeats), 1)
     seconds: dict[str, list[tuple[float, float]]] = {name: [] for name, *_ in runs}
     out = {}
-    for _ in range(max(int(repeats), 1)):
+    for _ in range(repeats):
         for name, mode, refiner, localize in runs:
             res = run(mode, refiner, localize)
             seconds[name].append((res.seconds, res.localize_seconds))
@@ -246,7 +247,7 @@ def trajectory_speed(model, rng: np.random.Generator, n_poses: int = 20, n_start
     for name, times in seconds.items():
         out[f"{name}_s"] = float(np.median([t[0] for t in times]))
         out[f"{name}_localize_s"] = float(np.median([t[1] for t in times]))
-    out["repeats"] = max(int(repeats), 1)
+    out["repeats"] = repeats
     out["ratio"] = out["sequential_s"] / out["batched_s"]
     # The random-start localisation is the same work in both modes; this ratio is the adaptation alone.
     out["adapt_only_ratio"] = (out["sequential_s"] - out["sequential_localize_s"]) / max(
