@@ -1,4 +1,9 @@
-"""The ``nodtamp`` command line: demo, train-ndf, bench, record-demos."""
+"""The ``nodtamp`` command line: solve, eval, report, demo, train-ndf, bench, add-demo, emit-domain,
+record-demos.
+
+Each command imports what it runs when it runs, so ``nodtamp --help`` stays fast; the method names come
+from :data:`nodtamp.methods.METHODS`.
+"""
 
 from __future__ import annotations
 
@@ -8,9 +13,11 @@ import sys
 from pathlib import Path
 
 from nodtamp.errors import NodTampError
+from nodtamp.methods import METHODS
 
 CATEGORIES = ("mug", "bowl", "bin", "cabinet", "stand", "frame", "tool")
 BENCHES = ("ndf", "planning", "sim", "skills", "toolhang")
+METHOD_HELP = "pipeline configuration: " + ", ".join(METHODS) + " (nodtamp.methods.METHODS)"
 
 
 def _cmd_train_ndf(args: argparse.Namespace) -> int:
@@ -18,14 +25,14 @@ def _cmd_train_ndf(args: argparse.Namespace) -> int:
 
     import torch
 
-    from nodtamp.ndf.evaluation import calibrate_iso_level, occupancy_iou_report
-    from nodtamp.ndf.training import TrainConfig, export_weights, train
+    from nodtamp.ndf.inspect import calibrate_iso_level, occupancy_iou_report
+    from nodtamp.ndf.model import NDFConfig
+    from nodtamp.ndf.training import TrainConfig, train
+    from nodtamp.ndf.weights import export_weights
     from nodtamp.shapes import get_family
 
     if args.threads:
         torch.set_num_threads(args.threads)
-    from nodtamp.ndf.model import NDFConfig
-
     cfg = TrainConfig(category=args.category, steps=args.steps, seed=args.seed, model=NDFConfig(frame=args.frame))
     run_dir = Path(args.run_dir or f"runs/ndf-{args.category}")
     model = train(cfg, run_dir)
@@ -42,25 +49,26 @@ def _cmd_train_ndf(args: argparse.Namespace) -> int:
 
 def _cmd_bench(args: argparse.Namespace) -> int:
     if args.what == "ndf":
-        from nodtamp.ndf.benchmark import run_ndf_benchmark
+        from nodtamp.bench.ndf import run_ndf_benchmark
 
         run_ndf_benchmark(json_path=args.json, seed=args.seed, quick=args.quick)
     elif args.what == "skills":
-        from nodtamp.skills_bench import run_skills_benchmark
+        from nodtamp.bench.skills import run_skills_benchmark
 
         run_skills_benchmark(json_path=args.json)
     elif args.what == "planning":
-        from nodtamp.planning_bench import run_planning_benchmark
+        from nodtamp.bench.planning import run_planning_benchmark
 
         run_planning_benchmark(
-            args.problem, seeds=1 if args.quick else args.planning_seeds, threads=args.threads, json_path=args.json
+            args.problem or "TableClearHard", seeds=1 if args.quick else args.planning_seeds, threads=args.threads,
+            json_path=args.json,
         )
     elif args.what == "sim":
-        from nodtamp.sim_bench import run_sim_benchmark
+        from nodtamp.bench.sim import run_sim_benchmark
 
         run_sim_benchmark(json_path=args.json, seeds=3 if args.quick else args.seeds)
     elif args.what == "toolhang":
-        from nodtamp.toolhang_bench import run_toolhang_benchmark
+        from nodtamp.bench.toolhang import run_toolhang_benchmark
 
         run_toolhang_benchmark(seeds=1 if args.quick else args.toolhang_seeds, json_path=args.json)
     return 0
@@ -112,7 +120,7 @@ def _cmd_emit_domain(args: argparse.Namespace) -> int:
 
 
 def _cmd_record_demos(args: argparse.Namespace) -> int:
-    from nodtamp.demos import record_demos
+    from nodtamp.tasks.demonstrator import record_demos
 
     for path in record_demos(Path(args.out), args.seed, names=args.names, gui=args.gui):
         print(f"wrote {path}")
@@ -120,14 +128,16 @@ def _cmd_record_demos(args: argparse.Namespace) -> int:
 
 
 def _cmd_solve(args: argparse.Namespace) -> int:
-    from nodtamp.solve import SolveSettings, Status, solve
+    from nodtamp.plan import Status
+    from nodtamp.solve import SolveSettings, solve
+    from nodtamp.tasks import make_backend
 
     if args.threads:
         import torch
 
         torch.set_num_threads(args.threads)
     settings = SolveSettings(planner=args.planner, noise_sigma_m=args.noise_cm / 100.0)
-    sol = solve(args.problem, seed=args.seed, method=args.method, settings=settings)
+    sol = solve(args.problem, seed=args.seed, method=args.method, settings=settings, backend_factory=make_backend)
     print(f"status: {sol.status.value}")
     for m in sol.messages:
         print(f"  {m}")
@@ -169,14 +179,14 @@ def _cmd_report(args: argparse.Namespace) -> int:
     from nodtamp.report import build_report
 
     cmd = "nodtamp report " + " ".join(sys.argv[2:]) if len(sys.argv) > 2 else ""
-    figs = build_report(args.results, args.out, args.json, command=cmd)
+    figs = build_report(args.results, args.out, args.json, command=cmd, readme=args.readme)
     print(json.dumps(figs["success"], indent=1))
     print(f"wrote {args.out}")
     return 0
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
-    from nodtamp.demo import run_demo
+    from nodtamp.bench.showcase import run_demo
 
     run_demo(Path(args.out))
     return 0
@@ -204,7 +214,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--quick", action="store_true", help="fewer trials (smoke test), not for reported figures")
     p.add_argument("--seeds", type=int, default=20, help="sim: replay seeds per demo")
-    p.add_argument("--problem", default="problems/table_clear_hard.pddl", help="planning: the problem to plan")
+    p.add_argument("--problem", default=None,
+                   help="planning: a task name or a .pddl file (default TableClearHard, from this checkout)")
     p.add_argument("--planning-seeds", type=int, default=4, help="planning: scenes (seeds 0..N-1)")
     p.add_argument("--threads", type=int, default=2, help="planning: torch CPU threads")
     p.add_argument("--toolhang-seeds", type=int, default=6, help="toolhang: scenes (seeds 0..N-1)")
@@ -232,7 +243,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("solve", help="plan a PDDL problem in its simulated scene, execute it, report success")
     p.add_argument("problem", help="a problems/*.pddl file (its .scene.json beside it)")
     p.add_argument("--seed", type=int, default=0, help="scene layout and held-out instances")
-    p.add_argument("--method", default="ours", help="ours, o-sr, o-mp, nsc, ndf+, mimicgen+")
+    p.add_argument("--method", default="ours", choices=tuple(METHODS), help=METHOD_HELP)
     p.add_argument("--planner", default="fast-downward", help="skeleton planner: fast-downward or symk")
     p.add_argument("--noise-cm", type=float, default=0.0, help="camera depth noise sigma (cm)")
     p.add_argument("--gif", default=None, help="write an animation of the execution here")
@@ -245,7 +256,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("eval", help="run seeded trials of one method on one task, one JSON line per trial (resumes)")
     p.add_argument("--task", required=True,
                    help="MugPicking, MugInsertion, TableClear, TableClearHard, ToolHang or a problems/*.pddl")
-    p.add_argument("--method", default="ours", help="ours, o-sr, o-mp, nsc, ndf+, mimicgen+")
+    p.add_argument("--method", default="ours", choices=tuple(METHODS), help=METHOD_HELP)
     p.add_argument("--trials", type=int, default=20)
     p.add_argument("--seed", type=int, default=0, help="first seed (trial i uses seed + i)")
     p.add_argument("--workers", type=int, default=1, help="local worker processes")
@@ -259,6 +270,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("results", help="folder with *.jsonl trial files")
     p.add_argument("--out", default="docs/RESULTS.md")
     p.add_argument("--json", default=None, help="write success/trials/noise/runtime figures here")
+    p.add_argument("--readme", default=None, metavar="PATH",
+                   help="also rewrite the results block of this Markdown file (e.g. README.md)")
     p.set_defaults(func=_cmd_report)
 
     p = sub.add_parser("demo", help="the main job: the most complete pipeline that exists")

@@ -10,8 +10,10 @@ not on which executor or worker ran it (timings aside).
 
 A trial line: ``task``, ``problem``, ``method``, ``seed``, ``objects`` (name -> instance name), ``status``
 (the planner's), ``success`` (ground truth after execution), ``failure_stage`` (``skeleton``,
-``binding``, ``adaptation``, ``motion``, ``timeout``, ``execution``, ``error`` (the trial raised) or null),
-``skeleton``, ``chosen_demos``, ``timings`` (planning stages, ``execution``, ``total``), ``noise_cm``, ``messages``.
+``binding``, ``adaptation``, ``motion``, ``timeout``, ``perception`` (an object no camera sees),
+``execution``, ``error`` (the trial raised) or null), ``skeleton``, ``chosen_demos``, ``timings`` (planning
+stages, ``execution``, ``total``), ``noise_cm``, ``messages``, ``corrections_used`` (per planned step: its
+``action``, demo ``label`` and ``corrections``: name -> ``{"fired": bool, "taken": bool}``).
 """
 
 from __future__ import annotations
@@ -24,6 +26,8 @@ from pathlib import Path
 from typing import Any
 
 from nodtamp.errors import InvalidInputError, UnknownNameError
+from nodtamp.methods import get_method
+from nodtamp.plan import Status
 
 __all__ = ["PROBLEM_OF_TASK", "problem_path", "read_results", "run_trial", "run_trials"]
 
@@ -36,6 +40,7 @@ PROBLEM_OF_TASK = {
 }
 
 FAILURE_STAGE = {
+    "NOT_VISIBLE": "perception",
     "NO_SKELETON": "skeleton",
     "NO_BINDING": "binding",
     "ADAPTATION_FAILED": "adaptation",
@@ -68,7 +73,6 @@ def run_trial(
     import torch
 
     from nodtamp.planning.problem import load_problem
-    from nodtamp.solve import get_method
 
     torch.set_num_threads(1)  # trials run side by side on few cores
     t0 = time.perf_counter()
@@ -91,26 +95,33 @@ def run_trial(
             status="ERROR", success=False, failure_stage="error", skeleton=[], chosen_demos=[],
             timings={}, trajectory_poses=0,
             messages=[f"error: {type(e).__name__}: {e}", "".join(frames).strip()], cost_tables=[],
+            corrections_used=[],
         )
     rec["timings"]["total"] = round(time.perf_counter() - t0, 3)
     return rec
 
 
+def _make_backend(problem: Any, seed: int) -> Any:
+    """The trial's simulated scene (the problem's layout for ``seed``) in a ``PyBulletBackend``."""
+    from nodtamp.tasks import make_backend
+
+    return make_backend(problem, seed)
+
+
 def _plan_and_execute(problem: Any, method: str, seed: int, noise_cm: float, gif: str | None) -> dict[str, Any]:
     """The outcome fields of a trial line (everything but its identity)."""
-    from nodtamp.solve import SolveSettings, Status, solve
-    from nodtamp.tasks.task import make_scene_backend
+    from nodtamp.solve import SolveSettings, solve
 
     settings = SolveSettings(noise_sigma_m=noise_cm / 100.0)
-    scene = problem.make_scene(seed)
-    backend = make_scene_backend(scene)
+    backend = _make_backend(problem, seed)
     try:
+        # The ground truth of the trial (which held-out instance each object is), for the trial line.
+        objects = {name: o.instance.name for name, o in backend.world.objects.items()}
         sol = solve(problem, seed=seed, method=method, settings=settings, backend=backend)
     except BaseException:
         backend.close()  # the Solution that would own it was never made: close its PyBullet client here
         raise
     try:
-        objects = {o.name: o.instance.name for o in scene.objects}
         outcome = None
         t_exec = time.perf_counter()
         if sol.status is Status.SOLVED:
@@ -131,6 +142,7 @@ def _plan_and_execute(problem: Any, method: str, seed: int, noise_cm: float, gif
         trajectory_poses=int(sum(len(s.adapted.T_world_ee) for s in sol.plan.steps)) if sol.plan else 0,
         messages=d["messages"] + d.get("outcome_messages", []),
         cost_tables=d.get("cost_tables", []),
+        corrections_used=d["corrections_used"],
     )
 
 
@@ -225,8 +237,6 @@ def run_trials(
     ``workers``: local processes; ``ray``: a Ray cluster address (``auto`` or ``HOST:PORT``) to run the
     trials on instead (``workers`` is then unused: the cluster's CPUs set the parallelism)."""
     from tqdm import tqdm
-
-    from nodtamp.solve import get_method
 
     get_method(method)
     problem = str(problem_path(task).resolve())

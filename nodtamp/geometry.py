@@ -16,6 +16,7 @@ and dtype from their inputs and are differentiable (used by gradient descent in 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -190,6 +191,12 @@ def rotation_angle(R: np.ndarray) -> np.ndarray:
     R = np.asarray(R, dtype=float)
     c = (np.trace(R, axis1=-2, axis2=-1) - 1) / 2
     return np.arccos(np.clip(c, -1.0, 1.0))
+
+
+def rot_z(yaw: float) -> np.ndarray:
+    """(3, 3) rotation about world z by ``yaw`` radians."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
 # ----------------------------------------------------------------------------------------- poses

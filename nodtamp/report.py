@@ -9,10 +9,14 @@ Reads every ``*.jsonl`` under a results folder and writes a Markdown page with:
 * the runtime breakdown by planning stage (median seconds) and ``time_vs_length.png`` (planning time
   against the number of adapted trajectory poses);
 * ``compatibility_heatmap.png``: the reasoner's cost table of a TableClearHard trial (pick demos x
-  place/insert demos), like the paper's feature-matching figure.
+  place/insert demos), like the paper's feature-matching figure;
+* where trial lines carry ``corrections_used``: per task and method, the fraction of planned skills on
+  which each correction outside the paper fired and was taken.
 
 ``--json`` writes ``success.<task>.<method>`` (rate), ``trials.<task>.<method>``, ``noise.<sigma_cm>``
-(rate) and ``runtime.<stage>`` (median seconds).
+(rate), ``runtime.<stage>`` (median seconds) and ``corrections.<task>.<method>.<correction>``
+(``fired`` / ``taken`` fractions and ``skills``). :func:`update_results_block` writes the success table
+into a Markdown file (the README) between ``<!-- results:start -->`` and ``<!-- results:end -->``.
 """
 
 from __future__ import annotations
@@ -20,6 +24,7 @@ from __future__ import annotations
 import json
 import os
 from collections import defaultdict
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -27,12 +32,14 @@ import numpy as np
 
 from nodtamp.errors import InvalidInputError
 
-__all__ = ["PAPER_TABLE", "build_report"]
+__all__ = ["PAPER_TABLE", "build_report", "results_table", "update_results_block"]
 
 TASKS = ("MugPicking", "MugInsertion", "TableClear", "TableClearHard", "ToolHang")
-METHOD_ORDER = ("ndf+", "mimicgen+", "nsc", "o-mp", "o-sr", "ours")
+METHOD_ORDER = ("ndf+", "mimicgen+", "nsc", "o-mp", "o-sr", "ours-paper", "ours")
 NOISE_PROBLEM = "tool_hang_stage1.pddl"  # the first ToolHang stage: the frame into the stand
 STAGES = ("perception", "skeleton", "reasoning", "adaptation", "motion", "planning_total", "execution")
+RESULTS_START = "<!-- results:start -->"
+RESULTS_END = "<!-- results:end -->"
 
 # NOD-TAMP (CoRL 2024), Table 2 (customised tabletop tasks): success rates.
 PAPER_TABLE = {
@@ -198,13 +205,94 @@ def _pairing(rows: list[dict[str, Any]]) -> dict[str, tuple[int, int]]:
     return {m: (sum(v), len(v)) for m, v in out.items()}
 
 
+def _corrections(rows: list[dict[str, Any]]) -> dict[str, dict[str, dict[str, dict[str, float]]]]:
+    """task -> method -> correction -> ``{"fired": f, "taken": f, "skills": n}``: the fraction of the
+    planned skills (steps of trials without noise whose lines carry ``corrections_used``) on which each
+    correction fired and was taken."""
+    counts: dict[tuple[str, str], dict[str, list[int]]] = defaultdict(lambda: defaultdict(lambda: [0, 0]))
+    skills: dict[tuple[str, str], int] = defaultdict(int)
+    for r in rows:
+        if float(r.get("noise_cm", 0.0)) != 0.0 or not r.get("corrections_used"):
+            continue
+        key = (str(r["task"]), str(r["method"]))
+        for step in r["corrections_used"]:
+            skills[key] += 1
+            for name, use in step.get("corrections", {}).items():
+                c = counts[key][name]
+                c[0] += bool(use.get("fired"))
+                c[1] += bool(use.get("taken"))
+    out: dict[str, dict[str, dict[str, dict[str, float]]]] = {}
+    for (task, method), n in skills.items():
+        out.setdefault(task, {})[method] = {
+            name: {"fired": fired / n, "taken": taken / n, "skills": n}
+            for name, (fired, taken) in sorted(counts[(task, method)].items())
+        }
+    return out
+
+
+def _ordered_methods(methods: set[str]) -> list[str]:
+    """The methods of the tables, in the paper's order (as the main table: other names are left out)."""
+    return [m for m in METHOD_ORDER if m in methods]
+
+
+def _ordered_tasks(tasks: set[str]) -> list[str]:
+    return [t for t in TASKS if t in tasks] + sorted(tasks - set(TASKS))
+
+
+def results_table(figures: Mapping[str, Any]) -> list[str]:
+    """The success table (Markdown lines: tasks x methods, ``rate (successes/trials)`` and the paper's
+    Table 2 figure in brackets) from report figures (``build_report``'s, or ``docs/results.json``)."""
+    success, trials = figures.get("success", {}), figures.get("trials", {})
+    methods = _ordered_methods({m for cells in success.values() for m in cells})
+    lines = ["| task | " + " | ".join(methods) + " |", "|---|" + "---|" * len(methods)]
+    for t in _ordered_tasks(set(success)):
+        cols = []
+        for m in methods:
+            paper = PAPER_TABLE.get(t, {}).get(m)
+            ps = f" ({paper:.2f})" if paper is not None else ""
+            rate, n = success[t].get(m), trials.get(t, {}).get(m)
+            if rate is None:
+                cols.append(f"-{ps}")
+            elif n:
+                cols.append(f"{rate:.2f} ({round(rate * n)}/{n}){ps}")
+            else:
+                cols.append(f"{rate:.2f}{ps}")
+        lines.append(f"| {t} | " + " | ".join(cols) + " |")
+    return lines
+
+
+def update_results_block(
+    markdown: str | os.PathLike[str], figures: Mapping[str, Any] | str | os.PathLike[str] = "docs/results.json"
+) -> Path:
+    """Rewrite the lines between ``<!-- results:start -->`` and ``<!-- results:end -->`` in the Markdown file
+    ``markdown`` with :func:`results_table` of ``figures`` (a dict, or the path of a ``--json`` file such as
+    ``docs/results.json``); the rest of the file is kept. Returns the path."""
+    if not isinstance(figures, Mapping):
+        p = Path(figures)
+        if not p.exists():
+            raise InvalidInputError("results figures", str(p), "a JSON file written by nodtamp report --json")
+        figures = json.loads(p.read_text())
+    path = Path(markdown)
+    text = path.read_text() if path.exists() else ""
+    start, end = text.find(RESULTS_START), text.find(RESULTS_END)
+    if start < 0 or end < start:
+        raise InvalidInputError(
+            "markdown file", str(path), f"a file with a {RESULTS_START} line and, after it, a {RESULTS_END} line"
+        )
+    body = "\n".join(["", *results_table(figures), ""])
+    path.write_text(text[: start + len(RESULTS_START)] + body + "\n" + text[end:])
+    return path
+
+
 def build_report(
     results_dir: str | os.PathLike[str],
     out: str | os.PathLike[str] = "docs/RESULTS.md",
     json_path: str | os.PathLike[str] | None = None,
     command: str = "",
+    readme: str | os.PathLike[str] | None = None,
 ) -> dict[str, Any]:
-    """Write the report (Markdown + PNGs beside it); returns the JSON figures."""
+    """Write the report (Markdown + PNGs beside it); returns the JSON figures. ``readme``: also rewrite
+    the results block of that Markdown file (:func:`update_results_block`)."""
     rows = _rows(Path(results_dir))
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -299,7 +387,27 @@ def build_report(
     if table is not None:
         _plot_heatmap(table, out.parent / "compatibility_heatmap.png")
         lines += ["## TableClearHard compatibility", "", "![compatibility heatmap](compatibility_heatmap.png)", ""]
+
+    corrections = _corrections(rows)
+    if corrections:
+        figures["corrections"] = corrections
+        lines += [
+            "## Corrections outside the paper",
+            "",
+            "The fraction of planned skills on which each correction fired (its condition held) and was taken "
+            "(its result replaced the paper's), from the trials' `corrections_used`.",
+            "",
+            "| task | method | correction | fired | taken | skills |",
+            "|---|---|---|---|---|---|",
+        ]
+        for t in _ordered_tasks(set(corrections)):
+            for m in _ordered_methods(set(corrections[t])):
+                for name, c in corrections[t][m].items():
+                    lines.append(f"| {t} | {m} | {name} | {c['fired']:.2f} | {c['taken']:.2f} | {c['skills']} |")
+        lines.append("")
     out.write_text("\n".join(lines) + "\n")
     if json_path is not None:
         Path(json_path).write_text(json.dumps(figures, indent=1) + "\n")
+    if readme is not None:
+        update_results_block(readme, figures)
     return figures

@@ -15,7 +15,7 @@ from nodtamp.evaluate import problem_path, read_results, run_trials
 
 # What a trial's outcome is, whichever executor ran it (timings and the commit aside).
 OUTCOME = ("task", "problem", "method", "seed", "noise_cm", "objects", "status", "success", "failure_stage",
-           "skeleton", "chosen_demos", "trajectory_poses")
+           "skeleton", "chosen_demos", "trajectory_poses", "corrections_used")
 
 
 @pytest.fixture(scope="module")
@@ -30,6 +30,7 @@ def test_trial_line_and_resume(local_trial):
     assert r["task"] == "MugPicking" and r["method"] == "ours" and r["seed"] == 2
     assert set(r) >= {"objects", "status", "success", "failure_stage", "skeleton", "chosen_demos", "timings"}
     assert r["skeleton"] == ["pick mug"]
+    assert [(c["action"], c["label"]) for c in r["corrections_used"]] == [("pick mug", r["chosen_demos"][0])]
     assert r["objects"]["mug"].startswith("mug_test")
     assert (r["failure_stage"] is None) == r["success"]
     # A rerun finds the trial done and runs nothing; a truncated line (interrupted run) is ignored.
@@ -97,16 +98,16 @@ def test_bad_names():
 def test_a_trial_that_raises_is_recorded_and_the_sweep_goes_on(tmp_path, monkeypatch):
     # Fault injection into the real harness: building one seed's scene raises (as the MimicGen+ replay
     # once did on ToolHang, inside solve); that trial becomes an ERROR line, the other trial still runs.
-    from nodtamp.planning.problem import Problem
+    import nodtamp.evaluate as evaluate
 
-    real_make_scene = Problem.make_scene
+    real_make_backend = evaluate._make_backend
 
-    def make_scene_that_fails_on_seed_3(self, seed, *a, **kw):
+    def make_scene_that_fails_on_seed_3(problem, seed, *a, **kw):
         if seed == 3:
             raise TypeError("injected failure")
-        return real_make_scene(self, seed, *a, **kw)
+        return real_make_backend(problem, seed, *a, **kw)
 
-    monkeypatch.setattr(Problem, "make_scene", make_scene_that_fails_on_seed_3)
+    monkeypatch.setattr(evaluate, "_make_backend", make_scene_that_fails_on_seed_3)
     out = tmp_path / "r.jsonl"
     rows = run_trials("MugPicking", "ours", 2, out, seed=2, progress=False)
     by_seed = {r["seed"]: r for r in rows}
@@ -135,24 +136,37 @@ def test_a_solve_that_raises_closes_its_pybullet_client(monkeypatch):
 
     import pybullet as p
 
+    import nodtamp.evaluate as evaluate
     from nodtamp.evaluate import run_trial
 
     # importlib, not attribute access: the package's ``solve`` attribute is the function, not the module.
-    solve_module, task_module = importlib.import_module("nodtamp.solve"), importlib.import_module("nodtamp.tasks.task")
+    solve_module = importlib.import_module("nodtamp.solve")
 
     opened = []
-    real_make_backend = task_module.make_scene_backend
+    real_make_backend = evaluate._make_backend
 
-    def make_backend_and_remember(scene, *a, **kw):
-        backend = real_make_backend(scene, *a, **kw)
+    def make_backend_and_remember(problem, seed, *a, **kw):
+        backend = real_make_backend(problem, seed, *a, **kw)
         opened.append(backend)  # held here, so only an explicit close (not garbage collection) disconnects
         return backend
 
     def solve_that_raises(*a, **kw):
         raise RuntimeError("injected failure inside solve")
 
-    monkeypatch.setattr(task_module, "make_scene_backend", make_backend_and_remember)
+    monkeypatch.setattr(evaluate, "_make_backend", make_backend_and_remember)
     monkeypatch.setattr(solve_module, "solve", solve_that_raises)
     rec = run_trial("MugPicking", "ours", 0)
     assert rec["status"] == "ERROR" and "injected failure inside solve" in rec["messages"][0]
     assert len(opened) == 1 and not p.isConnected(physicsClientId=opened[0].world.client)
+
+
+def test_an_object_no_camera_sees_fails_at_perception():
+    from nodtamp.evaluate import FAILURE_STAGE
+
+    assert FAILURE_STAGE["NOT_VISIBLE"] == "perception"
+
+
+def test_ours_paper_trial_line(tmp_path):
+    (r,) = run_trials("MugPicking", "ours-paper", 1, tmp_path / "p.jsonl", seed=2, progress=False)
+    assert r["method"] == "ours-paper" and r["skeleton"] == ["pick mug"] and r["status"] != "ERROR", r["messages"]
+    assert not any(c["taken"] for step in r["corrections_used"] for c in step["corrections"].values())

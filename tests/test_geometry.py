@@ -196,3 +196,14 @@ def test_lifted_and_backed_off(T, d):
     assert np.allclose(L[:3, :3], T[:3, :3]) and np.allclose(L[:3, 3] - T[:3, 3], [0, 0, d])
     B = g.backed_off(T, d)
     assert np.allclose(B, g.compose(T, g.make_pose(t=np.array([0.0, 0.0, -d]))))
+
+
+@given(st.floats(-10.0, 10.0, allow_nan=False))
+@settings(max_examples=50, deadline=None)
+def test_rot_z_is_the_rotation_about_z(yaw):
+    R = g.rot_z(yaw)
+    assert R.shape == (3, 3) and np.allclose(R @ R.T, np.eye(3)) and np.isclose(np.linalg.det(R), 1.0)
+    assert np.allclose(R @ [0.0, 0.0, 1.0], [0.0, 0.0, 1.0])
+    assert np.allclose(R @ [1.0, 0.0, 0.0], [np.cos(yaw), np.sin(yaw), 0.0])
+    assert np.allclose(R, g.axis_angle_to_matrix(np.array([0.0, 0.0, yaw])))
+

@@ -9,8 +9,10 @@ import numpy as np
 import pytest
 import torch
 
+from nodtamp.bench.metrics import grasp_error, surface_cloud
+from nodtamp.bench.ndf import approach_trajectory
 from nodtamp.errors import InvalidInputError, UnknownNameError
-from nodtamp.geometry import make_pose, pose_distance, random_pose, random_rotation
+from nodtamp.geometry import axis_angle_to_matrix, make_pose, pose_distance, random_pose, random_rotation
 from nodtamp.ndf import (
     DescriptorField,
     NDFConfig,
@@ -21,11 +23,14 @@ from nodtamp.ndf import (
     load_model,
     ndf_optimize,
 )
-from nodtamp.ndf.benchmark import grasp_error, surface_cloud
-from nodtamp.ndf.evaluation import occupancy_iou_report
+from nodtamp.ndf.gauss_newton import gauss_newton_poses
+from nodtamp.ndf.inspect import occupancy_iou_report
 from nodtamp.ndf.layers import VNLeakyReLU, VNLinearLeakyReLU
 from nodtamp.ndf.model import principal_frame
-from nodtamp.ndf.training import WEIGHTS_DIR, TrainConfig, partial_view, train
+from nodtamp.ndf.optimize import optimize_poses
+from nodtamp.ndf.poses import yaw_offsets, yaw_start_poses
+from nodtamp.ndf.training import TrainConfig, partial_view, train
+from nodtamp.ndf.weights import WEIGHTS_DIR
 from nodtamp.shapes import get_family
 
 
@@ -135,7 +140,7 @@ def test_training_checkpoints_and_resumes(tmp_path):
                       surface_samples=512, views_per_instance=2, checkpoint_every=1,
                       model=NDFConfig(latent_channels=8, encoder_channels=8, edge_channels=4, hidden=16))
     train(cfg, tmp_path, instances=mugs, progress=False)
-    assert torch.load(tmp_path / "checkpoint.pt", weights_only=False)["step"] == 2
+    assert torch.load(tmp_path / "checkpoint.pt", weights_only=True)["step"] == 2
     cfg4 = TrainConfig(**{**cfg.__dict__, "steps": 4})
     train(cfg4, tmp_path, instances=mugs, progress=False)
     log = [json.loads(line) for line in (tmp_path / "log.jsonl").read_text().splitlines()]
@@ -173,9 +178,6 @@ def test_optimizer_recovers_a_rigid_transform_of_the_same_cloud(mug_model, demo_
 
 def test_restricted_dof_keeps_the_tilt_and_finds_a_yawed_pose(mug_model, demo_mug):
     """dof="xyz_yaw": only translation and a turn about world z; the query frame's tilt is the reference's."""
-    from nodtamp.geometry import axis_angle_to_matrix
-    from nodtamp.ndf.optimize import optimize_poses
-
     rng = np.random.default_rng(5)
     qp, P, T_grasp, z = _handle_grasp_descriptor(mug_model, demo_mug, rng)
     g = make_pose(axis_angle_to_matrix(np.array([0.0, 0.0, 1.1])), np.array([0.1, -0.05, 0.0]))
@@ -205,9 +207,6 @@ def test_restricted_dof_keeps_the_tilt_and_finds_a_yawed_pose(mug_model, demo_mu
 def test_gauss_newton_refinement_converges_in_few_steps_and_keeps_its_bounds(mug_model, demo_mug):
     """Gauss-Newton from 1 cm / 6 deg off the grasp whose descriptor is the target: 8 steps land where Adam's
     150 do, on the grasp; ``xyz_yaw`` keeps the tilt and ``max_turn`` bounds the turn."""
-    from nodtamp.geometry import axis_angle_to_matrix
-    from nodtamp.ndf.optimize import gauss_newton_poses, optimize_poses
-
     rng = np.random.default_rng(11)
     qp, P, T_grasp, z = _handle_grasp_descriptor(mug_model, demo_mug, rng)
     field = DescriptorField.build(mug_model, P, qp)
@@ -225,8 +224,6 @@ def test_gauss_newton_refinement_converges_in_few_steps_and_keeps_its_bounds(mug
     yawed[:3, 3] = T_grasp[:3, 3]
     r, _ = gauss_newton_poses(field, zt, yawed[None], 8, dof="xyz_yaw", max_turn=0.1)
     assert np.allclose(r[0, :3, :3].T @ up, yawed[:3, :3].T @ up, atol=1e-4)
-    from nodtamp.ndf.optimize import yaw_offsets
-
     turn = yaw_offsets(r, yawed)[0]
     assert -0.1 - 1e-4 <= turn <= 0.1 + 1e-4 and turn < -0.05, turn  # turned back toward the grasp, bounded
     with pytest.raises(UnknownNameError, match="gauss_newton"):
@@ -242,8 +239,6 @@ def test_batched_trajectory_follows_a_moved_cloud(mug_model, demo_mug):
     rng = np.random.default_rng(4)
     qp = gripper_query_points()
     P = surface_cloud(demo_mug, np.eye(4), 1024, rng)
-    from nodtamp.ndf.benchmark import approach_trajectory
-
     traj = approach_trajectory(demo_mug.frame("handle_grasp"), n=6, back_off=0.04)
     Z = descriptor(mug_model, P, traj, qp)
     g = random_pose(rng, 0.3)
@@ -260,33 +255,7 @@ def test_batched_trajectory_follows_a_moved_cloud(mug_model, demo_mug):
         adapt_trajectory(mug_model, moved, Z, qp, demo_poses=traj, localize_refiner="lbfgs")
 
 
-def test_benchmark_pieces_run_and_score(small_model):
-    """The bench's transfer and speed pieces run end to end (tiny model, few iterations)."""
-    from nodtamp.ndf.benchmark import frame_in_stand, placement_transfer, trajectory_speed
-    from nodtamp.shapes.toolhang import demo_toolhang, toolhang_set
-
-    rng = np.random.default_rng(0)
-    d = demo_toolhang()
-    tests = [toolhang_set(i, split="test") for i in range(2)]
-    out = placement_transfer(small_model, (d[1], d[0]), [(s[1], s[0]) for s in tests], frame_in_stand,
-                             rng, n_starts=4, iters=4, label="frame_in_stand", progress=False, free_axis=2)
-    assert set(out) >= {"median_mm", "max_mm", "median_deg", "max_deg"} and len(out["per_trial_mm"]) == 2
-    # Modulo the free peg axis an angle error can only shrink: the full angle bounds it from above.
-    assert all(a <= f + 1e-6 for a, f in zip(out["per_trial_deg"], out["per_trial_full_deg"], strict=True))
-    # The part of the position error across the axis is at most all of it.
-    assert all(r <= m + 0.01 for r, m in zip(out["per_trial_radial_mm"], out["per_trial_mm"], strict=True))
-    up = placement_transfer(small_model, (d[1], d[0]), [(s[1], s[0]) for s in tests], frame_in_stand,
-                            rng, n_starts=4, iters=4, label="frame_in_stand", progress=False, upright=True,
-                            free_axis=2)
-    # Upright stands and a yaw-only search: the peg axis keeps the demo's (vertical) tilt whatever the field.
-    assert len(up["per_trial_mm"]) == 2 and up["max_deg"] < 1.0
-    speed = trajectory_speed(small_model, rng, n_poses=3, n_starts=4, iters=4, refine_iters=2, repeats=2)
-    assert speed["batched_s"] > 0 and speed["sequential_s"] > 0 and speed["ratio"] > 0 and speed["repeats"] == 2
-
-
 def test_yaw_window_keeps_the_starts_near_the_reference_heading():
-    from nodtamp.ndf.optimize import yaw_start_poses
-
     rng = np.random.default_rng(0)
     cloud = rng.normal(size=(200, 3)) * 0.05
     T_ref = np.eye(4)
@@ -301,9 +270,6 @@ def test_yaw_window_keeps_the_starts_near_the_reference_heading():
 
 def test_yaw_window_bounds_the_answer_not_only_the_starts(mug_model, demo_mug):
     """The descriptor's optimum is 60 deg from the reference; a 20 deg window keeps every answer within it."""
-    from nodtamp.geometry import axis_angle_to_matrix
-    from nodtamp.ndf.optimize import yaw_offsets
-
     rng = np.random.default_rng(5)
     qp, P, T_grasp, z = _handle_grasp_descriptor(mug_model, demo_mug, rng)
     turn = make_pose(axis_angle_to_matrix(np.array([0.0, 0.0, np.radians(60.0)])), np.zeros(3))

@@ -1,19 +1,18 @@
-"""Problems: PDDL parsing with file:line errors, scene specs, seeded scenes of every shipped problem."""
+"""Problems: PDDL parsing with file:line errors, checked against the domain and the scene spec."""
 
 from __future__ import annotations
 
-import json
 import subprocess
 import sys
 import warnings
 from pathlib import Path
 
-import numpy as np
 import pytest
 
-from nodtamp.errors import InvalidInputError, PDDLError
+from nodtamp.errors import PDDLError
 from nodtamp.planning.domain import load_domain
-from nodtamp.planning.problem import SceneSpec, load_problem, parse_problem
+from nodtamp.planning.problem import load_problem, parse_problem
+from nodtamp.planning.scene_spec import SceneSpec
 
 ROOT = Path(__file__).resolve().parents[1]
 PROBLEMS = ROOT / "problems"
@@ -73,53 +72,6 @@ def test_shipped_problem_loads(stem):
     assert p.init == (("handempty",),)
     assert Path(p.domain_dir).resolve() == DOMAIN_DIR
     assert p.domain.name == "tabletop"
-
-
-@pytest.mark.parametrize("stem", sorted(SHIPPED))
-def test_shipped_problem_scene_builds(stem):
-    p = load_problem(PROBLEMS / f"{stem}.pddl")
-    scene = p.make_scene(0)
-    assert sorted(scene.names) == sorted(p.objects)
-    assert scene.goal == p.scene_goal
-    for o in scene.objects:
-        assert o.category == p.objects[o.name]
-        x, y = o.T_world_obj[:2, 3]
-        # In front of the Panda at the origin, inside the cameras' view (three_mugs' bin_0 and the cluttered
-        # scene's mug_3 sit out to y = 0.5, clear of the cabinet insertion's approach; their perceived clouds
-        # still span their whole bounds).
-        assert 0.25 < x < 0.75 and abs(y) < 0.5
-    again = p.make_scene(0)
-    assert all(np.allclose(a.T_world_obj, b.T_world_obj) for a, b in zip(scene.objects, again.objects, strict=True))
-
-
-def test_explicit_spec_instances_and_cabinet_for_mug():
-    from nodtamp.planning.problem import _spec_task
-
-    p = load_problem(PROBLEMS / "three_mugs.pddl")
-    s0 = p.make_scene(0)
-    mugs0 = {o.name: o.instance.name for o in s0.objects if o.category == "mug"}
-    assert len(set(mugs0.values())) == 3  # offsets 0, 3, 6 of the held-out mugs
-    task = _spec_task(p)
-    sets = task.test_instances()
-    assert {k: v.name for k, v in sets[0].items() if k.startswith("mug")} == mugs0
-    assert {k: v.name for k, v in sets[1].items() if k.startswith("mug")} != mugs0  # the seed picks the set
-    assert "cabinet" not in sets[0]  # made for mug_2 when the layout is drawn
-    cab = s0.object("cabinet").instance
-    assert cab.name == f"cabinet_for_{s0.object('mug_2').instance.name}"
-    assert s0.task == "three_mugs" and s0.meta["problem"].endswith("three_mugs.pddl")
-    assert {v.name for k, v in task.demo_instances().items() if k.startswith("mug")} == {"mug_demo"}
-
-
-def test_holding_goal_scene_and_backend_judge_the_goal():
-    from nodtamp.tasks.task import check_scene_goal
-
-    p = load_problem(PROBLEMS / "mug_picking.pddl")
-    backend = p.make_backend(0, settle_s=0.1)
-    try:
-        ok, details = check_scene_goal(backend.world, backend.robot, p.make_scene(0))
-        assert not ok and list(details) == ["holding mug"]  # the mug stands on the table
-    finally:
-        backend.world.close()
 
 
 def test_shipped_problems_are_standard_pddl():
@@ -223,34 +175,24 @@ def test_exists_goal_over_grasps(tch_spec, domain):
         _parse(GOOD.replace("(in mug_1 bin)", "(exists (?m - mug) (in ?m bin))"), tch_spec, domain)
 
 
-def test_objects_must_match_the_scene_spec(tch_spec, domain):
-    pattern = r":4: object not in the task TableClearHard; its objects: .*mug_0.* at 'mug_9'"
-    with pytest.raises(PDDLError, match=pattern):
-        _parse(GOOD.replace("mug_0 mug_1 - mug", "mug_9 mug_1 - mug").replace("mug_0 cabinet", "mug_9 cabinet"),
-               tch_spec, domain)
-    with pytest.raises(PDDLError, match=r"object is a bin in the task TableClearHard, not a cabinet at 'bin'"):
-        _parse(GOOD.replace("cabinet - cabinet\n    bin - bin", "cabinet bin - cabinet"), tch_spec, domain)
-    with pytest.raises(PDDLError, match=r":3: the task TableClearHard has objects the problem does not declare: bin"):
-        _parse(GOOD.replace("    bin - bin)", ")").replace("(in mug_1 bin)", "(in mug_1 cabinet)"), tch_spec, domain)
+def test_an_unclosed_form_is_reported_where_it_opens(tch_spec, domain):
+    """A '(' left open mid-file is closed by its parent's ')', so the end of the file only shows the outer
+    (define ...) open; the error names the form whose next sibling starts at its column."""
+    with pytest.raises(PDDLError, match=r"^x/bad\.pddl:3: unbalanced parentheses: this '\(' \(column 3\) is never "
+                       r"closed; line 7 starts at column 3 while it is open at '\(:objects'") as e:
+        _parse(GOOD.replace("bin - bin)", "bin - bin"), tch_spec, domain)
+    assert e.value.line == 3 and e.value.token == "(:objects"
+    with pytest.raises(PDDLError, match=r"^x/bad\.pddl:7: .*never closed.* at '\(:init'"):
+        _parse(GOOD.replace("(:init (handempty))", "(:init (handempty)"), tch_spec, domain)
 
 
-def test_scene_spec_errors_name_the_file_and_key(tmp_path):
-    d = json.loads((PROBLEMS / "three_mugs.scene.json").read_text())
-    d["objects"][0]["instance"] = {"for_mug": "bin_0"}
-    p = tmp_path / "s.scene.json"
-    p.write_text(json.dumps(d, indent=1))
-    with pytest.raises(PDDLError, match=r"s\.scene\.json:\d+: for_mug of 'cabinet' must name a mug.* at 'bin_0'"):
-        SceneSpec.load(p)
-    d = json.loads((PROBLEMS / "three_mugs.scene.json").read_text())
-    d["objects"][1]["colour"] = "red"
-    p.write_text(json.dumps(d, indent=1))
-    with pytest.raises(PDDLError, match=r"unknown key of object 'bin_0'; valid keys: .* at 'colour'"):
-        SceneSpec.load(p)
-    p.write_text('{"task": "TableClearHard",\n "split": "tset"}')
-    with pytest.raises(PDDLError, match=r"s\.scene\.json:2: split must be 'test' or 'demo' at 'tset'"):
-        SceneSpec.load(p)
-    p.write_text('{"task": "TableClearHard",,}')
-    with pytest.raises(PDDLError, match=r"s\.scene\.json:1: invalid JSON"):
-        SceneSpec.load(p)
-    with pytest.raises(InvalidInputError, match="scene spec"):
-        load_problem(PROBLEMS / "table_clear.pddl", scene_spec=tmp_path / "missing.scene.json")
+def test_objects_must_match_an_explicit_scene_spec(domain):
+    three = SceneSpec.load(PROBLEMS / "three_mugs.scene.json")
+    text = (PROBLEMS / "three_mugs.pddl").read_text()
+    assert _parse(text, three, domain).objects["mug_2"] == "mug"
+    where = r"scene spec .*three_mugs\.scene\.json"
+    with pytest.raises(PDDLError, match=rf"object not in the {where}; its objects: .*mug_0.* at 'mug_9'"):
+        _parse(text.replace("mug_0", "mug_9"), three, domain)
+    with pytest.raises(PDDLError, match=rf"the {where} has objects the problem does not declare: mug_2"):
+        _parse(text.replace(" mug_2", "").replace("(in mug_2 cabinet)", ""), three, domain)
+

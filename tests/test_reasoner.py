@@ -7,7 +7,7 @@ import itertools
 import numpy as np
 import pytest
 
-from nodtamp.planning.reasoner import random_binding, solve_binding
+from nodtamp.planning.reasoner import goal_references, random_binding, solve_binding
 from nodtamp.planning.streams import StepStream
 
 
@@ -79,3 +79,21 @@ def test_random_binding_is_seeded(streams):
     assert a.labels == b.labels
     seen = {random_binding(streams, np.random.default_rng(s)).labels for s in range(12)}
     assert len(seen) > 1
+
+
+def test_goal_references_are_the_demo_effects_of_the_goal_categories():
+    """Each goal relation gets the effects of the demos relating objects of the same categories."""
+    from types import SimpleNamespace
+
+    from nodtamp.skills import SkillLibrary
+
+    library = list(SkillLibrary.from_domain("domains/tabletop"))
+    problem = SimpleNamespace(
+        objects={"mug_0": "mug", "mug_1": "mug", "cabinet": "cabinet", "bin": "bin"},
+        scene_goal=(("in", "mug_0", "cabinet"), ("in", "mug_1", "bin"), ("clear", "table")),
+    )
+    refs = goal_references(problem, library)
+    assert set(refs) == {("mug_0", "cabinet"), ("mug_1", "bin")}
+    by_label = {s.label: s for s in library}
+    assert [id(c) for c in refs[("mug_0", "cabinet")]] == [id(c) for c in by_label["mug_cabinet_insert"].eff]
+    assert [id(c) for c in refs[("mug_1", "bin")]] == [id(c) for c in by_label["mug_bin_place"].eff]

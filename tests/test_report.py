@@ -7,7 +7,7 @@ import json
 import pytest
 
 from nodtamp.errors import InvalidInputError
-from nodtamp.report import PAPER_TABLE, build_report, first_binding
+from nodtamp.report import PAPER_TABLE, build_report, first_binding, update_results_block
 
 
 def _row(task, method, seed, success, noise=0.0):
@@ -62,3 +62,56 @@ def test_first_binding_parses_the_solve_message():
 def test_empty_results_folder(tmp_path):
     with pytest.raises(InvalidInputError, match="jsonl"):
         build_report(tmp_path, tmp_path / "R.md")
+
+
+def test_ours_paper_row_and_correction_use(tmp_path):
+    def use(fired, taken):
+        return {"fired": fired, "taken": taken}
+
+    used = [
+        {"action": "pick mug_0", "label": "mug_handle_pick",
+         "corrections": {"grasp_check": use(True, True), "contact_shift": use(True, False)}},
+        {"action": "insert mug_0 cabinet", "label": "mug_cabinet_insert",
+         "corrections": {"grasp_check": use(False, False), "contact_shift": use(False, False)}},
+    ]
+    rows = [{**_row("TableClearHard", "ours", s, True), "corrections_used": used} for s in range(2)]
+    rows += [_row("TableClearHard", "ours-paper", s, s == 0) for s in range(2)]  # a line without corrections_used
+    res = tmp_path / "results"
+    res.mkdir()
+    (res / "a.jsonl").write_text("\n".join(json.dumps(r) for r in rows) + "\n")
+    figs = build_report(res, tmp_path / "RESULTS.md")
+    assert figs["success"]["TableClearHard"] == {"ours-paper": 0.5, "ours": 1.0}
+    md = (tmp_path / "RESULTS.md").read_text()
+    assert "| task | ours-paper | ours |" in md
+    assert figs["corrections"] == {"TableClearHard": {"ours": {
+        "contact_shift": {"fired": 0.5, "taken": 0.0, "skills": 4},
+        "grasp_check": {"fired": 0.5, "taken": 0.5, "skills": 4},
+    }}}
+    assert "| TableClearHard | ours | grasp_check | 0.50 | 0.50 | 4 |" in md
+
+
+def test_readme_results_block_is_rewritten(tmp_path):
+    readme = tmp_path / "README.md"
+    readme.write_text("# nodtamp\n\n<!-- results:start -->\nold table\n<!-- results:end -->\n\nmore text\n")
+    figures = {"success": {"MugPicking": {"ours": 0.85, "ours-paper": 0.5}, "custom.pddl": {"ours": 1.0}},
+               "trials": {"MugPicking": {"ours": 20, "ours-paper": 20}, "custom.pddl": {"ours": 4}}}
+    (tmp_path / "results.json").write_text(json.dumps(figures))
+    update_results_block(readme, tmp_path / "results.json")
+    text = readme.read_text()
+    assert "old table" not in text and text.startswith("# nodtamp\n\n<!-- results:start -->\n| task |")
+    assert text.endswith("<!-- results:end -->\n\nmore text\n")
+    assert "| task | ours-paper | ours |" in text
+    assert "| MugPicking | 0.50 (10/20) | 0.85 (17/20) (0.85) |" in text and "| custom.pddl | - | 1.00 (4/4) |" in text
+    assert update_results_block(readme, figures).read_text() == text  # the same figures: the same file
+    with pytest.raises(InvalidInputError, match="results:start"):
+        update_results_block(tmp_path / "results.json", figures)
+
+
+def test_build_report_writes_the_readme_block(tmp_path):
+    res = tmp_path / "results"
+    res.mkdir()
+    (res / "a.jsonl").write_text(json.dumps(_row("MugPicking", "ours", 0, True)) + "\n")
+    readme = tmp_path / "README.md"
+    readme.write_text("<!-- results:start -->\n<!-- results:end -->\n")
+    build_report(res, tmp_path / "docs" / "RESULTS.md", readme=readme)
+    assert "| MugPicking | 1.00 (1/1) (0.85) |" in readme.read_text()

@@ -176,7 +176,7 @@ def test_every_pybullet_call_names_its_client():
     import nodtamp.perception
     import nodtamp.sim
 
-    files = [*Path(nodtamp.sim.__file__).parent.glob("*.py"), Path(nodtamp.perception.__file__)]
+    files = [*Path(nodtamp.sim.__file__).parent.glob("*.py"), *Path(nodtamp.perception.__file__).parent.glob("*.py")]
     missing = []
     for f in files:
         for n in ast.walk(ast.parse(f.read_text())):
@@ -209,3 +209,25 @@ def test_the_goal_is_judged_once_a_dropped_object_has_come_to_rest():
         # Without a goal to judge the backend holds only settle_s: the mug is still falling then.
         assert falling != check_goal
     assert seen == [True] and out.success
+
+
+def test_importing_the_kinematics_stays_light():
+    """The planning path imports ``nodtamp.sim.kinematics``, which runs ``nodtamp/sim/__init__.py``: that
+    must not load the world, the backend, the controller or the shapes; the package's names still resolve."""
+    import subprocess
+    import sys
+
+    code = "import sys, nodtamp.sim.kinematics; print(' '.join(sorted(sys.modules)))"
+    loaded = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
+    heavy = [f"nodtamp.sim.{m}" for m in ("world", "backend", "controller", "grasp", "video", "render")]
+    assert "nodtamp.sim.kinematics" in loaded
+    assert [m for m in loaded if m in heavy or m.startswith(("nodtamp.shapes", "nodtamp.tasks"))] == []
+    import nodtamp.sim
+
+    assert nodtamp.sim.PyBulletBackend is PyBulletBackend and "World" in dir(nodtamp.sim)
+    assert sorted(nodtamp.sim.__all__) == sorted(nodtamp.sim._EXPORTS)
+    for name in nodtamp.sim.__all__:
+        assert getattr(nodtamp.sim, name) is not None
+    assert not hasattr(nodtamp.sim, "DemoRecorder") and not hasattr(nodtamp.sim, "RecordedSteps")
+    with pytest.raises(AttributeError, match="Nope"):
+        nodtamp.sim.Nope  # noqa: B018

@@ -8,15 +8,10 @@ import pytest
 
 from nodtamp.errors import NodTampError, UnknownNameError
 from nodtamp.planning.domain import candidate_labels, load_domain
-from nodtamp.planning.problem import SceneSpec, load_problem, parse_problem
-from nodtamp.planning.skeleton import (
-    GroundAction,
-    NoSkeletonError,
-    Skeleton,
-    SkeletonGenerator,
-    explain_unreachable,
-    relaxed_reachability,
-)
+from nodtamp.planning.problem import load_problem, parse_problem
+from nodtamp.planning.reachability import explain_unreachable
+from nodtamp.planning.scene_spec import SceneSpec
+from nodtamp.planning.skeleton import GroundAction, NoSkeletonError, Skeleton, SkeletonGenerator
 
 ROOT = Path(__file__).resolve().parents[1]
 PROBLEMS = ROOT / "problems"
@@ -134,13 +129,6 @@ def test_unreachable_goal_names_the_missing_predicate(domain):
     assert e.value.unreachable == (("on", "mug_0", "bin"),)
     assert isinstance(e.value, NodTampError)
     assert explain_unreachable(domain, p) == str(e.value).split("\n  blocked")[0]
-
-
-def test_unreachable_because_of_a_precondition(domain):
-    p = _variant(domain, "(holding mug_0 g_mug_0)", init="")  # no (handempty): the hand never frees
-    r = relaxed_reachability(domain, p)
-    assert not r.ok and r.unreachable == (("holding", "mug_0", "g_mug_0"),)
-    assert "(pick-mug mug_0 g_mug_0) needs (handempty), never reached" in r.reasons[0]
 
 
 def test_planner_exhaustion_is_an_error_not_a_hang(domain):

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from nodtamp.errors import InvalidInputError
-from nodtamp.planning.streams import StepStream, bind_skill, scene_pair
+from nodtamp.planning.streams import StepStream, bind_skill, scene_pair, step_skills
 
 
 @pytest.fixture(scope="module")
@@ -58,3 +58,28 @@ def test_bad_inputs(library):
         bind_skill(s["mug_rim_pick"], ["a", "b"])
     assert scene_pair(("gripper", "mug"), {"mug": "mug_3"}) == ("gripper", "mug_3")
     assert np.isfinite(StepStream([s["mug_bin_place"]], ["m", "b"]).cost(0, {}))
+
+
+def test_step_skills_are_the_domains_candidates_of_the_grasp_symbol(library):
+    """The library skills of a grounded action, in the operator's order: those of its grasp symbol (the
+    last symbol parameter) with symbols, else every demo of the operator."""
+    from nodtamp.planning.domain import load_domain
+    from nodtamp.planning.skeleton import GroundAction
+
+    domain = load_domain("domains/tabletop")
+    handle = domain.symbol_of("mug_handle_pick", "eff")
+    rim = domain.symbol_of("mug_rim_pick", "eff")
+
+    def labels(action, use_symbols=True):
+        return [s.label for s in step_skills(domain, library, action, use_symbols)]
+
+    assert labels(GroundAction("pick-mug", "pick", ("mug_0",), (handle,))) == ["mug_handle_pick"]
+    assert labels(GroundAction("pick-mug", "pick", ("mug_0",), (handle,)), False) == ["mug_handle_pick", "mug_rim_pick"]
+    assert labels(GroundAction("insert-mug-cabinet", "insert", ("mug_0", "cabinet"), (handle,))) == [
+        "mug_cabinet_insert"
+    ]
+    assert labels(GroundAction("insert-mug-cabinet", "insert", ("mug_0", "cabinet"), (rim,))) == []
+    # Several symbols: only the last (the grasp) counts, as solve always bound them.
+    assert labels(GroundAction("pick-mug", "pick", ("mug_0",), (handle, rim))) == ["mug_rim_pick"]
+    # A skill missing from the library is left out.
+    assert step_skills(domain, [], GroundAction("pick-mug", "pick", ("mug_0",), (handle,)), True) == []

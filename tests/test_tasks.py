@@ -9,11 +9,10 @@ import numpy as np
 import pytest
 
 from nodtamp.errors import InvalidInputError, UnknownNameError
-from nodtamp.geometry import make_pose
+from nodtamp.geometry import make_pose, rot_z
 from nodtamp.shapes import Cabinet, get_family
 from nodtamp.tasks import TASKS, Scene, get_task
 from nodtamp.tasks.mug_insertion import mug_cabinet_pose
-from nodtamp.tasks.task import rot_z
 from nodtamp.tasks.tool_hang import frame_stand_pose, tool_hook_pose
 
 

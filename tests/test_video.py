@@ -24,3 +24,20 @@ def test_gif_has_a_frame_per_period(tmp_path):
     assert frames[0].shape[:2] == (48, 64)
     with pytest.raises(InvalidInputError, match="fps"):
         GifRecorder(None, fps=0)
+
+
+def test_backend_recording_writes_the_gif_on_exit(tmp_path):
+    path = tmp_path / "sub" / "run.gif"
+    with PyBulletBackend() as b:
+        with b.recording(path, fps=5.0) as rec:
+            assert isinstance(rec, GifRecorder) and rec._on_step in b.controller.callbacks
+            b.execute([GripperCommand(True, 40.0, 1.0)], settle_s=0.0)
+            assert not path.exists()
+        assert path.exists() and rec._on_step not in b.controller.callbacks
+        assert 5 <= len(rec.frames) <= 8  # 1 s at 5 fps, plus the first and last frames
+        # The GIF is written also when the execution raises.
+        failed = tmp_path / "failed.gif"
+        with pytest.raises(RuntimeError, match="boom"), b.recording(failed):
+            raise RuntimeError("boom")
+        assert failed.exists()
+    assert imageio.mimread(path)[0].shape[:2] == (270, 360)

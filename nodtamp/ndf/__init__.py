@@ -2,10 +2,17 @@
 
 from nodtamp.ndf.descriptor import DescriptorField, descriptor, gripper_query_points, object_query_points
 from nodtamp.ndf.model import NDFConfig, NDFModel
-from nodtamp.ndf.optimize import OptimizeResult, TrajectoryResult, adapt_trajectory, ndf_optimize
-from nodtamp.ndf.training import TrainConfig, load_model, train
+from nodtamp.ndf.optimize import REFINERS, OptimizeResult, ndf_optimize
+from nodtamp.ndf.poses import DOFS
+from nodtamp.ndf.training import TrainConfig, train
+from nodtamp.ndf.trajectory import TRAJECTORY_MODES, TrajectoryResult, adapt_trajectory
+from nodtamp.ndf.weights import WEIGHTS_DIR, available_categories, load_model
 
 __all__ = [
+    "DOFS",
+    "REFINERS",
+    "TRAJECTORY_MODES",
+    "WEIGHTS_DIR",
     "DescriptorField",
     "NDFConfig",
     "NDFModel",
@@ -13,6 +20,7 @@ __all__ = [
     "TrainConfig",
     "TrajectoryResult",
     "adapt_trajectory",
+    "available_categories",
     "descriptor",
     "gripper_query_points",
     "load_model",

@@ -60,7 +60,7 @@ class NDFConfig:
         even that one cabinet (training accuracy below the all-empty rate after 200 steps, where
         world coordinates fit it to 0.86). The principal axes are set by the whole cloud's
         spread; their signs are not (a symmetric shape's third moments are zero), so the decoder
-        reads the query's unsigned coordinates along them. See ``nodtamp.ndf.diagnostics``.
+        reads the query's unsigned coordinates along them. See ``nodtamp.bench.ndf_diagnostics``.
     """
 
     latent_channels: int = 64

@@ -8,7 +8,6 @@ translation, so the model learns occupancy in the cloud's own frame at any pose.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import time
 from dataclasses import asdict, dataclass, field
@@ -22,8 +21,7 @@ from tqdm import tqdm
 from nodtamp.errors import InvalidInputError
 from nodtamp.geometry import random_rotation
 from nodtamp.ndf.model import NDFConfig, NDFModel
-
-WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
+from nodtamp.ndf.weights import load_checkpoint
 
 
 @dataclass(frozen=True)
@@ -47,6 +45,12 @@ class TrainConfig:
     sdf_weight: float = 1.0
     seed: int = 0
     model: NDFConfig = field(default_factory=NDFConfig)
+
+    def to_dict(self) -> dict:
+        """Plain containers only (as stored in checkpoints and the weights' JSON)."""
+        d = asdict(self)
+        d["scale_jitter"] = list(self.scale_jitter)
+        return d
 
 
 def hidden_point_removal(points: np.ndarray, viewpoint: np.ndarray, gamma: float = 3.0) -> np.ndarray:
@@ -171,7 +175,7 @@ def train(cfg: TrainConfig, run_dir: Path, instances: list | None = None, progre
     step, elapsed = 0, 0.0
     ckpt_path = run_dir / "checkpoint.pt"
     if ckpt_path.exists():
-        ckpt = torch.load(ckpt_path, weights_only=False)
+        ckpt = load_checkpoint(ckpt_path)
         saved = {"frame": "latent", **ckpt.get("train_config", {}).get("model", {})}
         wanted = cfg.model.to_dict()
         if saved != wanted:
@@ -187,6 +191,8 @@ def train(cfg: TrainConfig, run_dir: Path, instances: list | None = None, progre
         model.eval()
         return model
     if instances is None:
+        # Local: ``nodtamp.ndf`` exports ``train``, and the planner that imports the package must not load
+        # the procedural shapes (training data is the only reason this package reads them).
         from nodtamp.shapes import get_family
 
         instances = get_family(cfg.category).train_instances()
@@ -200,7 +206,7 @@ def train(cfg: TrainConfig, run_dir: Path, instances: list | None = None, progre
     while step < cfg.steps:
         clouds, queries, labels, sdf = data.sample_batch(rng)
         for group in opt.param_groups:
-            group["lr"] = _lr_at(step, cfg)
+            group["lr"] = float(_lr_at(step, cfg))  # a Python float: checkpoints hold plain values only
         logits, sdf_pred = model(clouds, queries)
         bce = torch.nn.functional.binary_cross_entropy_with_logits(logits, labels)
         loss = bce
@@ -226,7 +232,7 @@ def train(cfg: TrainConfig, run_dir: Path, instances: list | None = None, progre
                     "elapsed_s": elapsed,
                     "rng": rng.bit_generator.state,
                     "torch_rng": torch.get_rng_state(),
-                    "train_config": _config_dict(cfg),
+                    "train_config": cfg.to_dict(),
                 },
                 ckpt_path,
             )
@@ -236,61 +242,4 @@ def train(cfg: TrainConfig, run_dir: Path, instances: list | None = None, progre
     bar.close()
     log.close()
     model.eval()
-    return model
-
-
-def _config_dict(cfg: TrainConfig) -> dict:
-    d = asdict(cfg)
-    d["scale_jitter"] = list(cfg.scale_jitter)
-    return d
-
-
-def export_weights(model: NDFModel, cfg: TrainConfig, run_dir: Path, out_dir: Path = WEIGHTS_DIR,
-                   extra: dict | None = None) -> Path:
-    """Write ``<category>.pt`` (state dict + architecture) and ``<category>.json`` (how it was made)."""
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    path = out_dir / f"{cfg.category}.pt"
-    torch.save({"config": model.cfg.to_dict(), "state_dict": model.state_dict()}, path)
-    ckpt = torch.load(Path(run_dir) / "checkpoint.pt", weights_only=False)
-    meta = {
-        "category": cfg.category,
-        "train_config": _config_dict(cfg),
-        "steps": ckpt["step"],
-        "train_time_s": round(ckpt["elapsed_s"], 1),
-        "torch": torch.__version__,
-        "threads": torch.get_num_threads(),
-        "sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
-        "command": f"nodtamp train-ndf --category {cfg.category} --steps {cfg.steps}"
-                   + (f" --frame {cfg.model.frame}" if cfg.model.frame != "latent" else ""),
-    }
-    meta.update(extra or {})
-    (out_dir / f"{cfg.category}.json").write_text(json.dumps(meta, indent=2) + "\n")
-    return path
-
-
-_MODEL_CACHE: dict[tuple[str, str], NDFModel] = {}
-
-
-def available_categories(weights_dir: Path = WEIGHTS_DIR) -> list[str]:
-    return sorted(p.stem for p in Path(weights_dir).glob("*.pt"))
-
-
-def load_model(category: str, weights_dir: Path = WEIGHTS_DIR) -> NDFModel:
-    """The shipped (or given) trained NDF for a category, in eval mode; cached per process."""
-    from nodtamp.errors import UnknownNameError
-
-    path = Path(weights_dir) / f"{category}.pt"
-    key = (category, str(path))
-    if key in _MODEL_CACHE:
-        return _MODEL_CACHE[key]
-    if not path.exists():
-        raise UnknownNameError("NDF category", category, available_categories(weights_dir))
-    blob = torch.load(path, weights_only=False)
-    model = NDFModel(NDFConfig(**blob["config"]))
-    model.load_state_dict(blob["state_dict"])
-    model.eval()
-    for p in model.parameters():
-        p.requires_grad_(False)
-    _MODEL_CACHE[key] = model
     return model

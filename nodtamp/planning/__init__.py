@@ -6,19 +6,13 @@ PDDL writer is used). Streams, the reasoner and motion planning live in their ow
 
 from __future__ import annotations
 
-from nodtamp.planning.domain import (
-    DEFAULT_SYMBOL_THRESHOLD,
-    ConstraintSymbol,
-    DomainSpec,
-    Operator,
-    SymbolicDomain,
-    build_domain,
-    emit_domain,
-    load_domain,
-    write_domain,
-)
-from nodtamp.planning.problem import Problem, SceneSpec, load_problem
-from nodtamp.planning.skeleton import GroundAction, NoSkeletonError, Skeleton, SkeletonGenerator, explain_unreachable
+from nodtamp.planning.domain import ConstraintSymbol, Operator, SymbolicDomain, load_domain
+from nodtamp.planning.domain_spec import DomainSpec
+from nodtamp.planning.emit import DEFAULT_SYMBOL_THRESHOLD, build_domain, emit_domain, write_domain
+from nodtamp.planning.problem import Problem, load_problem
+from nodtamp.planning.reachability import explain_unreachable
+from nodtamp.planning.scene_spec import SceneSpec
+from nodtamp.planning.skeleton import GroundAction, NoSkeletonError, Skeleton, SkeletonGenerator
 
 __all__ = [
     "DEFAULT_SYMBOL_THRESHOLD",

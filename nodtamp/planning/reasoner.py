@@ -18,8 +18,9 @@ from __future__ import annotations
 
 import heapq
 import itertools
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -27,7 +28,7 @@ from nodtamp.errors import InvalidInputError
 from nodtamp.planning.streams import Candidate, ConstraintState, StepStream
 from nodtamp.skills import Constraint
 
-__all__ = ["Binding", "CostTable", "random_binding", "solve_binding"]
+__all__ = ["Binding", "CostTable", "goal_references", "random_binding", "solve_binding"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -75,6 +76,26 @@ MAX_FEATURE_DISTANCE = 2.0  # descriptors are unit vectors: their distance is at
 
 GoalFeatures = Mapping[tuple[str, str], Sequence[Constraint]]
 """Goal scene pair (e.g. ``("mug_0", "cabinet")``) -> reference constraints the produced one is compared to."""
+
+
+def goal_references(problem: Any, library: Iterable[Any]) -> dict[tuple[str, str], list[Constraint]]:
+    """Goal relation (obj, target) -> the library's effect constraints of demos that produced a relation
+    between objects of the same categories (the reasoner's goal term). ``problem``: anything with
+    ``objects`` (name -> category) and ``scene_goal`` (atoms such as ``("in", "mug_0", "cabinet")``)."""
+    refs: dict[tuple[str, str], list[Constraint]] = {}
+    cats = problem.objects
+    for atom in problem.scene_goal:
+        if len(atom) != 3:
+            continue
+        _, a, b = atom
+        for s in library:
+            for c in s.eff:
+                if len(s.params) == 2 and (s.categories[s.params[0]], s.categories[s.params[1]]) == (
+                    cats.get(a),
+                    cats.get(b),
+                ):
+                    refs.setdefault((a, b), []).append(c)
+    return refs
 
 
 def _goal_cost(state: ConstraintState, goal_features: GoalFeatures | None) -> float:

@@ -55,29 +55,65 @@ SExpr = Sym | SList
 
 def read_sexprs(text: str, path: str = "<string>", line_offset: int = 0) -> list[SExpr]:
     """Top-level s-expressions of ``text``. Unbalanced parentheses raise ``PDDLError`` at the offending
-    ``)`` or at the ``(`` that is never closed. ``line_offset`` is added to every line (for snippets)."""
-    stack: list[tuple[int, list[SExpr]]] = []
+    ``)`` or at the ``(`` that is never closed. ``line_offset`` is added to every line (for snippets).
+
+    A ``(`` left open in the middle of a file is closed by the ``)`` meant for its parent, so at the end
+    of the text the outermost form (``(define`` on line 1) is the one left open. To point at the form that
+    really lacks its ``)``, the reader notes the first ``(`` still open when a later line starts at its
+    column or left of it (a sibling or an outer form begins: ``(:init`` under an unclosed ``(:objects``);
+    if the text ends unbalanced, that ``(`` is reported (line and column), else the innermost open one.
+    """
+    stack: list[tuple[int, int, list[SExpr]]] = []  # (line, column, items) of each open '('
     top: list[SExpr] = []
+    suspect: tuple[int, int, list[SExpr], int, int] | None = None  # open '(' and the line/column that dedented
     for lineno, raw in enumerate(text.splitlines(), start=1 + line_offset):
         line = raw.split(";", 1)[0]
-        for m in _TOKEN.finditer(line):
+        for k, m in enumerate(_TOKEN.finditer(line)):
             tok = m.group(0)
+            col = m.start() + 1
+            if k == 0 and suspect is None:
+                # The first open '(' (outermost first) from an earlier line that this line does not indent past.
+                for open_line, open_col, items in stack:
+                    if open_line < lineno and col <= open_col:
+                        suspect = (open_line, open_col, items, lineno, col)
+                        break
             if tok == "(":
-                stack.append((lineno, []))
+                stack.append((lineno, col, []))
             elif tok == ")":
                 if not stack:
-                    raise PDDLError(path, lineno, ")", "unbalanced parentheses: ')' without a matching '('")
-                open_line, items = stack.pop()
+                    raise PDDLError(
+                        path, lineno, ")", "unbalanced parentheses: ')' without a matching '('" + _at(col, line_offset)
+                    )
+                open_line, _, items = stack.pop()
                 node = SList(tuple(items), open_line)
-                (stack[-1][1] if stack else top).append(node)
+                (stack[-1][2] if stack else top).append(node)
             else:
                 sym = Sym(tok.lower(), lineno)
-                (stack[-1][1] if stack else top).append(sym)
+                (stack[-1][2] if stack else top).append(sym)
     if stack:
-        open_line, items = stack[-1]
+        if suspect is not None:
+            open_line, open_col, items, at_line, at_col = suspect
+            why = (
+                f"; line {at_line} starts at column {at_col} while it is open"
+                if not line_offset
+                else f"; line {at_line} starts left of it while it is open"
+            )
+        else:
+            open_line, open_col, items = stack[-1]
+            why = ""
         first = items[0].text if items and isinstance(items[0], Sym) else ""
-        raise PDDLError(path, open_line, f"({first}", "unbalanced parentheses: this '(' is never closed")
+        raise PDDLError(
+            path,
+            open_line,
+            f"({first}",
+            "unbalanced parentheses: this '('" + _at(open_col, line_offset) + " is never closed" + why,
+        )
     return top
+
+
+def _at(col: int, line_offset: int) -> str:
+    """`` (column 7)`` for a whole file; nothing for a snippet (its columns are not the file's)."""
+    return "" if line_offset else f" (column {col})"
 
 
 def typed_list(items: Sequence[SExpr], path: str, var: bool) -> list[tuple[str, str, int]]:

@@ -14,12 +14,15 @@ stream never sorts the whole candidate set unless it is asked for all of it.
 
 from __future__ import annotations
 
-from collections.abc import Iterator, Mapping, Sequence
+import dataclasses
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from nodtamp.errors import InvalidInputError
+from nodtamp.planning.domain import candidate_labels
 from nodtamp.skills import GRIPPER, Constraint, Skill
 
 __all__ = [
@@ -29,6 +32,7 @@ __all__ = [
     "StepStream",
     "bind_skill",
     "scene_pair",
+    "step_skills",
 ]
 
 ConstraintState = Mapping[tuple[str, str], Constraint]
@@ -57,6 +61,16 @@ def bind_skill(skill: Skill, objects: Sequence[str]) -> dict[str, str]:
             f"objects of a {skill.name!r} step", tuple(objects), f"{len(skill.params)} objects {skill.params}"
         )
     return dict(zip(skill.params, objects, strict=True))
+
+
+def step_skills(domain: Any, library: Iterable[Skill], action: Any, use_symbols: bool) -> list[Skill]:
+    """The library skills that can carry out a grounded action (``candidate_labels`` of the domain, in the
+    operator's order): with ``use_symbols`` the operator's demos whose grasp constraint lies in the
+    action's grasp symbol -- its last symbol parameter --, else every demo of the operator."""
+    grasp_only = dataclasses.replace(action, symbols=tuple(action.symbols[-1:]))
+    labels = candidate_labels(domain, grasp_only, use_symbols=use_symbols)
+    by_label = {s.label: s for s in library}
+    return [by_label[lb] for lb in labels if lb in by_label]
 
 
 def scene_pair(pair: tuple[str, str], bindings: Mapping[str, str]) -> tuple[str, str]:

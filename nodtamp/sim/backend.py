@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -13,10 +14,12 @@ import numpy as np
 from nodtamp.backend import Observation, Outcome, Step, StepReport
 from nodtamp.errors import InvalidInputError
 from nodtamp.geometry import pos_quat_xyzw_from_pose
-from nodtamp.perception import CameraSpec, render_pybullet
+from nodtamp.perception import CameraSpec
 from nodtamp.sim.controller import Controller
 from nodtamp.sim.grasp import GraspManager
+from nodtamp.sim.render import render_pybullet
 from nodtamp.sim.robot import PandaRobot
+from nodtamp.sim.video import GifRecorder
 from nodtamp.sim.world import World
 
 # Before the goal is judged: every loose object below these speeds (m/s, rad/s), checked this often (s).
@@ -177,6 +180,20 @@ class PyBulletBackend:
                 messages.append(report.message)
             success = completed and report.success
         return Outcome(success, tuple(messages), tuple(reports), info)
+
+    @contextlib.contextmanager
+    def recording(self, path: str | os.PathLike[str], fps: float = 10.0) -> Iterator[GifRecorder]:
+        """A context manager that records everything executed inside it as a GIF at ``path``: a
+        :class:`nodtamp.sim.video.GifRecorder` (``fps`` frames per simulated second) renders a viewing
+        camera from entry on and writes the file on exit, also when the block raises.
+
+        ``with backend.recording("out.gif"): backend.execute(steps)``
+        """
+        rec = GifRecorder(self, fps=fps)
+        try:
+            yield rec
+        finally:
+            rec.save(path)
 
     def _scene_at_rest(self) -> bool:
         return all(self.world.at_rest(n, REST_LIN_TOL, REST_ANG_TOL) for n in self.world.objects)

@@ -22,8 +22,8 @@ import pybullet_data
 from nodtamp.backend import check_pose_array
 from nodtamp.errors import InvalidInputError
 from nodtamp.geometry import pos_quat_xyzw_from_pose
+from nodtamp.sim.client import PhysicsClient
 from nodtamp.sim.kinematics import HOME_JOINTS, PandaKinematics
-from nodtamp.sim.world import World
 
 __all__ = [
     "ARM_JOINTS",
@@ -66,12 +66,14 @@ class PandaRobot:
     """A Panda in ``world`` with its base (``panda_link0``) at ``T_world_base`` (default: the world origin).
 
     Args:
-        world: the world to load into (its client id is used for every call).
+        world: the physics client to load into (a ``PhysicsClient``: the simulator's ``World`` or a
+            planning scene's bare client); its client id is used for every call, its ``table_id`` is the
+            table the base stands on.
         T_world_base: (4, 4) base pose.
         q: initial arm joints (7,) (default ``HOME_JOINTS``); the gripper starts open.
     """
 
-    def __init__(self, world: World, T_world_base: np.ndarray | None = None, q: np.ndarray | None = None):
+    def __init__(self, world: PhysicsClient, T_world_base: np.ndarray | None = None, q: np.ndarray | None = None):
         self.world = world
         self.client = world.client
         self.T_world_base = (

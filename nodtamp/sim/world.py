@@ -1,9 +1,8 @@
 """A PyBullet world: floor, table and procedural objects, with the physics client id passed explicitly.
 
-World frame: z up; the table top is the plane z = 0 and the robot base stands on it at the origin,
-facing +x. The table spans x in [-0.25, 0.95] m and y in [-0.75, 0.75] m; the floor is the plane
-z = -``TABLE_HEIGHT``. Every PyBullet call names ``physicsClientId=self.client``, so several worlds
-live side by side in one process without touching each other.
+The client, the floor and the table (world frame, table extent, ``TABLE_HEIGHT``) come from
+``nodtamp.sim.client.PhysicsClient``, which :class:`World` extends with named objects; every PyBullet
+call names ``physicsClientId=self.client``, so several worlds live side by side in one process.
 
 Objects are ``nodtamp.shapes`` instances: the visual shape is the exact mesh (``export_obj``), the
 collision shape the cached convex decomposition (``collision_obj``: exact hulls for bins, cabinets,
@@ -15,34 +14,27 @@ frame of ``nodtamp.shapes``).
 
 from __future__ import annotations
 
-import contextlib
 import os
-from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pybullet as p
-import pybullet_data
 
 from nodtamp.backend import check_pose_array
 from nodtamp.errors import InvalidInputError, UnknownNameError
 from nodtamp.geometry import invert_pose, pos_quat_xyzw_from_pose, pose_from_pos_quat_xyzw
 from nodtamp.shapes import ShapeInstance, default_cache_dir
+from nodtamp.sim.client import PhysicsClient
 
 __all__ = [
     "CATEGORY_DENSITY",
     "FIXED_CATEGORIES",
     "OBJECT_FRICTION",
-    "TABLE_HEIGHT",
     "SimObject",
     "World",
 ]
 
-TABLE_HEIGHT = 0.7
-TABLE_X = (-0.25, 0.95)
-TABLE_Y = (-0.75, 0.75)
-TABLE_FRICTION = 0.8
 # High friction so a squeezed object is held by friction alone (rubber-padded fingers on ceramic ~ 1).
 OBJECT_FRICTION = 1.0
 # kg/m^3 of the solid material: ceramic mugs/bowls (~2000 for stoneware would make a 0.4 kg mug; 1500
@@ -95,7 +87,7 @@ class SimObject:
         return self.instance.category
 
 
-class World:
+class World(PhysicsClient):
     """One PyBullet physics client with a table, a floor and named objects.
 
     Args:
@@ -104,6 +96,9 @@ class World:
         solver_iterations: constraint solver iterations per step (more = stiffer contacts and grasps).
         mesh_cache_dir: where OBJ meshes and convex decompositions are cached
             (default ``nodtamp.shapes.default_cache_dir()``).
+
+    The client, floor, table, lifetime (``close``, ``with``) and stepping (``step``, ``time_s``,
+    ``saved_state``) are those of :class:`nodtamp.sim.client.PhysicsClient`.
     """
 
     def __init__(
@@ -113,65 +108,12 @@ class World:
         solver_iterations: int = 150,
         mesh_cache_dir: str | os.PathLike[str] | None = None,
     ):
-        if not (0 < time_step <= 0.01):
-            raise InvalidInputError("time_step", time_step, "a physics step in (0, 0.01] seconds")
-        self.client = p.connect(p.GUI if gui else p.DIRECT)
-        if self.client < 0:
-            raise RuntimeError("PyBullet could not connect (a GUI client may already exist in this process)")
-        self.gui = gui
-        self.time_step = float(time_step)
+        super().__init__(gui=gui, time_step=time_step, solver_iterations=solver_iterations)
         self.mesh_cache_dir = Path(mesh_cache_dir) if mesh_cache_dir is not None else default_cache_dir()
         self.objects: dict[str, SimObject] = {}
-        self._closed = False
-        self._steps = 0
-        c = self.client
-        p.setAdditionalSearchPath(pybullet_data.getDataPath(), physicsClientId=c)
-        p.setGravity(0.0, 0.0, -9.81, physicsClientId=c)
-        p.setPhysicsEngineParameter(
-            fixedTimeStep=self.time_step, numSolverIterations=solver_iterations, physicsClientId=c
-        )
-        if gui:
-            p.configureDebugVisualizer(p.COV_ENABLE_GUI, 0, physicsClientId=c)
-        self.floor_id = p.loadURDF("plane.urdf", [0.0, 0.0, -TABLE_HEIGHT], physicsClientId=c)
-        half = [(TABLE_X[1] - TABLE_X[0]) / 2, (TABLE_Y[1] - TABLE_Y[0]) / 2, TABLE_HEIGHT / 2]
-        centre = [(TABLE_X[1] + TABLE_X[0]) / 2, (TABLE_Y[1] + TABLE_Y[0]) / 2, -TABLE_HEIGHT / 2]
-        col = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=c)
-        vis = p.createVisualShape(
-            p.GEOM_BOX, halfExtents=half, rgbaColor=[0.82, 0.76, 0.66, 1.0], physicsClientId=c
-        )
-        self.table_id = p.createMultiBody(0.0, col, vis, centre, physicsClientId=c)
-        for body in (self.floor_id, self.table_id):
-            p.changeDynamics(body, -1, lateralFriction=TABLE_FRICTION, restitution=0.0, physicsClientId=c)
-
-    # ----------------------------------------------------------------------------------------- lifetime
-
-    def close(self) -> None:
-        """Disconnect the physics client (idempotent)."""
-        if not self._closed:
-            with contextlib.suppress(p.error):
-                p.disconnect(physicsClientId=self.client)
-            self._closed = True
 
     def __enter__(self) -> World:
         return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
-    def __del__(self) -> None:  # pragma: no cover - best effort at interpreter shutdown
-        with contextlib.suppress(Exception):
-            self.close()
-
-    @property
-    def time_s(self) -> float:
-        """Simulated seconds since creation."""
-        return self._steps * self.time_step
-
-    def step(self, n: int = 1) -> None:
-        """Advance the physics by ``n`` time steps."""
-        for _ in range(int(n)):
-            p.stepSimulation(physicsClientId=self.client)
-        self._steps += int(n)
 
     # ----------------------------------------------------------------------------------------- objects
 
@@ -349,13 +291,3 @@ class World:
         if name == "floor":
             return self.floor_id
         return self.object(name).body_id
-
-    @contextlib.contextmanager
-    def saved_state(self) -> Iterator[None]:
-        """Restore the full physics state (poses, velocities, joint states) on exit."""
-        state = p.saveState(physicsClientId=self.client)
-        try:
-            yield
-        finally:
-            p.restoreState(stateId=state, physicsClientId=self.client)
-            p.removeState(state, physicsClientId=self.client)

@@ -20,9 +20,9 @@ import numpy as np
 
 from nodtamp.errors import UnknownNameError
 from nodtamp.perception import register_clouds
-from nodtamp.skills.adaptation import AdaptedSkill, adapt_skill, grasp_relation
-from nodtamp.skills.segmentation import HAND_OBJECT
-from nodtamp.skills.skill import GRIPPER, Skill
+from nodtamp.skills.adaptation import AdaptedSkill, adapt_skill, bind_parameters, grasp_relation, observed_points
+from nodtamp.skills.modes import GRIPPER, HAND_OBJECT
+from nodtamp.skills.skill import Skill
 
 __all__ = ["ADAPTATIONS", "adapt_key_pose", "adapt_replay", "adapt_with"]
 
@@ -44,12 +44,10 @@ def adapt_key_pose(skill: Skill, clouds: Mapping, bindings=None, constraints=Non
 
 def adapt_replay(skill: Skill, clouds: Mapping, bindings=None, constraints=None, **_: object) -> AdaptedSkill:
     """Demo TCP poses moved by the registration of the demo cloud onto the observed one (MimicGen+)."""
-    from nodtamp.skills.adaptation import _bind, _points
-
     t0 = time.perf_counter()
-    b = _bind(skill, bindings)
+    b = bind_parameters(skill, bindings)
     ref = skill.target
-    P_obs = _points(clouds, b[ref])
+    P_obs = observed_points(clouds, b[ref])
     T_obs_demo, _ = register_clouds(np.asarray(skill.clouds[ref].points, dtype=float), P_obs)
     poses = T_obs_demo @ skill.traj
     c_acc = {k: np.array(v, dtype=float) for k, v in (constraints or {}).items()}

@@ -20,7 +20,8 @@ from pathlib import Path
 import numpy as np
 
 from nodtamp.errors import DemoFormatError, UnknownNameError
-from nodtamp.skills.segmentation import HAND_OBJECT, Segment, read_demo, segment_demo
+from nodtamp.skills.modes import HAND_OBJECT
+from nodtamp.skills.segmentation import Segment, read_demo, segment_demo
 from nodtamp.skills.skill import (
     ModelProvider,
     Skill,

@@ -23,14 +23,13 @@ from pathlib import Path
 
 import numpy as np
 
-from nodtamp.demos import Demo, load_demo
 from nodtamp.errors import DemoFormatError, InvalidInputError, NodTampError
 from nodtamp.geometry import invert_pose, transform_points
+from nodtamp.skills.demo import Demo, load_demo
+from nodtamp.skills.modes import HAND_OBJECT, OBJECT_OBJECT
 
 __all__ = [
     "DEFAULT_HORIZON",
-    "HAND_OBJECT",
-    "OBJECT_OBJECT",
     "SKILL_VERBS",
     "Segment",
     "read_demo",
@@ -38,8 +37,6 @@ __all__ = [
     "validate_demo",
 ]
 
-HAND_OBJECT = "hand-object"
-OBJECT_OBJECT = "object-object"
 DEFAULT_HORIZON = 20
 SKILL_VERBS = ("pick", "place", "insert", "hang")
 # The skill type of an object-object segment when the demo carries no label naming one: what one does

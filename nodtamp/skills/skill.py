@@ -24,16 +24,16 @@ from typing import Any
 
 import numpy as np
 
-from nodtamp.demos import Demo
 from nodtamp.errors import InvalidInputError, UnknownNameError
 from nodtamp.geometry import invert_pose, transform_points
 from nodtamp.ndf import NDFModel, descriptor, gripper_query_points, object_query_points
 from nodtamp.ndf.descriptor import centroid_frame, contact_region_points
 from nodtamp.perception import PointCloud
-from nodtamp.skills.segmentation import DEFAULT_HORIZON, HAND_OBJECT, OBJECT_OBJECT, Segment
+from nodtamp.skills.demo import Demo
+from nodtamp.skills.modes import GRIPPER, HAND_OBJECT, OBJECT_OBJECT
+from nodtamp.skills.segmentation import DEFAULT_HORIZON, Segment
 
 __all__ = [
-    "GRIPPER",
     "Constraint",
     "ModelProvider",
     "default_model_provider",
@@ -44,7 +44,6 @@ __all__ = [
     "resolve_model",
 ]
 
-GRIPPER = "gripper"
 ModelProvider = Callable[[str], NDFModel]
 
 
@@ -177,7 +176,7 @@ def resolve_model(provider: ModelProvider, category: str, needed_by: str = "") -
     try:
         return provider(category)
     except UnknownNameError as e:
-        from nodtamp.ndf.training import available_categories
+        from nodtamp.ndf.weights import available_categories
 
         valid = e.valid if e.valid else available_categories()
         kind = f"NDF category with trained weights{' (needed by ' + needed_by + ')' if needed_by else ''}"

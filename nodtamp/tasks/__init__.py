@@ -1,31 +1,21 @@
 """Benchmark tasks: scenes, reset ranges, held-out instances and ground-truth success predicates.
 
-``TASKS`` maps task names to task classes; ``get_task(name)`` returns an instance. Ground truth (meshes,
-poses, semantic frames) lives here and in ``nodtamp.shapes`` only; planning must not import this package.
+``TASKS`` maps task names to task classes; ``get_task(name)`` returns an instance. ``make_scene(problem,
+seed)`` / ``make_backend(problem, seed)`` build a parsed problem's scene (from its scene spec) and a
+simulated backend on it. Ground truth (meshes, poses, semantic frames) lives here and in
+``nodtamp.shapes`` only; planning must not import this package.
 """
 
 from __future__ import annotations
 
-from nodtamp.errors import UnknownNameError
 from nodtamp.tasks.mug_insertion import MugInsertion
 from nodtamp.tasks.mug_picking import MugPicking
+from nodtamp.tasks.registry import TASKS, get_task
 from nodtamp.tasks.scene import GoalAtom, ObjectPlacement, Scene, instance_from_dict, instance_to_dict
+from nodtamp.tasks.spec import make_backend, make_scene
 from nodtamp.tasks.table_clear import TableClear, TableClearHard
 from nodtamp.tasks.task import PlacementRange, Task, evaluate_atom
 from nodtamp.tasks.tool_hang import ToolHang
-
-TASKS: dict[str, type[Task]] = {
-    cls.name: cls for cls in (MugPicking, MugInsertion, TableClear, TableClearHard, ToolHang)
-}
-
-
-def get_task(name: str) -> Task:
-    """A task by name; raises UnknownNameError listing the valid task names."""
-    try:
-        return TASKS[name]()
-    except (KeyError, TypeError):
-        raise UnknownNameError("task", name, TASKS) from None
-
 
 __all__ = [
     "TASKS",
@@ -43,4 +33,6 @@ __all__ = [
     "get_task",
     "instance_from_dict",
     "instance_to_dict",
+    "make_backend",
+    "make_scene",
 ]

@@ -7,10 +7,10 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from nodtamp.geometry import make_pose
+from nodtamp.geometry import make_pose, rot_z
 from nodtamp.shapes import Cabinet, Mug, ShapeInstance, get_family
 from nodtamp.tasks.mug_picking import mug_grasps_reachable
-from nodtamp.tasks.task import PlacementRange, Task, hand_clear_of_box, offset_along_approach, reachable, rot_z
+from nodtamp.tasks.task import PlacementRange, Task, hand_clear_of_box, offset_along_approach, reachable
 
 __all__ = [
     "MugInsertion",

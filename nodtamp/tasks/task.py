@@ -18,7 +18,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from nodtamp.errors import InvalidInputError, UnknownNameError
-from nodtamp.geometry import make_pose
+from nodtamp.geometry import make_pose, rot_z
 from nodtamp.shapes import ShapeInstance
 from nodtamp.tasks import predicates as pred
 from nodtamp.tasks.scene import ObjectPlacement, Scene
@@ -30,17 +30,10 @@ __all__ = [
     "hand_clear_of_box",
     "make_scene_backend",
     "reachable",
-    "rot_z",
 ]
 
 MAX_LAYOUT_TRIES = 1000
 FOOTPRINT_GAP_M = 0.03
-
-
-def rot_z(yaw: float) -> np.ndarray:
-    """(3, 3) rotation about world z by ``yaw`` radians."""
-    c, s = math.cos(yaw), math.sin(yaw)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
 @dataclass(frozen=True)

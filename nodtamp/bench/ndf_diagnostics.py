@@ -1,0 +1,176 @@
+"""Why a trained NDF fails on a category: how degenerate its latent is and how steady its frame is.
+
+The decoder reads the query in an equivariant frame built from the latent (``canonical_frame``).
+That frame is only as steady as the latent's directions. Two figures measure it on a model:
+
+* the latent spectrum: singular values of the latent ``(C, 3)``, divided by the largest. A shape
+  with a rotational symmetry (a box turned a half turn about an axis is the same box) can only
+  give an equivariant latent whose vectors lie on that axis, so the second and third values are
+  near zero and the frame's second axis is set by noise;
+* the frame spread: the rotation angle between frames of the same object in the same pose, from
+  different random subsamples (or partial views) of its surface. A decoder whose frame turns by
+  tens of degrees between subsamples sees its own input coordinates turn with it, and cannot fit
+  the occupancy.
+
+Both need nothing but a model and shapes; ``run_diagnostics`` reports them for shipped weights.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import tempfile
+import time
+
+import numpy as np
+import torch
+
+from nodtamp.errors import InvalidInputError
+from nodtamp.ndf.inspect import calibrate_iso_level, occupancy_iou
+from nodtamp.ndf.model import NDFConfig, NDFModel
+from nodtamp.ndf.training import TrainConfig, partial_view, train
+from nodtamp.ndf.weights import available_categories, load_model
+from nodtamp.shapes import get_family
+
+# The proper rotations that only flip axis signs (identity first).
+_AXIS_FLIPS = [np.diag(d) for d in ((1.0, 1.0, 1.0), (1.0, -1.0, -1.0), (-1.0, 1.0, -1.0), (-1.0, -1.0, 1.0))]
+
+
+def latent_spectrum(model: NDFModel, cloud: np.ndarray) -> np.ndarray:
+    """Singular values (3,) of the latent of ``cloud`` (N, 3) metres, descending, the first = 1."""
+    with torch.no_grad():
+        latent = model.encode(torch.as_tensor(np.asarray(cloud), dtype=torch.float32)).latent[0]
+    sv = torch.linalg.svdvals(latent.double()).numpy()
+    return sv / max(sv[0], 1e-12)
+
+
+def canonical_frame(model: NDFModel, cloud: np.ndarray) -> np.ndarray:
+    """The decoder's frame F (3, 3) (columns: world directions) for ``cloud`` (N, 3) metres."""
+    with torch.no_grad():
+        enc = model.encode(torch.as_tensor(np.asarray(cloud), dtype=torch.float32))
+        return model.decoder_frame(enc)[0].double().numpy()
+
+
+def rotation_angle_deg(R_a: np.ndarray, R_b: np.ndarray) -> float:
+    """Angle (deg) of the rotation taking R_a to R_b (both 3x3 rotations)."""
+    c = (np.trace(R_a.T @ R_b) - 1.0) / 2.0
+    return float(np.degrees(np.arccos(np.clip(c, -1.0, 1.0))))
+
+
+def frame_spread_deg(model: NDFModel, surface: np.ndarray, rng: np.random.Generator, resamples: int = 8,
+                     n_points: int = 512, partial: bool = False) -> list[float]:
+    """Angles (deg) between the frame of the first subsample of ``surface`` (M, 3) and each later one.
+
+    All subsamples come from the same surface in the same pose: ``n_points`` drawn at random (from
+    a partial view of 2 cameras when ``partial``), so any angle is the frame's own noise. For a
+    ``frame="pca"`` model the angle is taken up to the axes' signs, which its decoder ignores.
+    """
+    surface = np.asarray(surface, dtype=np.float64)
+    if surface.ndim != 2 or surface.shape[1] != 3 or len(surface) < n_points:
+        raise InvalidInputError("surface", f"shape {surface.shape}", f"(M, 3) with M >= n_points = {n_points}")
+    if resamples < 2:
+        raise InvalidInputError("resamples", resamples, "an integer >= 2")
+    frames = []
+    for _ in range(resamples):
+        src = partial_view(surface, rng, n_cameras=2) if partial else surface
+        frames.append(canonical_frame(model, src[rng.choice(len(src), n_points, replace=len(src) < n_points)]))
+    # A "pca" decoder reads unsigned coordinates, so axes that differ only in sign are the same frame to it.
+    flips = _AXIS_FLIPS if model.cfg.frame == "pca" else _AXIS_FLIPS[:1]
+    return [min(rotation_angle_deg(frames[0] @ S, f) for S in flips) for f in frames[1:]]
+
+
+def run_diagnostics(categories: list[str] | None = None, instances: int = 3, seed: int = 0) -> dict:
+    """Per shipped category: ``{cat: {"latent_spectrum": [1, s2, s3], "frame_spread_deg": {"full":
+    {"median", "max"}, "partial": {...}}}}`` over the first ``instances`` held-out shapes."""
+    out = {}
+    for cat in categories or available_categories():
+        model = load_model(cat)
+        rng = np.random.default_rng(seed)
+        spectra, full, part = [], [], []
+        for inst in get_family(cat).test_instances()[:instances]:
+            surface = np.asarray(inst.mesh().sample(8192, seed=int(rng.integers(2**31))))
+            spectra.append(latent_spectrum(model, surface[:1024]))
+            full += frame_spread_deg(model, surface, rng)
+            part += frame_spread_deg(model, surface, rng, partial=True)
+        out[cat] = {
+            "latent_spectrum": [round(float(v), 3) for v in np.mean(spectra, axis=0)],
+            "frame_spread_deg": {
+                "full": {"median": float(np.median(full)), "max": float(np.max(full))},
+                "partial": {"median": float(np.median(part)), "max": float(np.max(part))},
+            },
+        }
+    return out
+
+
+def resample_iou(model: NDFModel, instance, resamples: int = 5, n_points: int = 1024, seed: int = 0) -> list[float]:
+    """Occupancy IoU of one shape in one pose on the same queries, from ``resamples`` random subsamples of
+    ``n_points`` of its surface: how much of an IoU figure is the cloud sample rather than the model."""
+    if resamples < 1:
+        raise InvalidInputError("resamples", resamples, "an integer >= 1")
+    surface = np.asarray(instance.mesh().sample(20000, seed=seed))
+    out = []
+    for k in range(resamples):
+        cloud = surface[np.random.default_rng([seed, k]).choice(len(surface), n_points, replace=False)]
+        out.append(occupancy_iou(model, instance, cloud, np.random.default_rng([seed, 100])))  # same pose, queries
+    return out
+
+
+def single_shape_fit(category: str, index: int = 1, steps: int = 1500, batch_size: int = 4, poses: int = 4,
+                     run_dir: str | None = None, seed: int = 0, progress: bool = False, **model_overrides) -> dict:
+    """Fit the NDF architecture to ONE training instance alone (full clouds, no scale jitter) and score its
+    IoU on that same shape in ``poses`` random poses and subsamples: a ceiling for what the architecture's
+    global latent reaches on the shape, which separates capacity from multi-shape underfitting.
+    ``model_overrides``: ``NDFConfig`` fields (e.g. ``hidden=192``, ``fourier_scale=15.0``). Returns
+    ``{"instance", "wall_m", "steps", "train_s", "iso_level_m", "iou", "iou_mean"}``."""
+    instances = get_family(category).train_instances()
+    if not 0 <= index < len(instances):
+        raise InvalidInputError("index", index, f"0 .. {len(instances) - 1} (the {category} training instances)")
+    inst = instances[index]
+    cfg = TrainConfig(category=category, steps=steps, batch_size=batch_size, partial_fraction=0.0,
+                      scale_jitter=(1.0, 1.0), views_per_instance=1, seed=seed,
+                      model=NDFConfig(**model_overrides))
+    t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory(prefix="nodtamp-fit-one-") as tmp:
+        model = train(cfg, run_dir or tmp, instances=[inst], progress=progress)
+    train_s = time.perf_counter() - t0
+    level, _ = calibrate_iso_level(model, [inst], seed=seed, levels_m=np.linspace(-0.001, 0.004, 11))
+    model.cfg = dataclasses.replace(model.cfg, iso_level_m=level)
+    rng = np.random.default_rng([seed, 3])
+    ious = []
+    for _ in range(poses):
+        surface = np.asarray(inst.mesh().sample(4096, seed=int(rng.integers(2**31))))
+        ious.append(occupancy_iou(model, inst, surface[rng.choice(4096, 1024, replace=False)], rng))
+    return {"instance": inst.name, "wall_m": getattr(inst, "wall", None), "steps": steps, "train_s": train_s,
+            "iso_level_m": level, "iou": ious, "iou_mean": float(np.mean(ious))}
+
+
+def main(argv: list[str] | None = None) -> None:
+    """``python -m nodtamp.bench.ndf_diagnostics fit-one|resample-iou ...``."""
+    ap = argparse.ArgumentParser(prog="python -m nodtamp.bench.ndf_diagnostics",
+                                 description=__doc__.splitlines()[0])
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    fit = sub.add_parser("fit-one", help="fit the architecture to one training shape, IoU on it")
+    fit.add_argument("--category", default="mug")
+    fit.add_argument("--index", type=int, default=1)
+    fit.add_argument("--steps", type=int, default=1500)
+    fit.add_argument("--hidden", type=int, default=None)
+    fit.add_argument("--fourier-scale", type=float, default=None)
+    res = sub.add_parser("resample-iou", help="IoU of the shipped weights over cloud resamples, per shape")
+    res.add_argument("--category", default="mug")
+    res.add_argument("--split", choices=("train", "test"), default="test")
+    res.add_argument("--count", type=int, default=3)
+    args = ap.parse_args(argv)
+    torch.set_num_threads(1)
+    if args.cmd == "fit-one":
+        over = {k: v for k, v in (("hidden", args.hidden), ("fourier_scale", args.fourier_scale)) if v is not None}
+        print(json.dumps(single_shape_fit(args.category, args.index, args.steps, progress=True, **over), indent=1))
+    else:
+        fam, model = get_family(args.category), load_model(args.category)
+        insts = fam.test_instances() if args.split == "test" else fam.train_instances()
+        for inst in insts[: args.count]:
+            print(inst.name, getattr(inst, "wall", None), [round(x, 3) for x in resample_iou(model, inst)])
+
+
+if __name__ == "__main__":
+    main()

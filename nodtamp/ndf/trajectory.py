@@ -1,0 +1,147 @@
+"""Trajectory adaptation: a demo's feature trajectory Z (K, Q*D) adapted to a new cloud, all poses at once.
+
+``batched`` solves the key pose from random starts, carries the demo trajectory rigidly onto it and
+refines all K poses together in one batch (much faster on a CPU than one optimisation per pose);
+``sequential`` is the paper's reference, each pose warm-started from the previous solution.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from nodtamp.errors import InvalidInputError, UnknownNameError
+from nodtamp.geometry import compose, invert_pose
+from nodtamp.ndf.descriptor import DescriptorField
+from nodtamp.ndf.gauss_newton import GAUSS_NEWTON_ITERS, gauss_newton_poses
+from nodtamp.ndf.model import NDFModel
+from nodtamp.ndf.optimize import check_refiner, check_targets, optimize_poses, solve_field, within_yaw_window
+from nodtamp.ndf.poses import WORLD_UP, check_dof, random_start_poses, yaw_start_poses
+
+TRAJECTORY_MODES = ("batched", "sequential")
+# Adam steps of a trajectory refinement (the paper's gradient-descent reference).
+ADAM_REFINE_ITERS = 150
+# Largest turn (rad) of a trajectory refinement about the key pose it starts from, with a yaw window.
+REFINE_MAX_TURN_RAD = float(np.radians(10.0))
+
+
+@dataclass(frozen=True)
+class TrajectoryResult:
+    """An adapted trajectory: poses (K, 4, 4) T_world_query, losses (K,), seconds taken.
+
+    localize_seconds is the part spent on the random-start solve that both modes share (the key
+    pose for ``batched``, the first pose for ``sequential``); the rest is adapting the trajectory.
+    """
+
+    poses: np.ndarray
+    losses: np.ndarray
+    seconds: float
+    mode: str
+    localize_seconds: float = 0.0
+
+
+def adapt_trajectory(model: NDFModel, cloud: np.ndarray, target_zs: np.ndarray, query_points: np.ndarray, *,
+                     demo_poses: np.ndarray | None = None, mode: str = "batched", key_index: int = -1,
+                     n_starts: int = 16, iters: int = 300, refine_iters: int | None = None,
+                     rng: np.random.Generator | None = None, rotation: str = "axis_angle",
+                     dof: str = "se3", tilt_weight: float | None = None, axis=WORLD_UP,
+                     yaw_window: float | None = None, refiner: str | None = None,
+                     localize_refiner: str = "adam") -> TrajectoryResult:
+    """Adapt a feature trajectory Z (K, Q*D) to a new cloud: poses (K, 4, 4) T_world_query.
+
+    ``batched`` (default): solve the key pose (where contact happens, ``key_index``) from random
+    starts, move the demo trajectory rigidly onto it as the initial guess, then refine all K poses
+    together in one batch. Without ``demo_poses`` every pose starts from the key solution.
+    ``sequential`` (the paper's reference): the first pose from random starts, then each pose
+    warm-started from the previous solution, one optimisation per pose.
+
+    ``dof="xyz_yaw"`` (needs ``demo_poses``): the random-start solve searches translations and
+    rotations about the world ``axis`` applied to the demo pose (see :func:`ndf_optimize`; the demo
+    poses should already sit near ``cloud``, e.g. shifted by the difference of the cloud centroids,
+    since the yaw starts turn them about the cloud's mean). The refinement then stays in that
+    family (``tilt_weight=None``), or is a full SE(3) refinement penalised by ``tilt_weight`` times
+    the squared tilt change from the restricted solution (``0``: unpenalised). In ``sequential`` mode
+    pose k starts from the previous solution's yaw and translation applied to demo pose k.
+    ``se3`` (default): unrestricted, ``tilt_weight`` unused.
+
+    ``refiner``: how the poses are refined after the localisation -- ``gauss_newton``
+    (:func:`gauss_newton_poses`, ``refine_iters`` steps, default :data:`GAUSS_NEWTON_ITERS`) or
+    ``adam`` (:func:`optimize_poses`, default 150 steps). Default: Gauss-Newton for ``batched``, Adam
+    for ``sequential``, the paper's gradient-descent reference. Either refiner serves either mode.
+    ``localize_refiner``: the fine stage of the one random-start localisation (``fine_refiner`` of
+    :func:`solve_field`); Adam by default in both modes.
+    """
+    if mode not in TRAJECTORY_MODES:
+        raise UnknownNameError("trajectory mode", mode, TRAJECTORY_MODES)
+    check_dof(dof)
+    refiner = refiner or ("gauss_newton" if mode == "batched" else "adam")
+    check_refiner(refiner)
+    check_refiner(localize_refiner)
+    if refine_iters is None:
+        refine_iters = GAUSS_NEWTON_ITERS if refiner == "gauss_newton" else ADAM_REFINE_ITERS
+    rng = rng or np.random.default_rng(0)
+    t_start = time.perf_counter()
+    field = DescriptorField.build(model, cloud, query_points)
+    Z = check_targets(target_zs, field.dim, len(np.atleast_2d(np.asarray(target_zs))))
+    K = Z.shape[0]
+    if demo_poses is not None:
+        demo_poses = np.asarray(demo_poses, dtype=float)
+        if demo_poses.shape != (K, 4, 4):
+            raise InvalidInputError("demo_poses", f"shape {demo_poses.shape}", f"({K}, 4, 4), one per feature")
+    elif dof == "xyz_yaw":
+        raise InvalidInputError("demo_poses", None, "the demo poses whose tilt dof='xyz_yaw' keeps")
+    restricted = dof == "xyz_yaw"
+    if restricted and tilt_weight is None:
+        # With a yaw window the heading is known to within it: the refinement fits each pose locally and
+        # must not re-localise (measured on the cabinet insertion: refinement alone turned a key pose
+        # found 10 deg from the registration's heading to 49 deg).
+        max_turn = None if yaw_window is None else min(REFINE_MAX_TURN_RAD, yaw_window)
+        refine = dict(dof="xyz_yaw", axis=axis, max_turn=max_turn)
+    else:
+        refine = dict(dof="se3", axis=axis, tilt_weight=float(tilt_weight or 0.0))
+    if refiner == "adam":
+        refine["rotation"] = rotation
+
+    def refined(init: np.ndarray, z: torch.Tensor) -> tuple[np.ndarray, np.ndarray]:
+        if refiner == "gauss_newton":
+            return gauss_newton_poses(field, z, init, refine_iters, **refine)
+        return optimize_poses(field, z, init, refine_iters, **refine)
+
+    def solve_from_random_starts(k: int) -> np.ndarray:
+        if restricted:
+            starts = yaw_start_poses(np.asarray(cloud), demo_poses[k], n_starts, rng, axis, yaw_window=yaw_window)
+        else:
+            starts = random_start_poses(np.asarray(cloud), n_starts, rng)
+        res = solve_field(field, Z[k : k + 1].expand(n_starts, -1), starts, iters, rotation, dof=dof, axis=axis,
+                          max_turn=yaw_window if restricted else None, yaw_anchor=demo_poses[k] if restricted else None,
+                          fine_refiner=localize_refiner)
+        if restricted:
+            res = within_yaw_window(res, demo_poses[k], yaw_window, axis)
+        return res.best_pose
+
+    if mode == "batched":
+        key = key_index % K
+        T_key = solve_from_random_starts(key)
+        t_localized = time.perf_counter()
+        if demo_poses is None:
+            init = np.tile(T_key, (K, 1, 1))
+        else:
+            init = compose(T_key @ invert_pose(demo_poses[key]), demo_poses)
+        poses, losses = refined(init, Z)
+    else:
+        out_poses, out_losses = [], []
+        prev = solve_from_random_starts(0)
+        t_localized = time.perf_counter()
+        for k in range(K):
+            if restricted and k > 0:
+                prev = out_poses[-1] @ invert_pose(demo_poses[k - 1]) @ demo_poses[k]
+            p, l = refined(prev[None], Z[k : k + 1])
+            prev = p[0]
+            out_poses.append(p[0])
+            out_losses.append(l[0])
+        poses, losses = np.stack(out_poses), np.array(out_losses)
+    return TrajectoryResult(poses=poses, losses=losses, seconds=time.perf_counter() - t_start, mode=mode,
+                            localize_seconds=t_localized - t_start)

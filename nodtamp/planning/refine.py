@@ -1,0 +1,388 @@
+"""Refinement: a bound skeleton made into backend commands -- each chosen demo adapted, joined by motion.
+
+For every step, in order: adapt the chosen demo skill to the observed (and, as the plan moves objects,
+moved) clouds; plan a motion to a free pre-pose (:func:`nodtamp.planning.pre_pose.pre_poses`); track the
+straight approach, the adapted set-points and the lift or retreat by IK; and update the planning scene
+(a picked object rides in the hand, a released one stays where the plan let it go).
+
+The motion planner checks the way to each pre-pose; the approach, the set-points and the retreat are
+tracked open loop, so they are checked too, in the same planning scene, by the joints IK tracks them
+with (the skill's target and the table left out, :mod:`nodtamp.planning.sweep`). A step that fails says
+why as a :class:`RefineFailure`; a :attr:`RefineFailure.SWEEP` (the set-points sweep the arm into another
+object) is one another order of the actions may avoid, since that neighbour may be moved first.
+"""
+
+from __future__ import annotations
+
+import enum
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from nodtamp.backend import EESetpoints, GripperCommand
+from nodtamp.geometry import invert_pose
+from nodtamp.perception import PointCloud
+from nodtamp.plan import PlanStep, StageTimer
+from nodtamp.planning.motion import PlanningScene, to_joint_path
+from nodtamp.planning.pre_pose import after_skill, approach_pose, demo_direction, line, pre_poses
+from nodtamp.planning.sweep import follow_ik, ik_or_none, sweep_collisions, sweep_message
+from nodtamp.sim.kinematics import PandaKinematics
+from nodtamp.skills import GRIPPER, HAND_OBJECT, AdaptationError, grasp_relation
+
+__all__ = [
+    "HALF_TURN_Z",
+    "HELD_GRIPPER_WIDTH_M",
+    "OPEN_GRIPPER_WIDTH_M",
+    "Refinement",
+    "RefineFailure",
+    "RefineSettings",
+    "StepFailure",
+    "refine_plan",
+]
+
+# Finger opening the planning scene assumes while an object is held (the plan is open loop: the true
+# width is only known when executing) and when the hand is empty.
+HELD_GRIPPER_WIDTH_M = 0.02
+OPEN_GRIPPER_WIDTH_M = 0.08
+HALF_TURN_Z = np.diag([-1.0, -1.0, 1.0, 1.0])  # a TCP frame turned by pi about its approach (z) axis
+
+OUT_OF_REACH_MESSAGE = "the adapted set-points are out of reach"
+NO_IK_PRE_POSE_MESSAGE = "no IK for the pre-pose"
+
+Adapt = Callable[[Any, Mapping[str, Any], Mapping[str, str], Mapping], Any]
+"""(skill, clouds, bindings, accumulated constraints) -> ``AdaptedSkill``; raises ``AdaptationError``."""
+
+
+class RefineFailure(enum.Enum):
+    """Why a step of a bound skeleton could not be refined."""
+
+    ADAPTATION = "adaptation"  # the adaptation of the chosen demo raised AdaptationError
+    NO_IK_PRE_POSE = "no_ik_pre_pose"  # no joints reach any pre-pose (joint-space straight lines)
+    NO_PATH = "no_path"  # the motion planner found no way to any pre-pose
+    OUT_OF_REACH = "out_of_reach"  # IK loses the approach, the set-points or the retreat
+    SWEEP = "sweep"  # the tracked set-points sweep the arm into another object
+
+
+@dataclass(frozen=True)
+class StepFailure:
+    """The step that failed: ``action`` (a skeleton action), the chosen demo's ``label``, the ``reason``
+    and the ``message`` logged for it."""
+
+    reason: RefineFailure
+    message: str
+    action: Any
+    label: str
+
+    @property
+    def movable(self) -> bool:
+        """The failure may go away in another order of the same actions (a neighbour in the way of the
+        set-points may be moved first): the action need not be blocked."""
+        return self.reason is RefineFailure.SWEEP
+
+
+@dataclass(frozen=True)
+class RefineSettings:
+    """approach_m: pre-pose distance before each skill segment; lift_m / retreat_m: after a pick / a
+    release; motion_timeout_s: per motion query; joint_speed_rad_s: of planned transit/transfer;
+    plan_motion: RRT-Connect with collision checks (else joint-space straight lines, unchecked);
+    sweep_check: a step whose tracked set-points sweep the arm into another object fails (with
+    ``plan_motion`` only)."""
+
+    approach_m: float = 0.08
+    lift_m: float = 0.12
+    retreat_m: float = 0.10
+    motion_timeout_s: float = 10.0
+    joint_speed_rad_s: float = 0.8
+    plan_motion: bool = True
+    sweep_check: bool = True
+
+
+@dataclass(frozen=True, eq=False)
+class Refinement:
+    """The planned steps (all of them, or those before the ``failure``)."""
+
+    steps: tuple[PlanStep, ...]
+    failure: StepFailure | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class _Reach:
+    """One way into and out of a skill: the motion result to the pre-pose ``pre``, the joints at release
+    and at the end of the lift or retreat; or why there is none."""
+
+    res: Any
+    pre: np.ndarray | None
+    q_release: np.ndarray | None = None
+    q_end: np.ndarray | None = None
+    reason: RefineFailure | None = None
+    message: str = ""
+
+
+def _moved_cloud(cloud: Any, T: np.ndarray) -> Any:
+    """A PointCloud moved rigidly by T (4, 4) (the plan carried its object from grasp to release)."""
+    pts = np.asarray(cloud.points, dtype=float) @ T[:3, :3].T + T[:3, 3]
+    return PointCloud(cloud.name, cloud.category, pts.astype(np.float32))
+
+
+def _order_by_next_reach(
+    variants: list[np.ndarray], next_cand: Any, target: str, clouds: Mapping[str, Any], state: Mapping,
+    adapt: Adapt, kin: Any, q: np.ndarray, seed: int,
+) -> tuple[list[np.ndarray], Any]:
+    """The grasp variants of a pick (as is, turned half a turn) with those first whose next skill -- an
+    object-object skill on the picked object -- the arm can track: its key pose in reach, and its
+    set-points followed from the first one's IK.
+
+    A bar or a rim grasped from above closes on the same contacts either way round, but the next skill
+    carries the object in the hand: with the grasp turned, its TCP poses turn by the same half turn about
+    their approach axis (``T_obj_ee`` is post-multiplied by it), which may leave the wrist's range (a
+    tool hung on a hook from the far side). Looked ahead by adapting the next skill once (its object
+    poses do not depend on the grasp); the order is kept when every variant or none reaches. Returns the
+    ordered variants and that adaptation (None when there was none): with ``state`` holding the first
+    variant's grasp it is the next step's own, which then need not adapt again."""
+    skill = next_cand.skill
+    if skill.mode == HAND_OBJECT or next_cand.bindings.get(skill.params[0], skill.params[0]) != target:
+        return variants, None
+    look = dict(state)
+    look[(target, GRIPPER)] = grasp_relation(variants[0][-1], np.asarray(clouds[target].points))
+    try:
+        a = adapt(skill, clouds, next_cand.bindings, look)
+    except AdaptationError:
+        return variants, None
+
+    def reaches(poses: np.ndarray) -> bool:
+        # The key pose, then the skill's set-points tracked up to it from their first pose's IK: a key pose
+        # in reach may still leave the way in beyond the joint limits (a frame carried into its stand).
+        if ik_or_none(kin, poses[-1], q, seed) is None:
+            return False
+        q_first = ik_or_none(kin, poses[0], q, seed)
+        return q_first is not None and follow_ik(kin, q_first, poses) is not None
+
+    reach = [reaches(a.T_world_ee @ (HALF_TURN_Z if k else np.eye(4))) for k in range(2)]
+    if reach[0] or not reach[1]:
+        return variants, a
+    return [variants[1], variants[0]], a
+
+
+class _Refiner:
+    """The state of one refinement: the planning scene, the kinematics, the joints, the planner's belief
+    of the clouds (the observed ones, moved as the plan moves them), the accumulated constraints."""
+
+    def __init__(
+        self, clouds: Mapping[str, Any], q_start: np.ndarray, adapt: Adapt, settings: RefineSettings,
+        timer: StageTimer, messages: list[str], seed: int,
+    ):
+        self.adapt, self.settings, self.timer, self.messages, self.seed = adapt, settings, timer, messages, seed
+        self.kin = PandaKinematics()
+        self.steps: list[PlanStep] = []
+        self.state: Mapping = {}
+        t0 = time.perf_counter()
+        self.scene = PlanningScene(list(clouds.values()))
+        timer.add("motion", time.perf_counter() - t0)
+        self.q = q_start.copy()
+        # The planner's belief of where each object is: the observed clouds, moved as the plan moves them
+        # (a frame put into the stand is where the next skill -- hanging the tool on it -- must look).
+        self.clouds = dict(clouds)
+        self.T_world_ee_grasp: np.ndarray | None = None
+        # (step index, the state it was adapted in, the adapted skill) from a pick's look-ahead.
+        self.lookahead: tuple[int, Any, Any] | None = None
+
+    def run(self, skeleton: Any, binding: Any) -> Refinement:
+        candidates = list(binding.candidates)
+        for i_step, (action, cand) in enumerate(zip(skeleton.actions, candidates, strict=True)):
+            next_cand = candidates[i_step + 1] if i_step + 1 < len(candidates) else None
+            failure = self._step(i_step, action, cand, next_cand)
+            if failure is not None:
+                return Refinement(tuple(self.steps), failure)
+        return Refinement(tuple(self.steps))
+
+    def _adapted(self, i_step: int, cand: Any) -> Any:
+        """The chosen demo adapted in the current state (the look-ahead's, when it was made in this state)."""
+        if self.lookahead is not None and self.lookahead[0] == i_step and self.lookahead[1] is self.state:
+            return self.lookahead[2]
+        return self.adapt(cand.skill, self.clouds, cand.bindings, self.state)
+
+    def _step(self, i_step: int, action: Any, cand: Any, next_cand: Any) -> StepFailure | None:
+        t0 = time.perf_counter()
+        try:
+            a = self._adapted(i_step, cand)
+        except AdaptationError as e:
+            self.timer.add("adaptation", time.perf_counter() - t0)
+            self.messages.append(f"adaptation of {action} ({cand.label}) failed: {e}")
+            return StepFailure(RefineFailure.ADAPTATION, str(e), action, cand.label)
+        self.timer.add("adaptation", time.perf_counter() - t0)
+        self.state = a.constraints
+        poses = a.T_world_ee
+        pick = cand.skill.mode == HAND_OBJECT
+        target = a.bindings[cand.skill.target]
+
+        t0 = time.perf_counter()
+        direction = None if pick else demo_direction(a)
+        # What the retreat may touch: the target, and an object-object skill's released object.
+        after_ignore = (target, "table") if pick else (target, "table", a.bindings[cand.skill.params[0]])
+        # A parallel-jaw grasp turned half a turn about its approach axis closes on the same contacts;
+        # the turned one may be the one the wrist's joint range allows (a pick only: the held object's
+        # pose in the hand is what an object-object skill is about).
+        turned = poses @ HALF_TURN_Z
+        variants = [poses, turned] if pick else [poses]
+        self.lookahead = None
+        if pick and next_cand is not None:
+            t_look = time.perf_counter()
+            variants, look = _order_by_next_reach(
+                variants, next_cand, target, self.clouds, self.state, self.adapt, self.kin, self.q, self.seed
+            )
+            self.lookahead = None if look is None else (i_step + 1, self.state, look)
+            dt = time.perf_counter() - t_look
+            self.timer.add("adaptation", dt)
+            t0 += dt  # counted as adaptation, not motion
+        for variant in variants:
+            reach = self._connect(variant, pick, target, direction, after_ignore)
+            if reach.reason is None:
+                if variant is turned:
+                    poses = variant
+                    self.state = dict(self.state)
+                    self.state[(target, GRIPPER)] = grasp_relation(poses[-1], np.asarray(self.clouds[target].points))
+                    self.messages.append(f"{action}: the grasp turned half a turn about its approach axis")
+                break
+        if reach.reason is not None:
+            self.timer.add("motion", time.perf_counter() - t0)
+            self.messages.append(f"motion to {action} ({cand.label}) failed: {reach.message}")
+            return StepFailure(reach.reason, reach.message, action, cand.label)
+        self._commit(action, cand, a, poses, pick, target, reach, t0)
+        return None
+
+    def _commit(
+        self, action: Any, cand: Any, a: Any, poses: np.ndarray, pick: bool, target: str, reach: _Reach,
+        t0: float,
+    ) -> None:
+        """Append the step's commands and move the planning scene (and the belief) on with the plan."""
+        s = self.settings
+        joint_path = to_joint_path(np.asarray(reach.res.path, dtype=float), s.joint_speed_rad_s)
+        approach = line(reach.pre, poses[0])
+        retreat = line(poses[-1], after_skill(poses[-1], pick, s.lift_m, s.retreat_m))
+        commands = (
+            joint_path,
+            EESetpoints(approach),
+            EESetpoints(poses),
+            GripperCommand(pick, 40.0, 0.8),
+            EESetpoints(retreat),
+        )
+        # The planning scene follows the plan: a picked object rides in the hand, a released one stays
+        # where the plan let it go.
+        if pick:
+            self.scene.attach(target, T_ee_obj=invert_pose(poses[-1]))
+            self.scene.gripper_width = HELD_GRIPPER_WIDTH_M
+            self.T_world_ee_grasp = poses[-1]
+        else:
+            self.scene.detach(q_release=reach.q_release)
+            self.scene.gripper_width = OPEN_GRIPPER_WIDTH_M
+            held = a.bindings[cand.skill.params[0]]
+            if self.T_world_ee_grasp is not None:
+                self.clouds[held] = _moved_cloud(self.clouds[held], poses[-1] @ invert_pose(self.T_world_ee_grasp))
+            self.T_world_ee_grasp = None
+        self.timer.add("motion", time.perf_counter() - t0)
+        self.steps.append(
+            PlanStep(
+                str(action), cand.label, a, commands, time.perf_counter() - t0,
+                {"motion_message": reach.res.message, "target": target},
+            )
+        )
+        self.q = reach.q_end
+
+    def _motion_to(self, pre: np.ndarray, **kwargs: Any) -> Any:
+        """A motion result from the current joints to TCP pose ``pre`` (None: no IK for it, straight lines)."""
+        s = self.settings
+        if s.plan_motion:
+            return self.scene.plan_to_pose(self.q, pre, timeout_s=s.motion_timeout_s, seed=self.seed, **kwargs)
+        q_pre = ik_or_none(self.kin, pre, self.q, self.seed)
+        return None if q_pre is None else self.scene.straight_line(self.q, q_pre, check=False)
+
+    def _connect(
+        self, poses: np.ndarray, pick: bool, target: str, direction: np.ndarray | None,
+        after_ignore: tuple[str, ...],
+    ) -> _Reach:
+        """Motion to a free pre-pose, then the straight approach, the set-points and the retreat tracked by
+        IK. Pre-poses from the configured distance inwards: one near a wall of another object may not
+        leave room for the hand; the skill's own approach takes over from whichever is free."""
+        s = self.settings
+        res, pre = None, poses[0]
+        failed: _Reach | None = None
+        after = after_skill(poses[-1], pick, s.lift_m, s.retreat_m)
+        for pre in pre_poses(poses, s.approach_m, pick, direction):
+            res = self._motion_to(pre)
+            if res is None or not res.success:
+                continue
+            # The arm reaches the pre-pose in one of its IK branches; the set-points may be out of reach
+            # from that one (a joint at its limit half-way), and another pre-pose's may not.
+            q_release, q_end, hits = self._track(res, pre, poses, after, pick, target, after_ignore)
+            if q_end is not None and not hits:
+                return _Reach(res, pre, q_release, q_end)
+            failed = self._track_failure(res, pre, q_release, hits)
+        if failed is not None:
+            return failed
+        if s.plan_motion and "goal" in getattr(res, "message", ""):
+            # Last resort: the held object's (voxel-conservative) model grazes the target.
+            pre = approach_pose(poses, s.approach_m, direction=direction)
+            res = self._motion_to(pre, ignore=(target,))
+        if res is None:
+            return _Reach(res, pre, reason=RefineFailure.NO_IK_PRE_POSE, message=NO_IK_PRE_POSE_MESSAGE)
+        if not res.success:
+            return _Reach(res, pre, reason=RefineFailure.NO_PATH, message=res.message)
+        q_release, q_end, hits = self._track(res, pre, poses, after, pick, target, after_ignore)
+        if q_end is None or hits:
+            return self._track_failure(res, pre, q_release, hits)
+        return _Reach(res, pre, q_release, q_end)
+
+    @staticmethod
+    def _track_failure(res: Any, pre: np.ndarray, q_release: Any, hits: tuple[Any, ...]) -> _Reach:
+        if hits:
+            return _Reach(res, pre, q_release, reason=RefineFailure.SWEEP, message=sweep_message(hits))
+        return _Reach(res, pre, q_release, reason=RefineFailure.OUT_OF_REACH, message=OUT_OF_REACH_MESSAGE)
+
+    def _track(
+        self, res: Any, pre: np.ndarray, poses: np.ndarray, after: np.ndarray, pick: bool, target: str,
+        after_ignore: tuple[str, ...],
+    ) -> tuple[Any, Any, tuple[Any, ...]]:
+        """q at release and at the end, the approach, set-points and retreat tracked by IK from the motion's
+        last configuration (None where it loses them), and what the arm (and the held object) sweep into
+        on the way other than the skill's target."""
+        path = np.asarray(res.path, dtype=float)
+        into: list = []
+        back: list = []
+        q_release = follow_ik(self.kin, path[-1], np.concatenate([line(pre, poses[0]), poses]), into)
+        q_end = None if q_release is None else follow_ik(self.kin, q_release, line(poses[-1], after), back)
+        hits: tuple[Any, ...] = ()
+        if q_end is not None and self.settings.plan_motion and self.settings.sweep_check:
+            # The motion planner checks only the way to the pre-pose; the adapted set-points are tracked
+            # open loop, and a neighbour beside the grasp is in their way (a hand on its way to one mug's
+            # handle can hit the mug beside it and push the grasped one by centimetres). The retreat after
+            # a release leaves the object behind. The table is left out: a held object's
+            # voxel-conservative model reaches a centimetre below it, and a mug set into a bin grazes the
+            # table plane by that much.
+            hits = sweep_collisions(self.scene, into, (target, "table"))
+            if not hits:
+                hits = sweep_collisions(self.scene, back, after_ignore, empty_hand=not pick)
+        return q_release, q_end, hits
+
+
+def refine_plan(
+    skeleton: Any,
+    binding: Any,
+    clouds: Mapping[str, Any],
+    q_start: np.ndarray,
+    adapt: Adapt,
+    settings: RefineSettings,
+    timer: StageTimer,
+    messages: list[str],
+    seed: int,
+) -> Refinement:
+    """Adapt every chosen skill of ``binding`` (one candidate per action of ``skeleton``) with ``adapt`` and
+    join them with motion from joints ``q_start`` (7,), in a planning scene built from ``clouds`` (name ->
+    PointCloud). Seconds go to ``timer`` (``adaptation``, ``motion``), what happened to ``messages``."""
+    refiner = _Refiner(clouds, q_start, adapt, settings, timer, messages, seed)
+    try:
+        return refiner.run(skeleton, binding)
+    finally:
+        refiner.scene.close()

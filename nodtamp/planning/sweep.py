@@ -1,0 +1,60 @@
+"""Set-points tracked by IK as the controller will, and what the arm sweeps into on the way.
+
+The motion planner checks only the way to a skill's pre-pose; the approach, the adapted set-points and the
+retreat are tracked open loop. :func:`follow_ik` turns them into the joint path the controller's local IK
+will follow, and :func:`sweep_collisions` checks that path in the planning scene.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from nodtamp.planning.motion import SCENE_ATTACHMENT
+
+__all__ = ["SWEEP_MESSAGE", "follow_ik", "ik_or_none", "sweep_collisions", "sweep_message"]
+
+# The start of a motion failure's message when the set-points sweep the arm into another object.
+SWEEP_MESSAGE = "the adapted set-points sweep the arm into "
+
+
+def follow_ik(kin: Any, q: np.ndarray, poses: np.ndarray, path: list | None = None) -> np.ndarray | None:
+    """Joints after tracking ``poses`` (K, 4, 4) from ``q`` (7,) the way the controller does (local IK,
+    warm-started); each configuration on the way is appended to ``path`` when given. None where IK loses
+    the poses."""
+    for T in poses:
+        res = kin.ik_local(T, q)
+        if not res.success:
+            res = kin.ik(T, q, n_random=8, max_joint_jump=0.6)
+        if not res.success:
+            return None
+        q = res.q
+        if path is not None:
+            path.append(np.asarray(q, dtype=float))
+    return q
+
+
+def ik_or_none(kin: Any, T: np.ndarray, q: np.ndarray, seed: int) -> np.ndarray | None:
+    """Joints (7,) reaching TCP pose ``T`` (4, 4), IK seeded at ``q`` with 20 random restarts; None if none."""
+    res = kin.ik(T, q, n_random=20, rng=np.random.default_rng(seed))
+    return res.q if res.success else None
+
+
+def sweep_collisions(
+    scene: Any, path: list, ignore: tuple[str, ...], empty_hand: bool = False
+) -> tuple[Any, ...]:
+    """Colliding pairs at the first configuration of ``path`` ((M, 7) joints tracked by IK) that collides
+    in the planning scene with objects other than ``ignore``; () when the sweep is free. The held object
+    is the scene's, or none with ``empty_hand``."""
+    if len(path) < 1:
+        return ()
+    hit = scene.first_collision(
+        np.asarray(path, dtype=float), ignore=ignore, attached=None if empty_hand else SCENE_ATTACHMENT
+    )
+    return () if hit is None else hit[1]
+
+
+def sweep_message(hits: tuple[Any, ...]) -> str:
+    """The failure message naming (up to three of) the colliding pairs ``hits``."""
+    return SWEEP_MESSAGE + ", ".join(str(h) for h in hits[:3])

@@ -1,0 +1,56 @@
+"""``nodtamp bench ndf``: the transfer and speed pieces, the ground-truth placements, the table."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from nodtamp.bench.ndf import approach_trajectory, format_table, frame_in_stand, placement_transfer, trajectory_speed
+from nodtamp.geometry import invert_pose
+from nodtamp.shapes.toolhang import demo_toolhang, toolhang_set
+
+
+def test_benchmark_pieces_run_and_score(small_model):
+    """The bench's transfer and speed pieces run end to end (tiny model, few iterations)."""
+    rng = np.random.default_rng(0)
+    d = demo_toolhang()
+    tests = [toolhang_set(i, split="test") for i in range(2)]
+    out = placement_transfer(small_model, (d[1], d[0]), [(s[1], s[0]) for s in tests], frame_in_stand,
+                             rng, n_starts=4, iters=4, label="frame_in_stand", progress=False, free_axis=2)
+    assert set(out) >= {"median_mm", "max_mm", "median_deg", "max_deg"} and len(out["per_trial_mm"]) == 2
+    # Modulo the free peg axis an angle error can only shrink: the full angle bounds it from above.
+    assert all(a <= f + 1e-6 for a, f in zip(out["per_trial_deg"], out["per_trial_full_deg"], strict=True))
+    # The part of the position error across the axis is at most all of it.
+    assert all(r <= m + 0.01 for r, m in zip(out["per_trial_radial_mm"], out["per_trial_mm"], strict=True))
+    up = placement_transfer(small_model, (d[1], d[0]), [(s[1], s[0]) for s in tests], frame_in_stand,
+                            rng, n_starts=4, iters=4, label="frame_in_stand", progress=False, upright=True,
+                            free_axis=2)
+    # Upright stands and a yaw-only search: the peg axis keeps the demo's (vertical) tilt whatever the field.
+    assert len(up["per_trial_mm"]) == 2 and up["max_deg"] < 1.0
+    speed = trajectory_speed(small_model, rng, n_poses=3, n_starts=4, iters=4, refine_iters=2, repeats=2)
+    assert speed["batched_s"] > 0 and speed["sequential_s"] > 0 and speed["ratio"] > 0 and speed["repeats"] == 2
+
+
+def test_approach_trajectory_ends_on_the_grasp_and_backs_off_along_its_axis():
+    T = np.eye(4)
+    T[:3, 3] = (0.1, 0.2, 0.3)
+    traj = approach_trajectory(T, n=5, back_off=0.1)
+    assert traj.shape == (5, 4, 4) and np.allclose(traj[-1], T)
+    assert np.allclose(traj[0][:3, 3], T[:3, 3] - 0.1 * T[:3, 2])
+
+
+def test_frame_in_stand_puts_the_peg_tip_down_the_hole():
+    stand, frame, _ = demo_toolhang()
+    T_stand_frame = frame_in_stand(frame, stand, depth=0.03)
+    tip = T_stand_frame @ frame.frame("peg_tip")
+    hole = stand.frame("hole")
+    assert np.allclose((invert_pose(hole) @ tip)[:3, 3], (0.0, 0.0, 0.03), atol=1e-9)
+
+
+def test_format_table_says_when_a_category_has_no_weights():
+    speed = {k: 1.0 for k in ("batched_s", "batched_err_mm", "sequential_s", "sequential_err_mm", "ratio",
+                              "adapt_only_ratio", "sequential_gn_s", "sequential_gn_err_mm",
+                              "batched_gn_localize_s", "batched_gn_localize_err_mm")}
+    row = {"median_mm": 1.0, "max_mm": 2.0, "median_deg": 3.0, "max_deg": 4.0}
+    text = format_table({"iou_full": 0.5, "iou_partial": 0.4, "invariance_error": 1e-6,
+                         "transfer": {"handle": row, "frame_in_stand": None}, "speed": speed})
+    assert "handle" in text and "no trained weights" in text and "20-pose trajectory" in text

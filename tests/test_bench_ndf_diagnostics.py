@@ -1,0 +1,93 @@
+"""NDF diagnostics (nodtamp.bench.ndf_diagnostics): latent spectrum, frame equivariance and spread, bad inputs."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from nodtamp.bench.ndf_diagnostics import (
+    canonical_frame,
+    frame_spread_deg,
+    latent_spectrum,
+    resample_iou,
+    rotation_angle_deg,
+    run_diagnostics,
+    single_shape_fit,
+)
+from nodtamp.errors import InvalidInputError
+from nodtamp.geometry import random_rotation
+from nodtamp.shapes import get_family
+
+
+@pytest.fixture(scope="module")
+def mug_surface() -> np.ndarray:
+    return np.asarray(get_family("mug").demo_instance().mesh().sample(4096, seed=3))
+
+
+def test_rotation_angle_of_known_rotations():
+    c, s = np.cos(0.5), np.sin(0.5)
+    R = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+    assert rotation_angle_deg(np.eye(3), R) == pytest.approx(np.degrees(0.5), abs=1e-6)
+    assert rotation_angle_deg(R, R) == pytest.approx(0.0, abs=1e-5)
+
+
+def test_latent_spectrum_is_sorted_and_normalised(small_model, mug_surface):
+    sp = latent_spectrum(small_model, mug_surface[:512])
+    assert sp.shape == (3,)
+    assert sp[0] == pytest.approx(1.0)
+    assert np.all(np.diff(sp) <= 1e-9) and sp[-1] >= 0
+
+
+def test_frame_rotates_with_the_cloud(small_model, mug_surface):
+    cloud = mug_surface[:512]
+    R = random_rotation(np.random.default_rng(1))
+    F = canonical_frame(small_model, cloud)
+    F_rot = canonical_frame(small_model, cloud @ R.T + np.array([0.2, -0.1, 0.3]))
+    assert np.allclose(F.T @ F, np.eye(3), atol=1e-4)
+    assert rotation_angle_deg(R @ F, F_rot) < 0.5
+
+
+def test_frame_spread_is_zero_for_the_same_points_and_positive_for_resamples(small_model, mug_surface):
+    rng = np.random.default_rng(0)
+    same = frame_spread_deg(small_model, mug_surface[:512], rng, resamples=3, n_points=512)
+    # choice without replacement of all 512 points is a permutation: the encoder is permutation invariant
+    assert max(same) < 0.5
+    spread = frame_spread_deg(small_model, mug_surface, rng, resamples=4, n_points=256)
+    assert len(spread) == 3 and max(spread) > 0.0
+
+
+def test_bad_inputs_name_the_input(small_model, mug_surface):
+    rng = np.random.default_rng(0)
+    with pytest.raises(InvalidInputError, match="surface"):
+        frame_spread_deg(small_model, mug_surface[:100], rng, n_points=512)
+    with pytest.raises(InvalidInputError, match="resamples"):
+        frame_spread_deg(small_model, mug_surface, rng, resamples=1)
+
+
+def test_report_on_shipped_weights_has_every_figure():
+    out = run_diagnostics(["mug"], instances=1)
+    d = out["mug"]
+    assert len(d["latent_spectrum"]) == 3 and d["latent_spectrum"][0] == pytest.approx(1.0)
+    for view in ("full", "partial"):
+        assert 0.0 <= d["frame_spread_deg"][view]["median"] <= d["frame_spread_deg"][view]["max"] <= 180.0
+
+
+def test_resample_iou_and_single_shape_fit_run(small_model):
+    inst = get_family("mug").train_instances()[1]
+    ious = resample_iou(small_model, inst, resamples=2, n_points=256)
+    assert len(ious) == 2 and all(0.0 <= x <= 1.0 for x in ious)
+    fit = single_shape_fit("mug", index=1, steps=2, poses=2, hidden=16, latent_channels=8, encoder_channels=8)
+    assert fit["instance"] == inst.name and fit["steps"] == 2 and len(fit["iou"]) == 2
+    assert 0.0 <= fit["iou_mean"] <= 1.0
+    with pytest.raises(InvalidInputError, match="index"):
+        single_shape_fit("mug", index=999, steps=1)
+
+
+def test_runs_as_a_module():
+    for cmd in ("resample-iou", "fit-one"):
+        out = subprocess.run([sys.executable, "-m", "nodtamp.bench.ndf_diagnostics", cmd, "--help"],
+                             capture_output=True, text=True, timeout=120)
+        assert out.returncode == 0 and "--category" in out.stdout, out.stderr

@@ -1,0 +1,66 @@
+"""The command line: method choices from the registry, bench/demo dispatch to nodtamp.bench, report --readme."""
+
+from __future__ import annotations
+
+import inspect
+from pathlib import Path
+
+import pytest
+
+from nodtamp import cli
+from nodtamp.methods import METHODS
+
+
+def _subparser(name: str):
+    parser = cli.build_parser()
+    action = next(a for a in parser._actions if a.dest == "command")
+    return action.choices[name]
+
+
+@pytest.mark.parametrize("command", ["solve", "eval"])
+def test_method_choices_and_help_come_from_the_registry(command):
+    sub = _subparser(command)
+    method = next(a for a in sub._actions if a.dest == "method")
+    assert tuple(method.choices) == tuple(METHODS) and "ours-paper" in method.choices
+    assert all(name in sub.format_help() for name in METHODS)
+    args = ["problems/tool_hang.pddl"] if command == "solve" else ["--task", "ToolHang"]
+    assert sub.parse_args([*args, "--method", "ours-paper"]).method == "ours-paper"
+    with pytest.raises(SystemExit):
+        sub.parse_args([*args, "--method", "bogus"])
+
+
+def test_bench_and_demo_run_the_bench_package(monkeypatch, tmp_path):
+    import nodtamp.bench.planning
+    import nodtamp.bench.showcase
+
+    seen = {}
+    monkeypatch.setattr(nodtamp.bench.planning, "run_planning_benchmark",
+                        lambda problem, **kw: seen.update(problem=problem, **kw))
+    monkeypatch.setattr(nodtamp.bench.showcase, "run_demo", lambda out: seen.update(out=out))
+    assert cli.main(["bench", "planning", "--quick", "--threads", "1"]) == 0
+    assert seen["problem"] == "TableClearHard" and seen["seeds"] == 1 and seen["threads"] == 1
+    assert cli.main(["demo", "--out", str(tmp_path)]) == 0
+    assert seen["out"] == Path(tmp_path)
+
+
+def test_report_readme_is_passed_to_build_report(monkeypatch, tmp_path):
+    import nodtamp.report
+
+    seen = {}
+
+    def build_report(results_dir, out="docs/RESULTS.md", json_path=None, command="", readme=None):
+        seen.update(results=results_dir, out=out, readme=readme)
+        return {"success": {}}
+
+    monkeypatch.setattr(nodtamp.report, "build_report", build_report)
+    readme = tmp_path / "README.md"
+    assert cli.main(["report", str(tmp_path), "--out", str(tmp_path / "R.md"), "--readme", str(readme)]) == 0
+    assert seen == {"results": str(tmp_path), "out": str(tmp_path / "R.md"), "readme": str(readme)}
+    assert cli.main(["report", str(tmp_path), "--out", str(tmp_path / "R.md")]) == 0
+    assert seen["readme"] is None
+
+
+def test_the_real_build_report_takes_readme():
+    import nodtamp.report
+
+    assert "readme" in inspect.signature(nodtamp.report.build_report).parameters

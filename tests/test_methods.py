@@ -1,0 +1,46 @@
+"""Methods: names, modes as string enums, the paper's method without corrections."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from nodtamp.errors import UnknownNameError
+from nodtamp.methods import METHODS, Adaptation, Method, Motion, Reasoning, get_method
+from nodtamp.solve import solve
+
+PROBLEMS = Path("problems")
+
+
+def test_methods_are_named():
+    assert set(METHODS) == {"ours", "ours-paper", "o-sr", "o-mp", "nsc", "ndf+", "mimicgen+"}
+    with pytest.raises(UnknownNameError, match="valid choices"):
+        solve(PROBLEMS / "mug_picking.pddl", method="oracle")
+    with pytest.raises(UnknownNameError, match="ucs"):
+        Method("x", reasoning="greedy")
+
+
+def test_modes_parse_from_strings_and_stay_strings():
+    m = Method("x", reasoning="random", motion="linear", adaptation="key_pose")
+    assert (m.reasoning, m.motion, m.adaptation) == (Reasoning.RANDOM, Motion.LINEAR, Adaptation.KEY_POSE)
+    assert m == Method("x", reasoning=Reasoning.RANDOM, motion=Motion.LINEAR, adaptation=Adaptation.KEY_POSE)
+    assert m.motion == "linear" and str(m.adaptation) == "key_pose" and f"{m.reasoning}" == "random"
+    assert {"key_pose": 1}[m.adaptation] == 1  # hashed as its value
+    with pytest.raises(UnknownNameError, match="trajectory"):
+        Method("x", adaptation="dance")
+
+
+def test_ours_paper_is_ours_without_corrections():
+    ours, paper = METHODS["ours"], METHODS["ours-paper"]
+    assert ours.corrections and not paper.corrections
+    assert (paper.reasoning, paper.motion, paper.adaptation) == (ours.reasoning, ours.motion, ours.adaptation)
+    assert all(m.corrections for name, m in METHODS.items() if name != "ours-paper")
+
+
+def test_get_method():
+    assert get_method("o-mp") is METHODS["o-mp"]
+    custom = Method("mine", motion="linear")
+    assert get_method(custom) is custom
+    with pytest.raises(UnknownNameError, match="ours-paper"):
+        get_method("paper")

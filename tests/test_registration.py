@@ -1,0 +1,113 @@
+"""Point-cloud registration: paired rigid fits, local ICP with a translation search, coarse search."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from nodtamp.errors import InvalidInputError, UnknownNameError
+from nodtamp.geometry import make_pose, transform_points
+from nodtamp.perception.registration import (
+    chamfer_distance,
+    coarse_register,
+    register_clouds,
+    register_local,
+    rigid_fit,
+)
+
+
+def _yaw_pose(yaw_deg: float, t) -> np.ndarray:
+    a = np.radians(yaw_deg)
+    R = np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]])
+    return make_pose(R, t)
+
+
+def test_rigid_fit_recovers_a_yaw_and_rejects_unknown_families():
+    rng = np.random.default_rng(0)
+    A = rng.uniform(-0.1, 0.1, (50, 3))
+    T = _yaw_pose(17.0, [0.01, -0.02, 0.005])
+    B = transform_points(T, A)
+    for dof in ("xyz_yaw", "se3"):
+        np.testing.assert_allclose(rigid_fit(A, B, dof), T, atol=1e-9)
+    with pytest.raises(UnknownNameError, match="xyz_yaw"):
+        rigid_fit(A, B, "affine")
+
+
+def _peg(length: float, radius: float = 0.007, n: int = 1500, seed: int = 0) -> np.ndarray:
+    """Points on the upper half of a peg lying along +x from x = 0 to ``length`` (what a camera above
+    sees), its end cap included."""
+    rng = np.random.default_rng(seed)
+    x = rng.uniform(0.0, length, n)
+    phi = rng.uniform(0.0, np.pi, n)
+    side = np.column_stack([x, radius * np.cos(phi), radius * np.sin(phi)])
+    r, a = radius * np.sqrt(rng.uniform(0, 1, 200)), rng.uniform(0.0, np.pi, 200)
+    cap = np.column_stack([np.full(200, length), r * np.cos(a), r * np.abs(np.sin(a))])
+    return np.concatenate([side, cap])
+
+
+def test_register_local_slides_a_peg_end_onto_a_longer_pegs_end():
+    """The demo's tip region of a 21 cm peg, placed 15 mm short of a 23.5 cm peg's tip and turned 5 deg,
+    is registered so that its tip lands on the longer peg's tip (with and without the translation search)."""
+    demo, new = _peg(0.21), _peg(0.235, seed=1)
+    region_centre = np.array([0.17, 0.0, 0.0])
+    T_off = _yaw_pose(5.0, [0.235 - 0.21 - 0.015, 0.002, 0.0])  # tip at 0.22: 15 mm short
+    src = transform_points(T_off, demo)
+    centre = T_off[:3, :3] @ region_centre + T_off[:3, 3]
+    tip_demo = np.array([0.21, 0.0, 0.0])
+    fit = register_local(src, new, centre, 0.07)
+    assert fit is not None
+    tip = transform_points(fit[0] @ T_off, tip_demo[None])[0]
+    assert np.linalg.norm(tip - [0.235, 0.0, 0.0]) < 0.003, tip
+    no_grid = register_local(src, new, centre, 0.07, grid_m=0.0)
+    tip_icp = transform_points(no_grid[0] @ T_off, tip_demo[None])[0]
+    assert np.linalg.norm(tip_icp - [0.235, 0.0, 0.0]) < 0.003, tip_icp
+    # Nothing of the target near the region: no answer rather than a guess.
+    assert register_local(src, new + [1.0, 0.0, 0.0], centre, 0.07) is None
+
+
+def _standing_frame(seed: int, half: bool) -> np.ndarray:
+    """An L of thin cylinders: a vertical peg 20 cm and a horizontal arm 10 cm along +x at its top; with
+    ``half`` only the side facing -y (what one camera sees), else all round."""
+    rng = np.random.default_rng(seed)
+    phi = rng.uniform(-np.pi, 0.0, 2000) if half else rng.uniform(-np.pi, np.pi, 2000)
+    z = rng.uniform(0.0, 0.2, 1400)
+    peg = np.c_[0.007 * np.cos(phi[:1400]), 0.007 * np.sin(phi[:1400]), z]
+    x = rng.uniform(0.0, 0.1, 600)
+    p2 = phi[1400:]
+    arm = np.c_[x, 0.0055 * np.sin(p2), 0.2 + 0.0055 * np.cos(p2)]
+    return np.concatenate([peg, arm])
+
+
+def test_coarse_register_finds_the_basin_of_a_thin_part_seen_from_one_side():
+    """A full L-shaped frame registered onto a half-seen copy (new samples) turned 130 deg and shifted
+    3 cm: the coarse search's best start lies within a turn step of the truth, and local ICP from there
+    puts the arm's tip within 6 mm."""
+    full = _standing_frame(0, half=False)
+    T_true = _yaw_pose(130.0, [0.6, -0.1, 0.03])
+    seen = transform_points(T_true, _standing_frame(1, half=True))
+    starts = coarse_register(full, seen)
+    assert len(starts) == 3 and starts[0][0] <= starts[1][0] <= starts[2][0]
+    cost, T = starts[0]
+    turn = np.degrees(np.arctan2(T[1, 0], T[0, 0]))
+    assert abs((turn - 130.0 + 180.0) % 360.0 - 180.0) <= 15.0
+    fit = register_local(transform_points(T, full), seen, T[:3, 3] + T[:3, :3] @ full.mean(0), 0.3)
+    assert fit is not None
+    T_fit = fit[0] @ T
+    tip = np.array([0.1, 0.0, 0.2])
+    assert np.linalg.norm(transform_points(T_fit, tip[None])[0] - transform_points(T_true, tip[None])[0]) < 0.006
+    with pytest.raises(InvalidInputError):
+        coarse_register(full[:2], seen)
+
+
+def test_register_clouds_recovers_a_yaw_and_chamfer_distance():
+    """A yawed, shifted copy of the L-shaped frame (same samples) is registered back to within a
+    millimetre (its reported distance is between two 600-point subsamples: a couple of millimetres);
+    Chamfer distance is zero on identical sets and rejects empty ones."""
+    full = _standing_frame(0, half=False)
+    T_true = _yaw_pose(40.0, [0.02, -0.01, 0.0])
+    T, d = register_clouds(full, transform_points(T_true, full))
+    assert d < 0.003
+    assert np.abs(transform_points(T, full) - transform_points(T_true, full)).max() < 0.001
+    assert chamfer_distance(full, full) == 0.0
+    with pytest.raises(InvalidInputError, match="chamfer_distance"):
+        chamfer_distance(full[:0], full)

@@ -1,0 +1,44 @@
+"""Set-points tracked by IK and what the arm sweeps into (real Panda kinematics and planning scene)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from nodtamp.perception import PointCloud
+from nodtamp.planning.motion import PlanningScene
+from nodtamp.planning.pre_pose import line
+from nodtamp.planning.sweep import SWEEP_MESSAGE, follow_ik, ik_or_none, sweep_collisions, sweep_message
+from nodtamp.sim import HOME_JOINTS
+from nodtamp.sim.kinematics import PandaKinematics
+
+
+def test_set_point_sweep_names_the_neighbour_in_the_way_and_leaves_out_the_target():
+    """The TCP moved 20 cm sideways through a box seen as a cloud: the swept joint path (tracked by IK, as
+    the controller will) hits it; with the box as the skill's target (ignored), or moved away, it is free."""
+    kin = PandaKinematics()
+    T0 = kin.fk(HOME_JOINTS)
+    T1 = T0.copy()
+    T1[1, 3] += 0.2
+    path: list = []
+    assert follow_ik(kin, HOME_JOINTS, line(T0, T1), path) is not None and len(path) >= 10
+    rng = np.random.default_rng(0)
+    mid = (T0[:3, 3] + T1[:3, 3]) / 2
+    box = (mid + rng.uniform(-0.03, 0.03, (2000, 3))).astype(np.float32)
+    far = box + np.float32([0.0, 0.0, 0.4])
+    with PlanningScene([PointCloud("box", "bin", box)]) as scene:
+        hits = sweep_collisions(scene, path, ("table",))
+        assert hits and all(h.b == "box" for h in hits)
+        assert sweep_message(hits).startswith(SWEEP_MESSAGE) and "box" in sweep_message(hits)
+        assert sweep_collisions(scene, path, ("box", "table")) == ()
+    with PlanningScene([PointCloud("box", "bin", far)]) as scene:
+        assert sweep_collisions(scene, path, ("table",)) == ()
+
+
+def test_ik_or_none():
+    kin = PandaKinematics()
+    T = kin.fk(HOME_JOINTS)
+    q = ik_or_none(kin, T, HOME_JOINTS, seed=0)
+    assert q is not None and np.allclose(kin.fk(q)[:3, 3], T[:3, 3], atol=1e-3)
+    T_far = T.copy()
+    T_far[:3, 3] = [3.0, 0.0, 0.5]  # 3 m away: out of the arm's reach
+    assert ik_or_none(kin, T_far, HOME_JOINTS, seed=0) is None
