@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-$(shell cat pyproject.toml | cksum | cut -d' ' -f1)
 
-.PHONY: demo test lint clean
+.PHONY: demo test test-slow layers lint clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -23,6 +23,14 @@ lint: $(STAMP)
 
 test: lint
 	$(PY) -m pytest -q
+
+# The longer real checks (demo replays, full bench sections) behind the `slow` marker.
+test-slow: $(STAMP)
+	$(PY) -m pytest -q -m slow
+
+# The import graph between the package's units; fails on an arrow against the layers.
+layers: $(STAMP)
+	$(PY) -m nodtamp.bench.layers
 
 clean:
 	rm -rf $(VENV) demo_out .pytest_cache

@@ -98,7 +98,7 @@ def _cmd_add_demo(args: argparse.Namespace) -> int:
 
 def _cmd_emit_domain(args: argparse.Namespace) -> int:
     """Emit DOMAIN/domain.pddl + domain.json from the demos' skills and DOMAIN/symbolic.json."""
-    from nodtamp.planning.domain import (
+    from nodtamp.planning.emit import (
         DEFAULT_SYMBOL_THRESHOLD,
         build_domain,
         constraint_groups,
@@ -230,7 +230,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("domain", help="domain folder, e.g. domains/tabletop")
     p.add_argument("--threshold", type=float, default=None,
                    help="constraint-symbol clustering threshold (NDF feature distance; default 0.6, see "
-                        "nodtamp.planning.domain)")
+                        "nodtamp.planning.emit)")
     p.set_defaults(func=_cmd_emit_domain)
 
     p = sub.add_parser("record-demos", help="record the scripted tabletop demonstrations in PyBullet")

@@ -7,6 +7,8 @@ import json
 import math
 from pathlib import Path
 
+import pytest
+
 from nodtamp.bench import toolhang as toolhang_bench
 from nodtamp.shapes import demo_toolhang
 from nodtamp.skills import SkillLibrary
@@ -23,6 +25,7 @@ def test_demo_hang_relation_puts_the_ring_query_frame_near_the_hook(tmp_path, mo
     assert float(abs(T[:3, 3]).max()) < tool.handle_length + tool.ring_inner_radius + frame.arm_length
 
 
+@pytest.mark.slow  # a full ToolHang solve per setting: minutes (make test-slow)
 def test_one_seed_measures_the_heading_with_and_without_the_target_heading(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     out = toolhang_bench.run_toolhang_benchmark(seeds=1, json_path=tmp_path / "th.json")

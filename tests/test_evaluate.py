@@ -66,6 +66,7 @@ def ray_cluster(tmp_path_factory):
         subprocess.run([cmd[0], "stop", "--force"], capture_output=True, timeout=120)
 
 
+@pytest.mark.slow  # starts a Ray cluster: minutes on two cores (make test-slow)
 def test_ray_executor_gives_the_local_results(local_trial, ray_cluster, tmp_path):
     _, (local,) = local_trial
     out = tmp_path / "ray.jsonl"

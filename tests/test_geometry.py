@@ -1,16 +1,18 @@
-"""Property tests for the SE(3) toolkit: group axioms, round trips, torch/numpy agreement."""
+"""Property tests for the numpy SE(3) toolkit: group axioms, round trips, conventions."""
 
 from __future__ import annotations
 
+import subprocess
+import sys
+
 import numpy as np
 import pytest
-import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from nodtamp import geometry as g
-from nodtamp.errors import InvalidInputError, UnknownNameError
+from nodtamp.errors import InvalidInputError
 
 finite = st.floats(-1.0, 1.0, allow_nan=False, allow_infinity=False)
 quats = arrays(np.float64, (4,), elements=finite).filter(lambda q: np.linalg.norm(q) > 0.1)
@@ -115,57 +117,6 @@ def test_batched_numpy_functions():
     assert path.shape == (5, 4, 4)
 
 
-@settings(max_examples=30)
-@given(rotvecs)
-def test_torch_axis_angle_matches_numpy(v):
-    Rt = g.axis_angle_to_matrix_torch(torch.tensor(v)).numpy()
-    assert np.allclose(Rt, g.axis_angle_to_matrix(v), atol=1e-9)
-
-
-def test_torch_axis_angle_gradient_finite_at_zero():
-    v = torch.zeros(3, dtype=torch.float64, requires_grad=True)
-    g.axis_angle_to_matrix_torch(v).sum().backward()
-    assert torch.isfinite(v.grad).all()
-
-
-def test_rot6d_round_trip_and_orthonormal():
-    rng = np.random.default_rng(1)
-    R = torch.tensor(g.random_rotation(rng, 16))
-    assert torch.allclose(g.rot6d_to_matrix_torch(g.matrix_to_rot6d_torch(R)), R, atol=1e-9)
-    R2 = g.rot6d_to_matrix_torch(torch.randn(16, 6, dtype=torch.float64))
-    eye = torch.eye(3, dtype=torch.float64).expand(16, 3, 3)
-    assert torch.allclose(R2 @ R2.transpose(-1, -2), eye, atol=1e-9)
-    assert torch.allclose(torch.linalg.det(R2), torch.ones(16, dtype=torch.float64))
-
-
-def test_gradient_descent_recovers_a_rotation():
-    """The parametrisations are usable by gradient descent: fit R so that R P = Q."""
-    rng = np.random.default_rng(2)
-    P = torch.tensor(rng.normal(size=(50, 3)))
-    R_true = torch.tensor(g.random_rotation(rng))
-    Q = P @ R_true.T
-    for param, init in (("axis_angle", torch.full((3,), 0.1)), ("6d", torch.tensor([1.0, 0, 0, 0, 1, 0]))):
-        rot = init.clone().double().requires_grad_(True)
-        t = torch.zeros(3, dtype=torch.float64, requires_grad=True)
-        opt = torch.optim.Adam([rot, t], lr=0.05)
-        for _ in range(600):
-            T = g.pose_from_params_torch(t, rot, param)
-            loss = ((g.transform_points_torch(T, P) - Q) ** 2).mean()
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
-        assert loss.item() < 1e-5, param
-
-
-def test_torch_pose_helpers_match_numpy():
-    rng = np.random.default_rng(3)
-    T = g.random_pose(rng, size=4)
-    Tt = torch.tensor(T)
-    assert np.allclose(g.invert_pose_torch(Tt).numpy(), g.invert_pose(T))
-    P = rng.normal(size=(4, 6, 3))
-    assert np.allclose(g.transform_points_torch(Tt, torch.tensor(P)).numpy(), g.transform_points(T, P))
-
-
 def test_pose_record():
     rng = np.random.default_rng(4)
     T_world_ee = g.Pose(g.random_pose(rng))
@@ -186,8 +137,6 @@ def test_bad_inputs_raise_clear_errors():
         g.pos_quat_xyzw_from_pose(np.full((4, 4), np.nan))
     with pytest.raises(InvalidInputError, match="rotation"):
         g.Pose(np.diag([1.0, 1.0, -1.0, 1.0]))
-    with pytest.raises(UnknownNameError, match="axis_angle"):
-        g.pose_from_params_torch(torch.zeros(3), torch.zeros(4), "quaternion")
 
 
 @given(poses(), st.floats(-0.5, 0.5))
@@ -207,3 +156,9 @@ def test_rot_z_is_the_rotation_about_z(yaw):
     assert np.allclose(R @ [1.0, 0.0, 0.0], [np.cos(yaw), np.sin(yaw), 0.0])
     assert np.allclose(R, g.axis_angle_to_matrix(np.array([0.0, 0.0, yaw])))
 
+
+def test_numpy_geometry_does_not_load_torch():
+    """numpy-only callers (simulation, tasks) import nodtamp.geometry without paying for torch."""
+    code = "import sys, nodtamp.geometry; print('torch' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "False"

@@ -32,7 +32,7 @@ PACKAGE_DIR = Path(__file__).resolve().parents[1]
 #: by longest prefix: ``sim.kinematics`` before ``sim``.
 LAYERS: tuple[tuple[str, ...], ...] = (
     ("errors",),
-    ("geometry", "backend", "plan"),
+    ("geometry", "geometry_torch", "backend", "plan"),
     ("shapes",),
     ("ndf", "perception", "sim.kinematics", "sim.client", "sim.robot"),
     ("skills",),

@@ -14,7 +14,7 @@ import numpy as np
 import torch
 
 from nodtamp.errors import InvalidInputError
-from nodtamp.geometry import transform_points_torch
+from nodtamp.geometry_torch import transform_points_torch
 from nodtamp.ndf.model import EncodedCloud, NDFModel, check_cloud
 
 # The Panda hand around its tool centre point (TCP, between the fingertips): z = approach (along

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from nodtamp.geometry import axis_angle_to_matrix_torch
+from nodtamp.geometry_torch import axis_angle_to_matrix_torch
 from nodtamp.ndf.descriptor import DescriptorField
 from nodtamp.ndf.poses import WORLD_UP, check_dof, unit_axis, yaw_offsets
 

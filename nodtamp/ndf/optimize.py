@@ -15,7 +15,12 @@ import numpy as np
 import torch
 
 from nodtamp.errors import InvalidInputError, UnknownNameError
-from nodtamp.geometry import axis_angle_to_matrix_torch, make_pose_torch, matrix_to_rot6d_torch, rot6d_to_matrix_torch
+from nodtamp.geometry_torch import (
+    axis_angle_to_matrix_torch,
+    make_pose_torch,
+    matrix_to_rot6d_torch,
+    rot6d_to_matrix_torch,
+)
 from nodtamp.ndf.descriptor import DescriptorField
 from nodtamp.ndf.gauss_newton import gauss_newton_poses
 from nodtamp.ndf.model import NDFModel

@@ -9,31 +9,27 @@ families; ``get_family(name)`` looks one up.
 from __future__ import annotations
 
 from nodtamp.errors import UnknownNameError
-from nodtamp.shapes.base import (
-    VHACD_PARAMS,
-    Family,
-    ShapeInstance,
-    default_cache_dir,
-    grasp_pose,
-    pose,
-    validate_points,
-)
+from nodtamp.shapes.base import ShapeInstance
 from nodtamp.shapes.bin import Bin, BinFamily
 from nodtamp.shapes.bowl import Bowl, BowlFamily
 from nodtamp.shapes.cabinet import Cabinet, CabinetFamily
+from nodtamp.shapes.family import Family
+from nodtamp.shapes.frames import grasp_pose, pose
+from nodtamp.shapes.hang_frame import HangFrame
+from nodtamp.shapes.mesh_io import VHACD_PARAMS, default_cache_dir
 from nodtamp.shapes.mug import Mug, MugFamily, sample_mug
+from nodtamp.shapes.stand import Stand
+from nodtamp.shapes.tool import Tool
 from nodtamp.shapes.toolhang import (
     FrameFamily,
-    HangFrame,
-    Stand,
     StandFamily,
-    Tool,
     ToolFamily,
     ToolHangSet,
     demo_toolhang,
     sample_toolhang,
     toolhang_set,
 )
+from nodtamp.shapes.validation import validate_points
 
 FAMILIES: dict[str, Family] = {
     "mug": MugFamily(),

@@ -1,4 +1,4 @@
-"""Shared machinery of the procedural object families.
+"""The object base class of the procedural families: ``ShapeInstance`` (and the box-minus-box ``BoxShell``).
 
 Every object is a frozen dataclass of its parameters (metres) plus a ``name``. It owns
 
@@ -10,23 +10,19 @@ Every object is a frozen dataclass of its parameters (metres) plus a ``name``. I
 Object frame convention: z up, the object rests on the plane z = 0 (its lowest point is at z = 0), and
 axisymmetric bodies are centred on x = y = 0.
 
-Grasp frames follow the Franka Panda hand: the frame origin is the tool centre point (TCP, midway between
-the fingertips), its z-axis is the approach direction (palm -> fingers, into the object) and its y-axis is
-the finger closing direction.
+Grasp frames follow the Franka Panda hand (see :mod:`nodtamp.shapes.frames`). The solids and their inside
+tests are in :mod:`nodtamp.shapes.primitives`, the files in :mod:`nodtamp.shapes.mesh_io`, the splits in
+:mod:`nodtamp.shapes.family`.
 """
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import functools
 import hashlib
 import json
 import os
-import sys
-import uuid
 from abc import ABC, abstractmethod
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -34,199 +30,19 @@ import manifold3d
 import numpy as np
 import trimesh
 
-from nodtamp.errors import InvalidInputError, UnknownNameError
+from nodtamp.errors import UnknownNameError
+from nodtamp.shapes.mesh_io import VHACD_PARAMS, default_cache_dir, run_vhacd, write_hulls, write_obj
+from nodtamp.shapes.primitives import in_box, m_box, manifold_to_trimesh
+from nodtamp.shapes.validation import check_positive, validate_points
 
 # Bump when a builder changes geometry for the same parameters, so stale cached OBJ files are not reused.
 GEOMETRY_VERSION = 1
-
-# 96 segments keep the chord error of a 5 cm radius circle at 0.027 mm, far below the 0.5 mm budget
-# between the faceted mesh and the analytic occupancy.
-CIRCULAR_SEGMENTS = 96
-# Tube cross-sections (torus bars) are small (<= 7 mm radius): 48 segments give < 0.02 mm chord error.
-TUBE_SEGMENTS = 48
-# Geodesic spheres: the chord error of a 10 cm sphere with 128 segments is ~0.03 mm.
-SPHERE_SEGMENTS = 128
-
-# Cutting primitives (cavities, holes) overshoot the faces they open by this much, so that no coplanar
-# faces reach the boolean kernel.
-CUT_EPS = 0.002
-
-# VHACD settings: ~0.5-1.5 s per mug / frame / tool at 100k voxels, which resolves 3 mm walls.
-VHACD_PARAMS: dict[str, float | int] = {
-    "resolution": 100_000,
-    "concavity": 0.001,
-    "maxNumVerticesPerCH": 64,
-    "minVolumePerCH": 0.0001,
-}
-
-
 # Bump when the convex decompositions change for the same parameters.
 COLLISION_VERSION = 1
 
 
-def default_cache_dir() -> Path:
-    """Default directory of cached meshes: ``~/.cache/nodtamp/meshes``."""
-    return Path.home() / ".cache" / "nodtamp" / "meshes"
-
-
-# ----------------------------------------------------------------------------------------------------------
-# Input validation and small geometry helpers
-# ----------------------------------------------------------------------------------------------------------
-
-
-def validate_points(points: object, name: str = "points") -> np.ndarray:
-    """Return ``points`` as a float64 (N, 3) array; raise InvalidInputError if it is not (N, 3) finite."""
-    try:
-        arr = np.asarray(points, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise InvalidInputError(
-            name, type(points).__name__, "an (N, 3) array of finite floats (metres)"
-        ) from exc
-    if arr.ndim != 2 or arr.shape[1] != 3:
-        raise InvalidInputError(
-            name, f"array of shape {arr.shape}", "an (N, 3) array of finite floats (metres)"
-        )
-    bad = ~np.isfinite(arr).all(axis=1)
-    if bad.any():
-        raise InvalidInputError(
-            name,
-            f"{int(bad.sum())} rows with NaN/inf (first at row {int(np.argmax(bad))})",
-            "finite coordinates",
-        )
-    return arr
-
-
-def check_positive(instance: object, *field_names: str) -> None:
-    """Raise InvalidInputError unless every named attribute of ``instance`` is a finite number > 0."""
-    for field_name in field_names:
-        value = getattr(instance, field_name)
-        if not (isinstance(value, (int, float, np.floating)) and np.isfinite(value) and value > 0):
-            raise InvalidInputError(
-                f"{type(instance).__name__}.{field_name}", value, "a finite number > 0 (metres)"
-            )
-
-
-def require(condition: bool, name: str, got: object, expected: str) -> None:
-    """Raise InvalidInputError(name, got, expected) unless ``condition`` holds."""
-    if not condition:
-        raise InvalidInputError(name, got, expected)
-
-
-def pose(position: np.ndarray | tuple[float, float, float], rotation: np.ndarray | None = None) -> np.ndarray:
-    """4x4 homogeneous transform from a (3,) position (metres) and an optional (3, 3) rotation."""
-    T = np.eye(4)
-    if rotation is not None:
-        T[:3, :3] = rotation
-    T[:3, 3] = position
-    return T
-
-
-def grasp_pose(
-    position: np.ndarray | tuple[float, float, float],
-    approach: np.ndarray | tuple[float, float, float],
-    closing: np.ndarray | tuple[float, float, float],
-) -> np.ndarray:
-    """Panda-convention TCP pose ``T_obj_tcp``: z-axis = approach, y-axis = closing, x = y cross z.
-
-    ``closing`` is orthogonalised against ``approach`` so the rotation is always proper (det +1).
-    """
-    z = np.asarray(approach, dtype=np.float64)
-    z = z / np.linalg.norm(z)
-    y = np.asarray(closing, dtype=np.float64)
-    y = y - z * (y @ z)
-    y = y / np.linalg.norm(y)
-    x = np.cross(y, z)
-    return pose(position, np.column_stack([x, y, z]))
-
-
-# ----------------------------------------------------------------------------------------------------------
-# manifold3d primitives; each one matches an analytic inside test used by ``occupancy``
-# ----------------------------------------------------------------------------------------------------------
-
-
-def m_frustum(
-    z0: float, z1: float, r0: float, r1: float, segments: int = CIRCULAR_SEGMENTS
-) -> manifold3d.Manifold:
-    """Solid frustum about the z-axis from z0 (radius r0) to z1 (radius r1)."""
-    return manifold3d.Manifold.cylinder(z1 - z0, r0, r1, segments).translate((0.0, 0.0, z0))
-
-
-def m_box(lo: tuple[float, float, float], hi: tuple[float, float, float]) -> manifold3d.Manifold:
-    """Axis-aligned solid box with corners ``lo`` and ``hi`` (metres)."""
-    size = tuple(float(h - l) for l, h in zip(lo, hi, strict=True))
-    return manifold3d.Manifold.cube(size).translate(tuple(float(v) for v in lo))
-
-
-def m_torus_z(major: float, minor: float) -> manifold3d.Manifold:
-    """Torus centred at the origin with its ring in the x-y plane (ring axis = z)."""
-    ring = manifold3d.CrossSection.circle(minor, TUBE_SEGMENTS).translate((major, 0.0))
-    return ring.revolve(CIRCULAR_SEGMENTS)
-
-
-def in_torus_z(dx: np.ndarray, dy: np.ndarray, dz: np.ndarray, major: float, minor: float) -> np.ndarray:
-    """Inside test of ``m_torus_z`` for offsets (dx, dy, dz) from the torus centre."""
-    q = np.sqrt(dx * dx + dy * dy) - major
-    return q * q + dz * dz <= minor * minor
-
-
-def in_box(p: np.ndarray, lo: tuple[float, float, float], hi: tuple[float, float, float]) -> np.ndarray:
-    """Inside test of the axis-aligned box [lo, hi] for (N, 3) points -> (N,) bool."""
-    return np.all((p >= np.asarray(lo)) & (p <= np.asarray(hi)), axis=1)
-
-
-def manifold_to_trimesh(solid: manifold3d.Manifold, label: str) -> trimesh.Trimesh:
-    """Convert a manifold3d solid to a trimesh and check it is a watertight, positive volume."""
-    mesh64 = solid.to_mesh64()
-    vertices = np.asarray(mesh64.vert_properties, dtype=np.float64)[:, :3]
-    faces = np.asarray(mesh64.tri_verts, dtype=np.int64)
-    mesh = trimesh.Trimesh(vertices=vertices, faces=faces, process=False)
-    if not (mesh.is_watertight and mesh.is_volume):
-        # A builder bug, not a user error: the parameters passed validation.
-        raise RuntimeError(f"mesh of {label} is not a watertight volume (manifold status {solid.status()})")
-    return mesh
-
-
-@contextlib.contextmanager
-def _stdout_silenced() -> Iterator[None]:
-    """Silence C-level stdout (VHACD prints its progress with printf)."""
-    sys.stdout.flush()
-    try:
-        fd: int | None = sys.stdout.fileno()
-    except (AttributeError, OSError, ValueError):  # stdout replaced by an object without a descriptor
-        fd = None
-    if fd is None:
-        yield
-        return
-    saved = os.dup(fd)
-    try:
-        with open(os.devnull, "w") as devnull:
-            os.dup2(devnull.fileno(), fd)
-            try:
-                yield
-            finally:
-                os.dup2(saved, fd)
-    finally:
-        os.close(saved)
-
-
-def _write_obj(mesh: trimesh.Trimesh, path: Path) -> None:
-    """Write a plain OBJ (vertices and 1-based triangle indices only) atomically."""
-    lines = [f"# nodtamp procedural mesh, {len(mesh.vertices)} vertices, {len(mesh.faces)} faces"]
-    lines += [f"v {x:.9f} {y:.9f} {z:.9f}" for x, y, z in mesh.vertices]
-    lines += [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in mesh.faces]
-    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex}.tmp")
-    tmp.write_text("\n".join(lines) + "\n")
-    # os.replace is atomic, so a concurrent reader never sees a half-written file.
-    os.replace(tmp, path)
-
-
 def _digest(payload: dict[str, Any]) -> str:
     return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:12]
-
-
-# ----------------------------------------------------------------------------------------------------------
-# Base classes
-# ----------------------------------------------------------------------------------------------------------
 
 
 @dataclasses.dataclass(frozen=True)
@@ -322,7 +138,7 @@ class ShapeInstance(ABC):
         directory.mkdir(parents=True, exist_ok=True)
         path = directory / f"{self.name}-{self.param_hash()}.obj"
         if not path.exists():
-            _write_obj(self._mesh_cache, path)
+            write_obj(self._mesh_cache, path)
         return path
 
     def _convex_parts(self) -> list[np.ndarray] | None:
@@ -350,61 +166,14 @@ class ShapeInstance(ABC):
             return out_path
         parts = self._convex_parts()
         if parts is not None:
-            _write_hulls(parts, out_path)
+            write_hulls(parts, out_path)
         else:
             self._run_vhacd(cache_dir, out_path)
         return out_path
 
     def _run_vhacd(self, cache_dir: Path, out_path: Path) -> None:
         in_path = self.export_obj(cache_dir)
-        token = uuid.uuid4().hex
-        # VHACD writes to a private temporary name first, so concurrent callers never read partial files.
-        tmp_out = cache_dir / f".{out_path.stem}.{token}.obj"
-        log_path = cache_dir / f".{out_path.stem}.{token}.log"
-        try:
-            with _stdout_silenced():
-                # Imported lazily and silenced: pybullet prints a banner, and only VHACD meshes need it.
-                import pybullet
-
-                pybullet.vhacd(str(in_path), str(tmp_out), str(log_path), **VHACD_PARAMS)
-            if not tmp_out.exists() or tmp_out.stat().st_size == 0:
-                raise RuntimeError(f"VHACD wrote no convex hulls for {self.category} {self.name!r}")
-            os.replace(tmp_out, out_path)
-        finally:
-            tmp_out.unlink(missing_ok=True)
-            log_path.unlink(missing_ok=True)
-
-
-def _write_hulls(parts: list[np.ndarray], path: Path) -> None:
-    """Write the convex hull of each point set as one ``o`` block of an OBJ file, atomically."""
-    lines = [f"# nodtamp exact convex decomposition, {len(parts)} hulls"]
-    offset = 1
-    for i, points in enumerate(parts):
-        hull = trimesh.convex.convex_hull(np.asarray(points, dtype=np.float64))
-        lines.append(f"o convex_{i}")
-        lines += [f"v {x:.9f} {y:.9f} {z:.9f}" for x, y, z in hull.vertices]
-        lines += [f"f {a + offset} {b + offset} {c + offset}" for a, b, c in hull.faces]
-        offset += len(hull.vertices)
-    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex}.tmp")
-    tmp.write_text("\n".join(lines) + "\n")
-    os.replace(tmp, path)
-
-
-def load_convex_hulls(path: str | os.PathLike[str]) -> list[trimesh.Trimesh]:
-    """Read the hulls of a ``collision_obj`` file (one per ``o`` block) as convex trimeshes."""
-    blocks: list[list[list[float]]] = []
-    for line in Path(path).read_text().splitlines():
-        if line.startswith("o ") or (line.startswith("v ") and not blocks):
-            blocks.append([])
-        if line.startswith("v "):
-            blocks[-1].append([float(v) for v in line.split()[1:4]])
-    # Faces are rebuilt from the points: every block is convex, so its hull is the block itself.
-    return [trimesh.convex.convex_hull(np.asarray(b)) for b in blocks if len(b) >= 4]
-
-
-def box_corners(lo: tuple[float, float, float], hi: tuple[float, float, float]) -> np.ndarray:
-    """(8, 3) corners of the axis-aligned box [lo, hi]."""
-    return np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+        run_vhacd(in_path, out_path, f"{self.category} {self.name!r}")
 
 
 class BoxShell(ShapeInstance):
@@ -422,74 +191,3 @@ class BoxShell(ShapeInstance):
     def _inside(self, p: np.ndarray) -> np.ndarray:
         # Closed outer box minus the cavity including its boundary: faces between them stay solid.
         return in_box(p, *self._outer()) & ~in_box(p, *self._cavity())
-
-
-class Family(ABC):
-    """A procedural family of one category: random samples plus fixed train / held-out test splits.
-
-    Splits are deterministic (fixed seeds); ``train_instances()[0]`` is the demo instance.
-    """
-
-    category: ClassVar[str] = ""
-    n_train: ClassVar[int] = 24
-    n_test: ClassVar[int] = 9
-    train_seed: ClassVar[int] = 0
-    test_seed: ClassVar[int] = 1
-
-    @abstractmethod
-    def sample(self, rng: np.random.Generator, name: str | None = None) -> ShapeInstance:
-        """A random instance drawn with ``rng``."""
-
-    @abstractmethod
-    def demo_instance(self) -> ShapeInstance:
-        """The fixed, mid-sized instance used for demonstrations."""
-
-    def train_instances(self) -> list[ShapeInstance]:
-        """``n_train`` fixed instances; element 0 is the demo instance."""
-        return list(self._train)
-
-    def test_instances(self) -> list[ShapeInstance]:
-        """``n_test`` fixed held-out instances, each different from every training instance."""
-        return list(self._test)
-
-    # --- split construction (override ``_is_held_out`` or the builders for stricter rules) ---------------
-
-    @functools.cached_property
-    def _train(self) -> tuple[ShapeInstance, ...]:
-        return tuple(self._build_train())
-
-    @functools.cached_property
-    def _test(self) -> tuple[ShapeInstance, ...]:
-        return tuple(self._build_test())
-
-    def _build_train(self) -> list[ShapeInstance]:
-        rng = np.random.default_rng(self.train_seed)
-        demo = self.demo_instance()
-        return [demo] + [
-            self.sample(rng, name=f"{self.category}_train_{i:02d}") for i in range(1, self.n_train)
-        ]
-
-    def _build_test(self) -> list[ShapeInstance]:
-        rng = np.random.default_rng(self.test_seed)
-        train = self.train_instances()
-        test: list[ShapeInstance] = []
-        for _ in range(1000 * self.n_test):
-            if len(test) == self.n_test:
-                break
-            candidate = self.sample(rng, name=f"{self.category}_test_{len(test):02d}")
-            if self._is_held_out(candidate, train):
-                test.append(candidate)
-        if len(test) != self.n_test:  # only reachable if the sampling ranges are edited inconsistently
-            raise RuntimeError(f"could not draw {self.n_test} held-out {self.category} instances")
-        return test
-
-    def _is_held_out(self, candidate: ShapeInstance, train: list[ShapeInstance]) -> bool:
-        """Default rule: some parameter differs by >= 5 % from each training instance."""
-        return all(relative_difference(candidate, other) >= 0.05 for other in train)
-
-
-def relative_difference(a: ShapeInstance, b: ShapeInstance, keys: tuple[str, ...] | None = None) -> float:
-    """Largest relative difference |a - b| / max(|a|, |b|) over the parameters ``keys`` (default: all)."""
-    pa, pb = a.params(), b.params()
-    keys = tuple(pa) if keys is None else keys
-    return max(abs(pa[k] - pb[k]) / max(abs(pa[k]), abs(pb[k]), 1e-12) for k in keys)

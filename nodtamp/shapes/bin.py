@@ -6,15 +6,11 @@ import dataclasses
 
 import numpy as np
 
-from nodtamp.shapes.base import (
-    CUT_EPS,
-    BoxShell,
-    Family,
-    box_corners,
-    check_positive,
-    pose,
-    require,
-)
+from nodtamp.shapes.base import BoxShell
+from nodtamp.shapes.family import Family
+from nodtamp.shapes.frames import pose
+from nodtamp.shapes.primitives import CUT_EPS, box_corners
+from nodtamp.shapes.validation import check_positive, require
 
 
 @dataclasses.dataclass(frozen=True)

@@ -8,17 +8,11 @@ import math
 import manifold3d
 import numpy as np
 
-from nodtamp.shapes.base import (
-    CUT_EPS,
-    SPHERE_SEGMENTS,
-    Family,
-    ShapeInstance,
-    check_positive,
-    grasp_pose,
-    m_box,
-    pose,
-    require,
-)
+from nodtamp.shapes.base import ShapeInstance
+from nodtamp.shapes.family import Family
+from nodtamp.shapes.frames import grasp_pose, pose
+from nodtamp.shapes.primitives import CUT_EPS, SPHERE_SEGMENTS, m_box
+from nodtamp.shapes.validation import check_positive, require
 
 # The rim grasp TCP sits this far below the rim, so the fingertips pinch the wall.
 RIM_GRASP_DEPTH = 0.01

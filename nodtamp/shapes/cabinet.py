@@ -7,8 +7,11 @@ import dataclasses
 import numpy as np
 
 from nodtamp.errors import InvalidInputError
-from nodtamp.shapes.base import CUT_EPS, BoxShell, Family, ShapeInstance, box_corners, grasp_pose, pose
+from nodtamp.shapes.base import BoxShell, ShapeInstance
+from nodtamp.shapes.family import Family
+from nodtamp.shapes.frames import grasp_pose, pose
 from nodtamp.shapes.mug import Mug, MugFamily, sample_mug
+from nodtamp.shapes.primitives import CUT_EPS, box_corners
 
 # A top-down hand needs more than this above the mug, so a cabinet at most this much taller than its mug
 # forces a side (horizontal) insertion.

@@ -8,19 +8,11 @@ import math
 import manifold3d
 import numpy as np
 
-from nodtamp.shapes.base import (
-    CUT_EPS,
-    Family,
-    ShapeInstance,
-    check_positive,
-    grasp_pose,
-    in_torus_z,
-    m_frustum,
-    m_torus_z,
-    pose,
-    relative_difference,
-    require,
-)
+from nodtamp.shapes.base import ShapeInstance
+from nodtamp.shapes.family import Family, relative_difference
+from nodtamp.shapes.frames import grasp_pose, pose
+from nodtamp.shapes.primitives import CUT_EPS, in_torus_z, m_frustum, m_torus_z
+from nodtamp.shapes.validation import check_positive, require
 
 # Elevation of the handle grasp on the handle's outer arc, above the horizontal through the torus centre.
 HANDLE_GRASP_ELEVATION_DEG = 35.0

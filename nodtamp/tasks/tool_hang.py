@@ -110,7 +110,7 @@ def hang_waypoints(
     goes under the arm, slid to the hook point (``at_hook``), turned square (``square``) and let down onto
     the arm (``resting``). Along-arm positions are relative to the hook point (70 % of the arm).
     """
-    from nodtamp.shapes.toolhang import HOOK_POINT_FRAC, TIP_RADIUS_FRAC
+    from nodtamp.shapes.hang_frame import HOOK_POINT_FRAC, TIP_RADIUS_FRAC
 
     r_in, r_b, r_a = tool.ring_inner_radius, tool.ring_bar_radius, frame.arm_radius
     R = r_in + r_b
