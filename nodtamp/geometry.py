@@ -6,7 +6,7 @@ Conventions
   (``p_a = T_a_b @ p_b``); so ``T_world_ee`` is the end-effector pose in the world, and
   ``T_a_c = T_a_b @ T_b_c``.
 * Quaternions are always ``(x, y, z, w)`` and every function that takes or returns one says
-  ``quat_xyzw`` in its name. ``q`` and ``-q`` are the same rotation (see :func:`quat_xyzw_close`).
+  ``quat_xyzw`` in its name. ``quat`` and ``-quat`` are the same rotation (see :func:`quat_xyzw_close`).
 * Units are metres and radians.
 
 The functions accept leading batch dimensions (``(..., 4, 4)``, ``(..., 4)``). The batched,
@@ -39,18 +39,18 @@ def _check_shape(name: str, a: np.ndarray, tail: tuple[int, ...]) -> np.ndarray:
 
 def quat_xyzw_normalize(q_xyzw: np.ndarray) -> np.ndarray:
     """Unit quaternion(s) (..., 4) xyzw; raises on a zero quaternion."""
-    q = _check_shape("quat_xyzw", q_xyzw, (4,))
-    n = np.linalg.norm(q, axis=-1, keepdims=True)
+    quat = _check_shape("quat_xyzw", q_xyzw, (4,))
+    n = np.linalg.norm(quat, axis=-1, keepdims=True)
     if np.any(n < 1e-9):
         raise InvalidInputError("quat_xyzw", "a zero-norm quaternion", "a non-zero quaternion (x, y, z, w)")
-    return q / n
+    return quat / n
 
 
 def quat_xyzw_to_matrix(q_xyzw: np.ndarray) -> np.ndarray:
     """Rotation matrices (..., 3, 3) from quaternions (..., 4) in xyzw order (normalised first)."""
-    q = quat_xyzw_normalize(q_xyzw)
-    x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    R = np.empty(q.shape[:-1] + (3, 3))
+    quat = quat_xyzw_normalize(q_xyzw)
+    x, y, z, w = quat[..., 0], quat[..., 1], quat[..., 2], quat[..., 3]
+    R = np.empty(quat.shape[:-1] + (3, 3))
     R[..., 0, 0] = 1 - 2 * (y * y + z * z)
     R[..., 0, 1] = 2 * (x * y - z * w)
     R[..., 0, 2] = 2 * (x * z + y * w)
@@ -91,10 +91,10 @@ def matrix_to_quat_xyzw(R: np.ndarray) -> np.ndarray:
         1,
     )
     choice = np.argmax(np.stack([tr, m00, m11, m22], 1), axis=1)
-    q = cands[np.arange(m.shape[0]), choice]
-    q /= np.linalg.norm(q, axis=1, keepdims=True)
-    q[q[:, 3] < 0] *= -1
-    return q.reshape(batch + (4,))
+    quat = cands[np.arange(m.shape[0]), choice]
+    quat /= np.linalg.norm(quat, axis=1, keepdims=True)
+    quat[quat[:, 3] < 0] *= -1
+    return quat.reshape(batch + (4,))
 
 
 def quat_xyzw_multiply(q1_xyzw: np.ndarray, q2_xyzw: np.ndarray) -> np.ndarray:
@@ -116,13 +116,13 @@ def quat_xyzw_multiply(q1_xyzw: np.ndarray, q2_xyzw: np.ndarray) -> np.ndarray:
 
 def quat_xyzw_conjugate(q_xyzw: np.ndarray) -> np.ndarray:
     """Inverse of unit quaternion(s) (..., 4) xyzw."""
-    q = np.array(q_xyzw, dtype=float)
-    q[..., :3] *= -1
-    return q
+    quat = np.array(q_xyzw, dtype=float)
+    quat[..., :3] *= -1
+    return quat
 
 
 def quat_xyzw_close(q1_xyzw: np.ndarray, q2_xyzw: np.ndarray, atol: float = 1e-6) -> bool:
-    """True when the quaternions describe the same rotation: q and -q are equal."""
+    """True when the quaternions describe the same rotation: quat and -quat are equal."""
     a = quat_xyzw_normalize(q1_xyzw)
     b = quat_xyzw_normalize(q2_xyzw)
     d = np.minimum(np.linalg.norm(a - b, axis=-1), np.linalg.norm(a + b, axis=-1))
@@ -135,15 +135,15 @@ def quat_xyzw_slerp(q0_xyzw: np.ndarray, q1_xyzw: np.ndarray, s: float | np.ndar
     q1 = quat_xyzw_normalize(q1_xyzw)
     s = np.asarray(s, dtype=float)[..., None]
     dot = np.sum(q0 * q1, axis=-1, keepdims=True)
-    q1 = np.where(dot < 0, -q1, q1)  # shorter arc: q and -q are the same rotation
+    q1 = np.where(dot < 0, -q1, q1)  # shorter arc: quat and -quat are the same rotation
     dot = np.abs(dot)
     theta = np.arccos(np.clip(dot, -1.0, 1.0))
     sin_t = np.sin(theta)
     small = sin_t < 1e-6
     w0 = np.where(small, 1 - s, np.sin((1 - s) * theta) / np.where(small, 1, sin_t))
     w1 = np.where(small, s, np.sin(s * theta) / np.where(small, 1, sin_t))
-    q = w0 * q0 + w1 * q1
-    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+    quat = w0 * q0 + w1 * q1
+    return quat / np.linalg.norm(quat, axis=-1, keepdims=True)
 
 
 # ----------------------------------------------------------------------------------------- axis-angle
@@ -163,8 +163,8 @@ def axis_angle_to_matrix(rotvec: np.ndarray) -> np.ndarray:
 
 def matrix_to_axis_angle(R: np.ndarray) -> np.ndarray:
     """Rotation vectors (..., 3) from matrices (..., 3, 3), via the quaternion (stable near pi)."""
-    q = matrix_to_quat_xyzw(R)
-    xyz, w = q[..., :3], q[..., 3]
+    quat = matrix_to_quat_xyzw(R)
+    xyz, w = quat[..., :3], quat[..., 3]
     n = np.linalg.norm(xyz, axis=-1)
     angle = 2 * np.arctan2(n, w)
     scale = np.where(n < 1e-12, 2.0, angle / np.where(n < 1e-12, 1.0, n))
@@ -252,9 +252,9 @@ def interpolate_poses(T0: np.ndarray, T1: np.ndarray, s: float | np.ndarray) -> 
     s_arr = np.asarray(s, dtype=float)
     p0, q0 = pos_quat_xyzw_from_pose(T0)
     p1, q1 = pos_quat_xyzw_from_pose(T1)
-    q = quat_xyzw_slerp(np.broadcast_to(q0, s_arr.shape + (4,)), np.broadcast_to(q1, s_arr.shape + (4,)), s_arr)
+    quat = quat_xyzw_slerp(np.broadcast_to(q0, s_arr.shape + (4,)), np.broadcast_to(q1, s_arr.shape + (4,)), s_arr)
     p = p0 + (p1 - p0) * s_arr[..., None]
-    return pose_from_pos_quat_xyzw(p, q)
+    return pose_from_pos_quat_xyzw(p, quat)
 
 
 def lifted(T: np.ndarray, dz: float) -> np.ndarray:
@@ -282,8 +282,8 @@ def pose_distance(T_a: np.ndarray, T_b: np.ndarray) -> tuple[np.ndarray, np.ndar
 def random_rotation(rng: np.random.Generator, size: int | None = None) -> np.ndarray:
     """Uniformly random rotation matrix (3, 3), or (size, 3, 3), from a normalised Gaussian quaternion."""
     shape = (4,) if size is None else (size, 4)
-    q = rng.normal(size=shape)
-    return quat_xyzw_to_matrix(q)
+    quat = rng.normal(size=shape)
+    return quat_xyzw_to_matrix(quat)
 
 
 def random_pose(rng: np.random.Generator, translation_scale: float = 1.0, size: int | None = None) -> np.ndarray:

@@ -240,24 +240,40 @@ def _ordered_tasks(tasks: set[str]) -> list[str]:
 
 
 def results_table(figures: Mapping[str, Any]) -> list[str]:
-    """The success table (Markdown lines: tasks x methods, ``rate (successes/trials)`` and the paper's
-    Table 2 figure in brackets) from report figures (``build_report``'s, or ``docs/results.json``)."""
+    """The README's success table (Markdown lines) from report figures (``build_report``'s, or
+    ``docs/results.json``): a row per method, a column per benchmark task, ``successes/trials`` per cell,
+    the paper's Table 2 row for ``ours`` below it, then one line per problem outside the five tasks."""
     success, trials = figures.get("success", {}), figures.get("trials", {})
-    methods = _ordered_methods({m for cells in success.values() for m in cells})
-    lines = ["| task | " + " | ".join(methods) + " |", "|---|" + "---|" * len(methods)]
-    for t in _ordered_tasks(set(success)):
-        cols = []
-        for m in methods:
-            paper = PAPER_TABLE.get(t, {}).get(m)
-            ps = f" ({paper:.2f})" if paper is not None else ""
-            rate, n = success[t].get(m), trials.get(t, {}).get(m)
-            if rate is None:
-                cols.append(f"-{ps}")
-            elif n:
-                cols.append(f"{rate:.2f} ({round(rate * n)}/{n}){ps}")
-            else:
-                cols.append(f"{rate:.2f}{ps}")
-        lines.append(f"| {t} | " + " | ".join(cols) + " |")
+    tasks = [t for t in TASKS if t in success]
+    methods = _ordered_methods({m for t in tasks for m in success[t]})
+
+    def cell(t: str, m: str) -> str:
+        rate, n = success.get(t, {}).get(m), trials.get(t, {}).get(m)
+        if rate is None:
+            return "-"
+        return f"{round(rate * n)}/{n}" if n else f"{rate:.2f}"
+
+    trial_counts = sorted({n for t in tasks for n in trials.get(t, {}).values()})
+    lines = [
+        f"`nodtamp eval`, {'/'.join(map(str, trial_counts)) or 'N'} trials a cell; successes / trials "
+        "(`nodtamp report` writes this block from `docs/results.json`).",
+        "",
+        "| method | " + " | ".join(tasks) + " |",
+        "|---|" + "---|" * len(tasks),
+    ]
+    for m in reversed(methods):  # ours first, then the ablations and baselines as the paper lists them
+        lines.append(f"| {m} | " + " | ".join(cell(t, m) for t in tasks) + " |")
+        if m == "ours":
+            paper = [PAPER_TABLE.get(t, {}).get("ours") for t in tasks]
+            paper_cells = ("-" if v is None else f"{v:.2f}" for v in paper)
+            lines.append("| *paper: NOD-TAMP, Table 2* | " + " | ".join(paper_cells) + " |")
+    others = sorted(set(success) - set(TASKS))
+    if others:
+        lines.append("")
+        for t in others:
+            name = Path(t).stem
+            ms = reversed(_ordered_methods(set(success[t])))
+            lines.append(f"- `{name}`: " + ", ".join(f"{m} {cell(t, m)}" for m in ms))
     return lines
 
 

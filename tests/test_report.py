@@ -98,10 +98,11 @@ def test_readme_results_block_is_rewritten(tmp_path):
     (tmp_path / "results.json").write_text(json.dumps(figures))
     update_results_block(readme, tmp_path / "results.json")
     text = readme.read_text()
-    assert "old table" not in text and text.startswith("# nodtamp\n\n<!-- results:start -->\n| task |")
+    assert "old table" not in text and text.startswith("# nodtamp\n\n<!-- results:start -->\n`nodtamp eval`")
     assert text.endswith("<!-- results:end -->\n\nmore text\n")
-    assert "| task | ours-paper | ours |" in text
-    assert "| MugPicking | 0.50 (10/20) | 0.85 (17/20) (0.85) |" in text and "| custom.pddl | - | 1.00 (4/4) |" in text
+    assert "| method | MugPicking |" in text
+    assert "| ours | 17/20 |\n| *paper: NOD-TAMP, Table 2* | 0.85 |\n| ours-paper | 10/20 |" in text
+    assert "- `custom`: ours 4/4" in text
     assert update_results_block(readme, figures).read_text() == text  # the same figures: the same file
     with pytest.raises(InvalidInputError, match="results:start"):
         update_results_block(tmp_path / "results.json", figures)
@@ -114,4 +115,4 @@ def test_build_report_writes_the_readme_block(tmp_path):
     readme = tmp_path / "README.md"
     readme.write_text("<!-- results:start -->\n<!-- results:end -->\n")
     build_report(res, tmp_path / "docs" / "RESULTS.md", readme=readme)
-    assert "| MugPicking | 1.00 (1/1) (0.85) |" in readme.read_text()
+    assert "| method | MugPicking |\n|---|---|\n| ours | 1/1 |" in readme.read_text()

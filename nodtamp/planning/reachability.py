@@ -251,8 +251,8 @@ def _node_pddl(node: Any, binding: Mapping[str, str]) -> str:
         return "(" + ("and " if node.is_and() else "or ") + " ".join(_node_pddl(a, binding) for a in node.args) + ")"
     if node.is_exists() or node.is_forall():
         vs = " ".join(f"?{v.name} - {v.type.name}" for v in node.variables())
-        q = "exists" if node.is_exists() else "forall"
-        return f"({q} ({vs}) {_node_pddl(node.arg(0), binding)})"
+        quantifier = "exists" if node.is_exists() else "forall"
+        return f"({quantifier} ({vs}) {_node_pddl(node.arg(0), binding)})"
     if node.is_equals():
         return "(= " + " ".join(_term_pddl(a, binding) for a in node.args) + ")"
     return str(node)

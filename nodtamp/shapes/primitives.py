@@ -45,8 +45,8 @@ def m_torus_z(major: float, minor: float) -> manifold3d.Manifold:
 
 def in_torus_z(dx: np.ndarray, dy: np.ndarray, dz: np.ndarray, major: float, minor: float) -> np.ndarray:
     """Inside test of ``m_torus_z`` for offsets (dx, dy, dz) from the torus centre."""
-    q = np.sqrt(dx * dx + dy * dy) - major
-    return q * q + dz * dz <= minor * minor
+    r_tube = np.sqrt(dx * dx + dy * dy) - major  # distance from the tube's centre circle, in the plane
+    return r_tube * r_tube + dz * dz <= minor * minor
 
 
 def in_box(p: np.ndarray, lo: tuple[float, float, float], hi: tuple[float, float, float]) -> np.ndarray:

@@ -325,7 +325,7 @@ def _adapt_object_object(
     P_h, P_t = observed_points(clouds, held), observed_points(clouds, target)
     model_h = resolve_model(provider, skill.categories[skill.params[0]], skill.label)
     model_t = resolve_model(provider, skill.feature_category, skill.label)
-    q = ndf_optimize(
+    query = ndf_optimize(
         model_h,
         P_h,
         skill.z_q,
@@ -339,7 +339,7 @@ def _adapt_object_object(
     )
     meta: dict = {}
     meeting = meeting_regions(skill, c)
-    T_world_q0 = correct_held_frame(skill, meeting, _clean(q.best_pose), P_h, q.best_loss, c, log, meta)
+    T_world_q0 = correct_held_frame(skill, meeting, _clean(query.best_pose), P_h, query.best_loss, c, log, meta)
     T_obj_q = invert_pose(centroid_frame(P_h)) @ T_world_q0
     T_ee_q = invert_pose(T_obj_ee) @ T_obj_q
     demo_q = _recentred(skill.T_world_query, skill.clouds[skill.params[1]], P_t, settings.reference)
@@ -357,7 +357,7 @@ def _adapt_object_object(
         T_world_query=T_world_query,
         T_world_query0=T_world_q0,
         T_ee_query=T_ee_q,
-        query_loss=q.best_loss,
+        query_loss=query.best_loss,
         meta=meta,
         corrections_used=log.uses(),
     )
