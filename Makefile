@@ -21,8 +21,9 @@ demo: $(STAMP)
 lint: $(STAMP)
 	$(VENV)/bin/ruff check nodtamp tests
 
+# Two worker processes (the machine's two cores), each test file on one worker so its module fixtures are built once.
 test: lint
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n 2 --dist loadfile
 
 # The longer real checks (demo replays, full bench sections) behind the `slow` marker.
 test-slow: $(STAMP)
