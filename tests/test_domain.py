@@ -15,11 +15,6 @@ ROOT = Path(__file__).resolve().parents[1]
 DOMAIN_DIR = ROOT / "domains" / "tabletop"
 
 
-@pytest.fixture(scope="module")
-def domain():
-    return load_domain(DOMAIN_DIR)
-
-
 def test_candidate_labels(domain):
     handle = domain.symbol_of("mug_handle_pick", "eff")
     rim = domain.symbol_of("mug_rim_pick", "eff")

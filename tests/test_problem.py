@@ -10,7 +10,6 @@ from pathlib import Path
 import pytest
 
 from nodtamp.errors import PDDLError
-from nodtamp.planning.domain import load_domain
 from nodtamp.planning.problem import load_problem, parse_problem
 from nodtamp.planning.scene_spec import SceneSpec
 
@@ -46,11 +45,6 @@ SHIPPED = {
         (("in", "mug_0", "bin"), ("in", "mug_1", "cabinet")),
     ),
 }
-
-
-@pytest.fixture(scope="module")
-def domain():
-    return load_domain(DOMAIN_DIR)
 
 
 @pytest.fixture(scope="module")

@@ -4,9 +4,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import pytest
-
-from nodtamp.planning.domain import load_domain
 from nodtamp.planning.problem import parse_problem
 from nodtamp.planning.reachability import explain_unreachable, format_atom, relaxed_reachability
 from nodtamp.planning.scene_spec import SceneSpec
@@ -21,11 +18,6 @@ TCH = """(define (problem tch_variant)
   (:init {init})
   (:goal (and {goal})))
 """
-
-
-@pytest.fixture(scope="module")
-def domain():
-    return load_domain(ROOT / "domains" / "tabletop")
 
 
 def _variant(domain, goal, init="(handempty)"):

@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from nodtamp.errors import NodTampError, UnknownNameError
-from nodtamp.planning.domain import candidate_labels, load_domain
+from nodtamp.planning.domain import candidate_labels
 from nodtamp.planning.problem import load_problem, parse_problem
 from nodtamp.planning.reachability import explain_unreachable
 from nodtamp.planning.scene_spec import SceneSpec
@@ -22,11 +22,6 @@ TCH = """(define (problem tch_variant)
   (:init {init})
   (:goal (and {goal})))
 """
-
-
-@pytest.fixture(scope="module")
-def domain():
-    return load_domain(ROOT / "domains" / "tabletop")
 
 
 @pytest.fixture(scope="module")

@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 
 from nodtamp.errors import PDDLError, UnknownNameError
-from nodtamp.planning.domain import load_domain
 from nodtamp.planning.problem import load_problem, parse_problem
 from nodtamp.planning.scene_spec import SceneSpec
 from nodtamp.tasks import make_backend, make_scene
@@ -31,11 +30,6 @@ GOOD = """(define (problem p)
   (:goal (and (in mug_0 cabinet)
               (in mug_1 bin))))
 """
-
-
-@pytest.fixture(scope="module")
-def domain():
-    return load_domain(DOMAIN_DIR)
 
 
 @pytest.fixture(scope="module")

@@ -10,16 +10,10 @@ from pathlib import Path
 import pytest
 
 from nodtamp.errors import PDDLError
-from nodtamp.planning.domain import load_domain
 from nodtamp.planning.up import UPDomain, domain_pddl
 
 ROOT = Path(__file__).resolve().parents[1]
 DOMAIN_DIR = ROOT / "domains" / "tabletop"
-
-
-@pytest.fixture(scope="module")
-def domain():
-    return load_domain(DOMAIN_DIR)
 
 
 def test_pddl_text_has_constants_restrictions_and_blocking(domain):
