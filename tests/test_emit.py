@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from nodtamp.errors import PDDLError, UnknownNameError
+from nodtamp.errors import DemoFormatError, PDDLError, UnknownNameError
 from nodtamp.planning.domain import load_domain
 from nodtamp.planning.domain_spec import DomainSpec
 from nodtamp.planning.emit import (
@@ -116,7 +116,9 @@ def test_new_skill_type_needs_a_relation_in_symbolic_json(library):
     d = json.loads((DOMAIN_DIR / "symbolic.json").read_text())
     del d["relations"]["hang"]
     spec = DomainSpec.from_dict(d, path="my/symbolic.json")
-    with pytest.raises(UnknownNameError, match=r"my/symbolic\.json.*'hang'"):
+    # The demo file, the skill and the one line to add.
+    pattern = r"tool_hang\.npz: skill 'tool_hang' is of type 'hang', which my/symbolic\.json .*\"hang\": \"on\""
+    with pytest.raises(DemoFormatError, match=pattern):
         emit_domain(library, spec)
 
 

@@ -104,6 +104,21 @@ def test_segmentation_does_not_need_the_demonstrator_labels(demos):
         assert segs[0].label == f"{name}_0_pick"
 
 
+def test_skill_types_come_from_the_labels_not_a_fixed_list(demos):
+    """Any word may be a skill type (symbolic.json relates it to a predicate): the label's last word, or
+    its explicit ``type``; unlabelled segments fall back to the target's category."""
+    demo = demos["mug_rim_bin"]
+
+    def relabel(second):
+        return dataclasses.replace(demo, skills=(demo.skills[0], {**demo.skills[1], **second}))
+
+    assert segment_demo(relabel({"name": "mug_bin_stack"}))[1].name == "stack"
+    assert segment_demo(relabel({"name": "mug_2", "type": "drop"}))[1].name == "drop"
+    assert segment_demo(relabel({"name": "mug_bin_place_2"}))[1].name == "place"  # numbers are not words
+    with pytest.raises(DemoFormatError, match=r"skills\[1\]\.type is 'two words'"):
+        segment_demo(relabel({"type": "two words"}))
+
+
 def _rewrite(src: Path, out: Path, *, arrays=None, drop_arrays=(), meta=None, drop_meta=()) -> Path:
     out.mkdir(parents=True, exist_ok=True)
     with np.load(src.with_suffix(".npz")) as z:

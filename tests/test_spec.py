@@ -64,7 +64,7 @@ def test_explicit_spec_instances_and_cabinet_for_mug():
     s0 = make_scene(p, 0)
     mugs0 = {o.name: o.instance.name for o in s0.objects if o.category == "mug"}
     assert len(set(mugs0.values())) == 3  # offsets 0, 3, 6 of the held-out mugs
-    task = _spec_task(p)
+    task = _spec_task(p.scene_spec, p.name, p.scene_goal, f"problem {p.path}")
     sets = task.test_instances()
     assert {k: v.name for k, v in sets[0].items() if k.startswith("mug")} == mugs0
     assert {k: v.name for k, v in sets[1].items() if k.startswith("mug")} != mugs0  # the seed picks the set

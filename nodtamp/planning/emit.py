@@ -51,7 +51,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from nodtamp.errors import InvalidInputError
+from nodtamp.errors import DemoFormatError, InvalidInputError
 from nodtamp.planning.domain import (
     HAND_EMPTY,
     HOLDING,
@@ -76,6 +76,7 @@ __all__ = [
     "build_domain",
     "constraint_groups",
     "emit_domain",
+    "skill_relation",
     "format_distance_table",
     "write_domain",
 ]
@@ -224,7 +225,8 @@ def emit_domain(
     relations_used: list[str] = []
     operators = []
     for (skill_type, mode, sig), members in by_sig.items():
-        relation = spec.relation(skill_type)
+        first = members[0]
+        relation = skill_relation(spec, skill_type, mode, first.label, first.segment.path or f"<demo {first.demo}>")
         if mode == HAND_OBJECT and relation != HOLDING:
             raise InvalidInputError(
                 f"relation of hand-object skill type {skill_type!r} in {spec.path or SPEC_FILE}",
@@ -302,6 +304,23 @@ def emit_domain(
     )
     UPDomain(domain)  # validates the hand-written conditions (PDDLError with the spec's file and line)
     return domain
+
+
+def skill_relation(spec: DomainSpec, skill_type: str, mode: str, label: str, path: str) -> str:
+    """The predicate skill type ``skill_type`` adds, from ``symbolic.json``'s ``relations``. A type it does
+    not list is a ``DemoFormatError`` naming the demo file ``path``, the skill ``label`` and the line to add."""
+    known = dict(spec.relations)
+    if skill_type in known:
+        return known[skill_type]
+    line = f'"{skill_type}": "{"on" if mode == OBJECT_OBJECT else HOLDING}"'
+    existing = ", ".join(repr(v) for v in dict.fromkeys(known.values()) if v != HOLDING) or "'on'"
+    raise DemoFormatError(
+        path,
+        f"skill {label!r} is of type {skill_type!r}, which {spec.path or SPEC_FILE} does not relate to a "
+        f'predicate; add the line {line} to its "relations" (the relation the skill makes true: one of '
+        f"{existing}, or a new word, which becomes a predicate); a skill's type is its label's last word "
+        f'unless its label in the demo\'s .json sets "type"',
+    )
 
 
 def build_domain(

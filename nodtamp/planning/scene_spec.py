@@ -26,11 +26,13 @@ from nodtamp.errors import InvalidInputError, PDDLError, UnknownNameError
 if TYPE_CHECKING:  # pragma: no cover
     from nodtamp.planning.problem import Atom
 
-__all__ = ["RESTING", "SCENE_FORMAT_VERSION", "SCENE_SUFFIX", "ObjectSpec", "SceneSpec"]
+__all__ = ["MESH_SUFFIXES", "RESTING", "SCENE_FORMAT_VERSION", "SCENE_SUFFIX", "ObjectSpec", "SceneSpec"]
 
 SCENE_FORMAT_VERSION = 1
 SCENE_SUFFIX = ".scene.json"
 RESTING = ("upright", "lying")
+# The mesh files an object may be made from (read by ``nodtamp.shapes.MeshObject``).
+MESH_SUFFIXES = (".obj", ".stl")
 
 
 @dataclass(frozen=True)
@@ -43,6 +45,8 @@ class ObjectSpec:
     "clearance": m}`` (``Cabinet.for_mug`` of that mug); x, y: placement range (metres, world frame);
     yaw: radians (the file gives ``yaw_deg``, or ``yaw`` in radians); resting: ``upright`` or ``lying``
     (a frame on its side, as in ToolHang). Receptacles are static bodies (the simulator's default).
+    mesh: for an object made from a mesh file (the spec's ``"mesh"`` key), the file's absolute path
+    (checked to exist; ``instance`` is then None), and ``scale`` its units -> metres factor.
     """
 
     name: str
@@ -52,6 +56,8 @@ class ObjectSpec:
     y: tuple[float, float]
     yaw: tuple[float, float] = (0.0, 0.0)
     resting: str = "upright"
+    mesh: str | None = None
+    scale: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -170,7 +176,7 @@ class SceneSpec:
             if not isinstance(o, Mapping) or "name" not in o or "category" not in o:
                 raise err(f"objects[{i}] needs 'name' and 'category'", "objects")
             name = str(o["name"])
-            okeys = {"name", "category", "instance", "x", "y", "yaw_deg", "yaw", "resting", "about"}
+            okeys = {"name", "category", "instance", "mesh", "scale", "x", "y", "yaw_deg", "yaw", "resting", "about"}
             for k in o:
                 if k not in okeys:
                     raise err(f"unknown key of object {name!r}; valid keys: {', '.join(sorted(okeys))}", k, k)
@@ -194,9 +200,13 @@ class SceneSpec:
                 raise err(f"resting of {name!r} must be one of {', '.join(RESTING)}", name, resting)
             if resting == "lying" and o["category"] != "frame":
                 raise err(f"resting 'lying' is for frames; {name!r} is a {o['category']}", name, resting)
-            inst = o.get("instance", "test")
-            _check_instance_spec(inst, name, str(o["category"]), lambda m, tok, name=name: err(m, name, tok))
-            out.append(ObjectSpec(name, str(o["category"]), inst, interval("x"), interval("y"), yaw, resting))
+            mesh, scale = _mesh_spec(o, name, Path(path).parent, lambda m, tok, name=name: err(m, name, tok))
+            inst = None if mesh is not None else o.get("instance", "test")
+            if mesh is None:
+                _check_instance_spec(inst, name, str(o["category"]), lambda m, tok, name=name: err(m, name, tok))
+            out.append(
+                ObjectSpec(name, str(o["category"]), inst, interval("x"), interval("y"), yaw, resting, mesh, scale)
+            )
         names = [o.name for o in out]
         dup = [n for n in names if names.count(n) > 1]
         if dup:
@@ -244,6 +254,29 @@ def _non_finite(value: Any, key: str) -> str | None:
             if bad is not None:
                 return bad
     return None
+
+
+def _mesh_spec(o: Mapping[str, Any], name: str, folder: Path, err: Any) -> tuple[str | None, float]:
+    """The absolute path and scale of an object's ``mesh`` / ``scale`` keys ((None, 1.0) without ``mesh``);
+    the path is relative to the spec's ``folder`` and must name an existing .obj or .stl file."""
+    if "mesh" not in o:
+        if "scale" in o:
+            raise err(f"scale of {name!r} is for an object made from a mesh file; give 'mesh' too", "scale")
+        return None, 1.0
+    if "instance" in o:
+        raise err(f"give {name!r} either 'mesh' (a mesh file) or 'instance' (a procedural shape), not both", "instance")
+    mesh = o["mesh"]
+    if not isinstance(mesh, str) or not mesh:
+        raise err(f"mesh of {name!r} must be a path to an .obj or .stl file, relative to this spec", str(mesh))
+    if Path(mesh).suffix.lower() not in MESH_SUFFIXES:
+        raise err(f"mesh of {name!r} must be a {' or '.join(MESH_SUFFIXES)} file", mesh)
+    p = (folder / mesh).resolve()
+    if not p.is_file():
+        raise err(f"mesh of {name!r}: no file {p}; give a path relative to this spec's folder", mesh)
+    scale = o.get("scale", 1.0)
+    if isinstance(scale, bool) or not isinstance(scale, (int, float)) or scale <= 0:
+        raise err(f"scale of {name!r} must be a number > 0 (mesh file units -> metres)", str(scale))
+    return str(p), float(scale)
 
 
 def _check_instance_spec(inst: Any, name: str, category: str, err: Any) -> None:

@@ -3,7 +3,8 @@
 Every instance is a frozen dataclass (metres) with ``mesh()``, ``occupancy(points)``, ``frames()``,
 ``export_obj(dir)`` and ``collision_obj(cache_dir)``; every family has ``sample(rng)``,
 ``train_instances()``, ``test_instances()`` and ``demo_instance()``. ``FAMILIES`` maps category names to
-families; ``get_family(name)`` looks one up.
+families; ``get_family(name)`` looks one up. ``MeshObject`` is an object of any category from an OBJ / STL
+file (no family).
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from nodtamp.shapes.family import Family
 from nodtamp.shapes.frames import grasp_pose, pose
 from nodtamp.shapes.hang_frame import HangFrame
 from nodtamp.shapes.mesh_io import VHACD_PARAMS, default_cache_dir
+from nodtamp.shapes.mesh_object import MESH_FORMATS, MeshObject
 from nodtamp.shapes.mug import Mug, MugFamily, sample_mug
 from nodtamp.shapes.stand import Stand
 from nodtamp.shapes.tool import Tool
@@ -52,6 +54,7 @@ def get_family(name: str) -> Family:
 
 __all__ = [
     "FAMILIES",
+    "MESH_FORMATS",
     "VHACD_PARAMS",
     "Bin",
     "BinFamily",
@@ -62,6 +65,7 @@ __all__ = [
     "Family",
     "FrameFamily",
     "HangFrame",
+    "MeshObject",
     "Mug",
     "MugFamily",
     "ShapeInstance",

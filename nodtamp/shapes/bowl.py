@@ -77,6 +77,20 @@ class Bowl(ShapeInstance):
         """Outer radius at height z (metres), for 0 <= z <= height."""
         return math.sqrt(self.sphere_radius**2 - (z - self.sphere_centre_z) ** 2)
 
+    def nesting_height(self, lower: Bowl, steps: int = 200) -> float:
+        """Height (metres) of this bowl's base above ``lower``'s base when it rests coaxially in ``lower``:
+        the least lift at which this bowl's outer wall stays inside ``lower``'s cavity at every height they
+        share (a wider bowl rests on ``lower``'s rim), found on a ``steps``-level grid (~0.5 mm)."""
+        zs = np.linspace(lower.wall, lower.height, steps)
+        inner = np.array([lower.inner_radius(z) for z in zs])
+        for lift in np.linspace(lower.wall, lower.height, steps):
+            z_self = zs - lift
+            share = (z_self >= 0.0) & (z_self <= self.height)
+            outer = np.array([self.outer_radius(z) for z in z_self[share]])
+            if np.all(outer <= inner[share]):
+                return float(lift)
+        return float(lower.height)
+
     def _solid(self) -> manifold3d.Manifold:
         c, big_r, w = self.sphere_centre_z, self.sphere_radius, self.wall
         half = big_r + 0.01

@@ -6,10 +6,10 @@ call names ``physicsClientId=self.client``, so several worlds live side by side 
 
 Objects are ``nodtamp.shapes`` instances: the visual shape is the exact mesh (``export_obj``), the
 collision shape the cached convex decomposition (``collision_obj``: exact hulls for bins, cabinets,
-stands, bowls, hook frames and tools, whose ring hole VHACD fills; VHACD for mugs). Masses come from
-the mesh volume times a per-category density; the inertial frame sits at the mesh's centre of mass
-(PyBullet reports body poses at that frame, so :meth:`World.get_pose` converts back to the object
-frame of ``nodtamp.shapes``).
+stands, bowls, hook frames and tools, whose ring hole VHACD fills; VHACD for mugs and mesh files).
+Masses come from the mesh volume (an open mesh's: its convex hull's) times a per-category density; the
+inertial frame sits at the mesh's centre of mass (PyBullet reports body poses at that frame, so
+:meth:`World.get_pose` converts back to the object frame of ``nodtamp.shapes``).
 """
 
 from __future__ import annotations
@@ -143,6 +143,10 @@ class World(PhysicsClient):
         T = check_pose_array("T_world_obj", T_world_obj)
         fixed = instance.category in FIXED_CATEGORIES if fixed is None else bool(fixed)
         mesh = instance.mesh()
+        if not mesh.is_volume:
+            # An open mesh (a MeshObject from a non-watertight file) bounds no volume: its convex hull gives
+            # the mass, centre of mass and inertia instead.
+            mesh = mesh.convex_hull
         density = CATEGORY_DENSITY.get(instance.category, 1000.0)
         if fixed:
             mass_kg, com = 0.0, np.zeros(3)

@@ -30,15 +30,15 @@ from nodtamp.skills.modes import HAND_OBJECT, OBJECT_OBJECT
 
 __all__ = [
     "DEFAULT_HORIZON",
-    "SKILL_VERBS",
     "Segment",
     "read_demo",
     "segment_demo",
+    "skill_type",
     "validate_demo",
 ]
 
 DEFAULT_HORIZON = 20
-SKILL_VERBS = ("pick", "place", "insert", "hang")
+PICK = "pick"
 # The skill type of an object-object segment when the demo carries no label naming one: what one does
 # with a held object to a target of that category.
 TARGET_VERBS = {"cabinet": "insert", "stand": "insert", "frame": "hang", "bin": "place", "bowl": "place"}
@@ -52,7 +52,8 @@ class Segment:
     """One skill segment of a demo.
 
     Fields:
-        name: skill type, one of ``SKILL_VERBS`` (``pick`` for hand-object segments).
+        name: skill type (``pick`` for hand-object segments; for object-object ones the verb the demo's
+            label gives, e.g. ``insert``, ``hang`` or a new one such as ``stack``; see :func:`skill_type`).
         label: demo-specific skill name (the demonstrator's label when the demo carries one, e.g.
             ``mug_handle_pick``; otherwise ``<demo>_<index>_<name>``).
         mode: ``hand-object`` or ``object-object``.
@@ -138,11 +139,21 @@ def _first(rows: np.ndarray) -> int:
     return int(rows[0]) if len(rows) else -1
 
 
-def _verb(label: str | None, target_category: str) -> str:
+def skill_type(label: dict | None, target_category: str) -> str:
+    """The skill type of an object-object segment from its demonstrator label ``{"name": ..., "type": ...}``.
+
+    An explicit ``type`` wins; otherwise the label name's last word (``mug_bin_place`` -> ``place``,
+    ``bowl_stack`` -> ``stack``, ``tool_hang`` -> ``hang``). Any word may be a skill type: the domain's
+    ``symbolic.json`` says which relation it adds, and emission names the line to add for a type it does
+    not know. Without a label, the target's category decides (``TARGET_VERBS``, else ``place``).
+    """
     if label:
-        for part in reversed(label.lower().split("_")):
-            if part in SKILL_VERBS and part != "pick":
-                return part
+        explicit = label.get("type")
+        if explicit:
+            return str(explicit).lower()
+        words = [w for w in str(label.get("name") or "").lower().split("_") if w.isalpha()]
+        if words and words[-1] != PICK:
+            return words[-1]
     return TARGET_VERBS.get(target_category, "place")
 
 
@@ -168,6 +179,10 @@ def segment_demo(
     if len(switches) == 0:
         raise DemoFormatError(where, "gripper_closed never switches: no kinematic switch to segment at")
     labels = [sk.get("name") for sk in demo.skills] if demo.skills else []
+    for n, sk in enumerate(demo.skills or ()):
+        t = sk.get("type")
+        if t is not None and not (isinstance(t, str) and t.replace("_", "").isalnum() and t[0].isalpha()):
+            raise DemoFormatError(where, f"skills[{n}].type is {t!r}: expected a word such as 'place' or 'stack'")
     both = np.asarray(s.finger_contacts, dtype=bool).all(-1)  # (T, K): both fingers on object k
     contacts = np.asarray(s.object_contacts, dtype=bool)
     T = len(s)
@@ -185,7 +200,7 @@ def segment_demo(
                 )
             k = int(np.argmax(held_rows))
             seg = dict(
-                name="pick",
+                name=PICK,
                 mode=HAND_OBJECT,
                 objects=(names[k],),
                 grasp_row=row,
@@ -214,9 +229,9 @@ def segment_demo(
                 d = [np.inf if n == held else _cloud_distance(moved, demo.clouds[n].points) for n in names]
                 j, contact_row = int(np.argmin(d)), -1
             target = names[j]
-            label = labels[len(segments)] if len(segments) < len(labels) else None
+            label = demo.skills[len(segments)] if len(segments) < len(labels) else None
             seg = dict(
-                name=_verb(label, cats[target]),
+                name=skill_type(label, cats[target]),
                 mode=OBJECT_OBJECT,
                 objects=(held, target),
                 grasp_row=c0,

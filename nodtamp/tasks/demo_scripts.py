@@ -29,7 +29,13 @@ from nodtamp.tasks.mug_insertion import mug_cabinet_pose, mug_cabinet_preinsert_
 from nodtamp.tasks.scene import Scene
 from nodtamp.tasks.tool_hang import frame_grasp_tcp, frame_stand_pose, hang_waypoints, tool_grasp_tcp, tool_hook_pose
 
-__all__ = ["script_frame_stand", "script_mug_handle_cabinet", "script_mug_rim_bin", "script_tool_hang"]
+__all__ = [
+    "WaypointScript",
+    "script_frame_stand",
+    "script_mug_handle_cabinet",
+    "script_mug_rim_bin",
+    "script_tool_hang",
+]
 
 
 def _min_jerk(tau: np.ndarray) -> np.ndarray:
@@ -46,7 +52,7 @@ def _perturb(T: np.ndarray, rng: np.random.Generator, pos_sigma: float, rot_sigm
     return T @ make_pose(dR, rng.normal(0.0, pos_sigma, 3) if pos_sigma > 0 else np.zeros(3))
 
 
-class _Script:
+class WaypointScript:
     """Builds steps from waypoints: minimum-jerk timing, optional slow wobble on Cartesian moves, and
     joint-space moves (IK at the goal, closest to the current posture) for the large transfers, so the
     arm never has to swap IK branches mid-path."""
@@ -131,7 +137,7 @@ def script_mug_handle_cabinet(backend: Any, scene: Scene, rng: np.random.Generat
     """Pick the mug by its handle, push it into the side-opening cabinet, let go and back out."""
     mug, cab = scene.object("mug").instance, scene.object("cabinet").instance
     world = backend.world
-    s = _Script(backend, rng, noise)
+    s = WaypointScript(backend, rng, noise)
     G = _perturb(
         world.get_pose("mug") @ mug.frame("handle_grasp"), rng, 0.0015 * noise, math.radians(1.0) * noise
     )
@@ -155,7 +161,7 @@ def script_mug_rim_bin(backend: Any, scene: Scene, rng: np.random.Generator, noi
     """Pick the mug by its rim from above and put it down upright in the bin."""
     mug, b = scene.object("mug").instance, scene.object("bin").instance
     world = backend.world
-    s = _Script(backend, rng, noise)
+    s = WaypointScript(backend, rng, noise)
     G = _perturb(
         world.get_pose("mug") @ mug.frame("rim_grasp"), rng, 0.0015 * noise, math.radians(1.0) * noise
     )
@@ -178,7 +184,7 @@ def script_frame_stand(backend: Any, scene: Scene, rng: np.random.Generator, noi
     """Pick the frame and insert its peg into the stand's hole."""
     frame, stand = scene.object("frame").instance, scene.object("stand").instance
     world = backend.world
-    s = _Script(backend, rng, noise)
+    s = WaypointScript(backend, rng, noise)
     G = _perturb(
         world.get_pose("frame") @ frame_grasp_tcp(frame), rng, 0.0015 * noise, math.radians(1.0) * noise
     )
@@ -201,7 +207,7 @@ def script_tool_hang(backend: Any, scene: Scene, rng: np.random.Generator, noise
     """Pick the tool and thread its ring over the frame's hook until it rests on the arm."""
     tool, frame = scene.object("tool").instance, scene.object("frame").instance
     world = backend.world
-    s = _Script(backend, rng, noise)
+    s = WaypointScript(backend, rng, noise)
     G = _perturb(
         world.get_pose("tool") @ tool_grasp_tcp(tool), rng, 0.0015 * noise, math.radians(1.0) * noise
     )

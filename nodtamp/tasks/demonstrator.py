@@ -48,7 +48,7 @@ from nodtamp.tasks.table_clear import TableClear
 from nodtamp.tasks.task import make_scene_backend
 from nodtamp.tasks.tool_hang import ToolHang
 
-__all__ = ["DEMOS", "DemoSpec", "record_demo", "record_demos", "replay_demo"]
+__all__ = ["DEMOS", "DemoSpec", "camera_meta", "record_demo", "record_demos", "replay_demo"]
 
 
 # ----------------------------------------------------------------------------------------------- records
@@ -193,22 +193,10 @@ def record_demo(
             f"demo {name!r} (seed {seed}) did not reach its goal: {outcome.messages} "
             f"{outcome.info.get('goal')}"
         )
-    cams = [
-        {
-            "name": c.name,
-            "width": c.width,
-            "height": c.height,
-            "K": c.K.tolist(),
-            "T_world_camera": c.T_world_camera.tolist(),
-            "near": c.near,
-            "far": c.far,
-        }
-        for c in backend.cameras
-    ]
     meta = {
         "seed": seed,
         "noise_scale": noise,
-        "cameras": cams,
+        "cameras": camera_meta(backend),
         "recording_goal": outcome.info.get("goal"),
         "physics_time_step_s": backend.world.time_step,
     }
@@ -230,6 +218,23 @@ def record_demos(
         demo = record_demo(name, seed, **kwargs)
         paths += list(save_demo(demo, out_dir))
     return paths
+
+
+def camera_meta(backend: Any) -> list[dict[str, Any]]:
+    """The backend's cameras as JSON (name, size, intrinsics K, pose T_world_camera, clip planes), for a
+    demo's metadata."""
+    return [
+        {
+            "name": c.name,
+            "width": c.width,
+            "height": c.height,
+            "K": c.K.tolist(),
+            "T_world_camera": c.T_world_camera.tolist(),
+            "near": c.near,
+            "far": c.far,
+        }
+        for c in backend.cameras
+    ]
 
 
 # ----------------------------------------------------------------------------------------------- replay

@@ -13,9 +13,10 @@ from typing import Any
 import numpy as np
 
 from nodtamp.geometry import invert_pose, transform_points
-from nodtamp.shapes import Bin, Cabinet, HangFrame, Mug, Stand, Tool
+from nodtamp.shapes import Bin, Bowl, Cabinet, HangFrame, Mug, Stand, Tool
 
 __all__ = [
+    "bowl_stacked",
     "frame_in_stand",
     "held",
     "mug_in_bin",
@@ -159,6 +160,33 @@ def tool_on_hook(world: Any, robot: Any, tool_name: str, frame_name: str) -> Res
     return ok, {
         "arm_axis_radial_in_ring_m": radial,
         "encircled": encircled,
+        "on_table_or_floor": on_table,
+        **rest,
+    }
+
+
+def bowl_stacked(
+    world: Any, robot: Any, upper_name: str, lower_name: str, max_radial_frac: float = 0.35,
+    max_tilt_deg: float = 15.0,
+) -> Result:
+    """The upper bowl rests in (or on the rim of) the lower one: its base centre within
+    ``max_radial_frac`` of the lower bowl's rim radius from the lower bowl's axis and between the lower
+    bowl's floor (3 mm of slack) and its rim, tilted at most ``max_tilt_deg`` from the lower bowl's axis,
+    touching neither table nor floor, released and at rest."""
+    upper, lower = world.object(upper_name).instance, world.object(lower_name).instance
+    assert isinstance(upper, Bowl) and isinstance(lower, Bowl)
+    T_lower_upper = invert_pose(world.get_pose(lower_name)) @ world.get_pose(upper_name)
+    base = T_lower_upper[:3, 3]
+    radial = float(np.hypot(base[0], base[1]))
+    tilt = float(math.degrees(math.acos(float(np.clip(T_lower_upper[2, 2], -1, 1)))))
+    within = radial <= max_radial_frac * lower.rim_radius and lower.wall - 0.003 <= base[2] <= lower.height
+    on_table = world.in_contact(upper_name, "table") or world.in_contact(upper_name, "floor")
+    rest_ok, rest = released_and_at_rest(world, robot, upper_name)
+    ok = within and tilt <= max_tilt_deg and not on_table and rest_ok
+    return ok, {
+        "base_radial_m": radial,
+        "base_height_m": float(base[2]),
+        "tilt_deg": tilt,
         "on_table_or_floor": on_table,
         **rest,
     }

@@ -17,7 +17,7 @@ import numpy as np
 from nodtamp.backend import check_pose_array
 from nodtamp.errors import InvalidInputError, UnknownNameError
 from nodtamp.geometry import pos_quat_xyzw_from_pose, pose_from_pos_quat_xyzw
-from nodtamp.shapes import Bin, Bowl, Cabinet, HangFrame, Mug, ShapeInstance, Stand, Tool
+from nodtamp.shapes import Bin, Bowl, Cabinet, HangFrame, MeshObject, Mug, ShapeInstance, Stand, Tool
 
 __all__ = ["SHAPE_CLASSES", "GoalAtom", "ObjectPlacement", "Scene", "instance_from_dict", "instance_to_dict"]
 
@@ -36,7 +36,10 @@ GoalAtom = tuple[str, ...]
 
 
 def instance_to_dict(instance: ShapeInstance) -> dict[str, Any]:
-    """JSON-able description of a procedural instance: category, name and parameters (metres)."""
+    """JSON-able description of an instance: category, name and parameters (metres), or for a
+    ``MeshObject`` category, name, ``mesh`` (its file's path) and ``scale``."""
+    if isinstance(instance, MeshObject):
+        return {"category": instance.category, "name": instance.name, "mesh": instance.path, "scale": instance.scale}
     return {
         "category": instance.category,
         "name": instance.name,
@@ -45,8 +48,12 @@ def instance_to_dict(instance: ShapeInstance) -> dict[str, Any]:
 
 
 def instance_from_dict(d: Mapping[str, Any]) -> ShapeInstance:
-    """Inverse of :func:`instance_to_dict`."""
+    """Inverse of :func:`instance_to_dict` (a dict with ``mesh`` is a ``MeshObject`` of any category)."""
     category = d.get("category")
+    if "mesh" in d:
+        return MeshObject(
+            str(d["mesh"]), d.get("scale", 1.0), mesh_category=str(category or ""), name=str(d.get("name", ""))
+        )
     if category not in SHAPE_CLASSES:
         raise UnknownNameError("category", category, SHAPE_CLASSES)
     return SHAPE_CLASSES[category](**dict(d["params"]), name=str(d.get("name", "")))

@@ -15,13 +15,17 @@ objects that are not the task's roles a ``PDDLError`` at their line of the probl
 from __future__ import annotations
 
 import dataclasses
+import os
 from collections.abc import Mapping, Sequence
+from pathlib import Path
 from typing import Any
 
-from nodtamp.errors import UnknownNameError
+import numpy as np
+
+from nodtamp.errors import InvalidInputError, UnknownNameError
 from nodtamp.planning.problem import Atom, Problem, check_scene_objects
-from nodtamp.planning.scene_spec import ObjectSpec
-from nodtamp.shapes import Cabinet, get_family
+from nodtamp.planning.scene_spec import ObjectSpec, SceneSpec
+from nodtamp.shapes import Cabinet, MeshObject, get_family
 from nodtamp.tasks.mug_insertion import cabinet_insertion_reachable, handle_approach_clear
 from nodtamp.tasks.mug_picking import mug_grasps_reachable
 from nodtamp.tasks.registry import TASKS, get_task
@@ -30,7 +34,7 @@ from nodtamp.tasks.table_clear import bin_drop_reachable
 from nodtamp.tasks.task import PlacementRange, Task, make_scene_backend, offset_along_approach, reachable
 from nodtamp.tasks.tool_hang import frame_grasp_tcp, frame_resting_pose, frame_stand_pose
 
-__all__ = ["make_backend", "make_scene"]
+__all__ = ["make_backend", "make_scene", "scene_from_spec_file"]
 
 
 def make_scene(problem: Problem, seed: int, split: str | None = None) -> Scene:
@@ -46,9 +50,24 @@ def make_scene(problem: Problem, seed: int, split: str | None = None) -> Scene:
         scene = get_task(spec.task).make_scene(int(seed), split=split)
         meta = {**scene.meta, "problem": problem.path, "task_layout": spec.task}
         return dataclasses.replace(scene, goal=problem.scene_goal, meta=meta)
-    task = _spec_task(problem)
+    task = _spec_task(spec, problem.name, problem.scene_goal, f"problem {problem.path}")
     scene = task.make_scene(int(seed), split=split)
     return dataclasses.replace(scene, settle_s=spec.settle_s, meta={**scene.meta, "problem": problem.path})
+
+
+def scene_from_spec_file(
+    path: str | os.PathLike[str], seed: int, goal: Sequence[Atom] = (), split: str | None = None
+) -> Scene:
+    """A seeded layout of an explicit scene spec file without a PDDL problem (e.g. to record a demo of a
+    relation the domain does not know yet): the spec's objects in their ranges, ``goal`` atoms as the
+    scene's goal. Raises ``PDDLError`` for a malformed spec and ``InvalidInputError`` for a task layout."""
+    spec = SceneSpec.load(path)
+    if spec.task is not None:
+        raise InvalidInputError(f"scene spec {spec.path}", f"task {spec.task!r}", "an explicit 'objects' list")
+    name = Path(path).name.removesuffix(".json").removesuffix(".scene")
+    task = _spec_task(spec, name, tuple(tuple(a) for a in goal), f"scene spec {spec.path}")
+    scene = task.make_scene(int(seed), split=split or spec.split)
+    return dataclasses.replace(scene, settle_s=spec.settle_s, meta={**scene.meta, "scene_spec": spec.path})
 
 
 def make_backend(problem: Problem, seed: int, split: str | None = None, **kwargs: Any) -> Any:
@@ -72,9 +91,12 @@ def _check_task_objects(problem: Problem) -> None:
 def _reach_poses_ok(atoms: Sequence[Atom], placements: Mapping[str, Any], instances: Mapping[str, Any]) -> bool:
     """The grasps / placements each atom needs are within the Panda's reach (the tasks' feasibility
     checks, by relation and categories; a mug for the cabinet also needs its handle approach clear of the
-    cabinet); atoms over objects without such a check pass."""
+    cabinet); atoms over objects without such a check pass, as do atoms over mesh-file objects (which have no
+    semantic frames to check)."""
     for atom in atoms:
         rel, *args = atom
+        if any(isinstance(instances.get(a), MeshObject) for a in args):
+            continue
         cats = tuple(instances[a].category for a in args if a in instances)
         if len(cats) != len(args):
             continue
@@ -99,6 +121,13 @@ def _reach_poses_ok(atoms: Sequence[Atom], placements: Mapping[str, Any], instan
             above = G_in.copy()
             above[2, 3] += 0.05
             ok = reachable([G, offset_along_approach(G, 0.1), G_in, above])
+        elif rel == "stacked" and cats == ("bowl", "bowl"):
+            top, base = args
+            G = placements[top] @ instances[top].frame("rim_grasp")
+            T_stacked = np.array(placements[base], dtype=float)
+            T_stacked[2, 3] += instances[top].nesting_height(instances[base]) + 0.01
+            G_stacked = T_stacked @ instances[top].frame("rim_grasp")
+            ok = reachable([G, offset_along_approach(G, 0.1), G_stacked, offset_along_approach(G_stacked, 0.12)])
         else:
             continue
         if not ok:
@@ -106,18 +135,20 @@ def _reach_poses_ok(atoms: Sequence[Atom], placements: Mapping[str, Any], instan
     return True
 
 
-def _spec_task(problem: Problem) -> Task:
-    """A ``nodtamp.tasks.Task`` built from an explicit scene spec (seeded layouts, footprint rejection,
-    reachability of the ``reach`` atoms)."""
-    spec = problem.scene_spec
+def _spec_task(spec: SceneSpec, name: str, goal: Sequence[Atom], description: str) -> Task:
+    """A ``nodtamp.tasks.Task`` named ``name`` built from an explicit scene spec with ``goal`` (seeded
+    layouts, footprint rejection, reachability of the ``reach`` atoms, default the goal)."""
     objs = spec.objects
     derived = [o for o in objs if isinstance(o.instance, Mapping) and "for_mug" in o.instance]
     fixtures = [o.name for o in objs if o.category in ("cabinet", "bin", "stand")]
     order = spec.placement_order or tuple(fixtures + [o.name for o in objs if o.name not in fixtures])
     order = tuple(order) + tuple(o.name for o in objs if o.name not in order)
-    reach = spec.reach if spec.reach is not None else problem.scene_goal
+    reach = spec.reach if spec.reach is not None else tuple(goal)
+    task_name, task_description, task_goal = name, description, tuple(tuple(a) for a in goal)
 
     def resolve(o: ObjectSpec, index: int | None) -> Any:
+        if o.mesh is not None:  # the same file in every split and trial
+            return MeshObject(o.mesh, o.scale, mesh_category=o.category, name=o.name)
         fam = get_family(o.category)
         inst = o.instance
         if inst == "demo" or index is None and inst == "test":
@@ -139,8 +170,8 @@ def _spec_task(problem: Problem) -> Task:
         return tests[(index + int(inst["test_offset"])) % len(tests)]
 
     class SpecTask(Task):
-        name = problem.name
-        description = f"problem {problem.path}"
+        name = task_name
+        description = task_description
         roles = {o.name: o.category for o in objs}
         reset_ranges = {o.name: PlacementRange(o.x, o.y, o.yaw) for o in objs}
         placement_order = order
@@ -161,7 +192,7 @@ def _spec_task(problem: Problem) -> Task:
             return super().complete_instances(out)
 
         def goal(self) -> tuple[tuple[str, ...], ...]:
-            return problem.scene_goal
+            return task_goal
 
         def resting_pose(self, name: str, instance: Any) -> Any:
             if spec.object(name).resting == "lying":

@@ -295,6 +295,7 @@ def evaluate_atom(world: Any, robot: Any, atom: Sequence[str]) -> tuple[bool, di
         ("in", ("mug", "bin")): pred.mug_in_bin,
         ("in", ("frame", "stand")): pred.frame_in_stand,
         ("on", ("tool", "frame")): pred.tool_on_hook,
+        ("stacked", ("bowl", "bowl")): pred.bowl_stacked,
         ("holding", ("mug",)): pred.mug_lifted,
     }
     fn = table.get((rel, cats))
