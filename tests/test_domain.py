@@ -30,14 +30,14 @@ def test_candidate_labels(domain):
 def test_lookups_name_the_valid_choices(domain):
     handle = domain.symbol_of("mug_handle_pick", "eff")
     assert domain.symbol(handle).members[0] == ("mug_handle_pick", "eff", 0)
-    with pytest.raises(UnknownNameError, match=r"unknown constraint symbol 'g_bowl_0'.*'g_mug_0'"):
-        domain.symbol("g_bowl_0")
+    with pytest.raises(UnknownNameError, match=r"unknown constraint symbol 'g_cup_0'.*'g_mug_0'"):
+        domain.symbol("g_cup_0")
     with pytest.raises(UnknownNameError, match=r"mug_handle_pick\.eff\[0\]"):
         domain.symbol_of("mug_handle_pick", "eff", 3)
     with pytest.raises(UnknownNameError, match="unknown predicate 'inside'"):
         domain.predicate("inside")
     assert domain.predicate("in") == (("o", "item"), ("t", "item"))
-    assert domain.parent("mug") == "item" and domain.parent("bowl") is None
+    assert domain.parent("mug") == "item" and domain.parent("cup") is None
     assert domain.is_subtype("mug", "object") and "mug-grasp" in domain.type_names
 
 

@@ -32,6 +32,8 @@ OPERATORS = {
     "place-mug-bin": ("place", ("mug", "bin"), ("mug_bin_place",)),
     "pick-tool": ("pick", ("tool",), ("tool_pick",)),
     "hang-tool-frame": ("hang", ("tool", "frame"), ("tool_hang",)),
+    "pick-bowl": ("pick", ("bowl",), ("bowl_rim_pick",)),
+    "stack-bowl-bowl": ("stack", ("bowl", "bowl"), ("bowl_stack",)),
 }
 
 
@@ -84,11 +86,12 @@ def test_operators_and_types(domain):
     assert domain.operator("pick-mug").relation == "holding"
     assert set(domain.operator("pick-mug").grasp_symbols) == {s.name for s in domain.grasp_symbols("mug")}
     assert domain.operator("hang-tool-frame").conditions == ("(exists (?st - stand) (in ?target ?st))",)
-    assert set(domain.categories) == {"mug", "bin", "cabinet", "stand", "frame", "tool"}
+    assert set(domain.categories) == {"mug", "bin", "cabinet", "stand", "frame", "tool", "bowl"}
+    assert domain.operator("stack-bowl-bowl").relation == "stacked"  # a relation only the bowl demo adds
     assert all(domain.is_subtype(c, "item") for c in domain.categories)
     assert domain.is_subtype("mug-grasp", "grasp") and not domain.is_subtype("mug", "grasp")
     with pytest.raises(UnknownNameError, match="pick-mug"):
-        domain.operator("pick-bowl")
+        domain.operator("pick-cup")
 
 
 def test_checked_in_domain_is_current(domain):

@@ -36,6 +36,14 @@ SHIPPED = {
         {"stand": "stand", "frame": "frame", "tool": "tool"},
         (("in", "frame", "stand"),),
     ),
+    "bowls_and_mug_bin": (
+        {"bowl_0": "bowl", "bowl_1": "bowl", "mug": "mug", "bin": "bin"},
+        (("stacked", "bowl_0", "bowl_1"), ("in", "mug", "bin")),
+    ),
+    "bowls_and_mug_cabinet": (
+        {"bowl_0": "bowl", "bowl_1": "bowl", "mug": "mug", "cabinet": "cabinet"},
+        (("stacked", "bowl_0", "bowl_1"), ("in", "mug", "cabinet")),
+    ),
     "three_mugs": (
         {"mug_0": "mug", "mug_1": "mug", "mug_2": "mug", "bin_0": "bin", "bin_1": "bin", "cabinet": "cabinet"},
         (("in", "mug_0", "bin_0"), ("in", "mug_1", "bin_1"), ("in", "mug_2", "cabinet")),
@@ -133,7 +141,7 @@ def test_unknown_object_lists_valid_objects(tch_spec, domain):
 
 def test_unknown_predicate_lists_valid_predicates(tch_spec, domain):
     bad = GOOD.replace("(in mug_0 cabinet)", "(inside mug_0 cabinet)")
-    pattern = r"bad\.pddl:8: unknown predicate; valid predicates: handempty, holding, in, on.* at 'inside'"
+    pattern = r"bad\.pddl:8: unknown predicate; valid predicates: handempty, holding, stacked, in, on.* at 'inside'"
     with pytest.raises(PDDLError, match=pattern):
         _parse(bad, tch_spec, domain)
 
@@ -149,8 +157,8 @@ def test_wrong_arity_and_type_mismatch(tch_spec, domain):
 
 
 def test_unknown_type_section_and_goal_forms(tch_spec, domain):
-    with pytest.raises(PDDLError, match=r":6: unknown object type for 'bin'; valid types: .*bin.*mug.* at 'bowl'"):
-        _parse(GOOD.replace("bin - bin", "bin - bowl"), tch_spec, domain)
+    with pytest.raises(PDDLError, match=r":6: unknown object type for 'bin'; valid types: .*bin.*mug.* at 'cup'"):
+        _parse(GOOD.replace("bin - bin", "bin - cup"), tch_spec, domain)
     with pytest.raises(PDDLError, match=r":7: unknown problem section; valid sections: .* at ':init-state'"):
         _parse(GOOD.replace("(:init", "(:init-state"), tch_spec, domain)
     with pytest.raises(PDDLError, match=r":8: goals are a conjunction of positive atoms.* at 'or'"):

@@ -141,7 +141,7 @@ def test_bad_arguments(domain, tch):
         SkeletonGenerator(domain, tch, planner="lama")
     gen = SkeletonGenerator(domain, tch, planner="fast-downward")
     with pytest.raises(UnknownNameError, match="pick-mug"):
-        gen.block(GroundAction("pick-bowl", "pick", ("bowl",), ()))
+        gen.block(GroundAction("pick-cup", "pick", ("cup",), ()))
 
 
 def test_planner_runs_pin_the_hash_seed_and_restore_it(domain, tch, monkeypatch):

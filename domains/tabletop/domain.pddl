@@ -2,10 +2,11 @@
  (:requirements :strips :typing :negative-preconditions :disjunctive-preconditions :equality :existential-preconditions)
  (:types
     item grasp - object
-    frame-grasp mug-grasp tool-grasp - grasp
-    frame stand mug cabinet bin tool - item
+    bowl-grasp frame-grasp mug-grasp tool-grasp - grasp
+    bowl frame stand mug cabinet bin tool - item
  )
  (:constants
+   g_bowl_0 - bowl-grasp
    g_frame_0 - frame-grasp
    g_mug_0 g_mug_1 - mug-grasp
    g_tool_0 - tool-grasp
@@ -13,8 +14,11 @@
  (:predicates 
              (handempty)
              (holding ?o - item ?g - grasp)
+             (stacked ?o - item ?t - item)
              (in ?o - item ?t - item)
              (on ?o - item ?t - item)
+             (blocked-pick-bowl ?obj_bowl - bowl ?g_bowl - bowl-grasp)
+             (blocked-stack-bowl-bowl ?held_bowl - bowl ?target_bowl - bowl ?g_bowl - bowl-grasp)
              (blocked-pick-frame ?obj_frame - frame ?g_frame - frame-grasp)
              (blocked-insert-frame-stand ?held_frame - frame ?target_stand - stand ?g_frame - frame-grasp)
              (blocked-pick-mug ?obj_mug - mug ?g_mug - mug-grasp)
@@ -23,6 +27,15 @@
              (blocked-pick-tool ?obj_tool - tool ?g_tool - tool-grasp)
              (blocked-hang-tool-frame ?held_tool - tool ?target_frame - frame ?g_tool - tool-grasp)
  )
+ (:action pick-bowl
+  :parameters ( ?obj_bowl - bowl ?g_bowl - bowl-grasp)
+  :precondition (and (handempty) (not (exists (?s - item)
+ (or (in ?obj_bowl ?s) (on ?obj_bowl ?s)))) (not (blocked-pick-bowl ?obj_bowl ?g_bowl)))
+  :effect (and (holding ?obj_bowl ?g_bowl) (not (handempty))))
+ (:action stack-bowl-bowl
+  :parameters ( ?held_bowl - bowl ?target_bowl - bowl ?g_bowl - bowl-grasp)
+  :precondition (and (holding ?held_bowl ?g_bowl) (not (blocked-stack-bowl-bowl ?held_bowl ?target_bowl ?g_bowl)))
+  :effect (and (stacked ?held_bowl ?target_bowl) (not (holding ?held_bowl ?g_bowl)) (handempty)))
  (:action pick-frame
   :parameters ( ?obj_frame - frame ?g_frame - frame-grasp)
   :precondition (and (handempty) (not (exists (?s - item)
