@@ -10,19 +10,22 @@ A plan is a list of backend steps per skeleton action:
   back along the TCP approach axis (and up for a top-down release).
 
 This module imports no simulator: ``Solution.execute`` runs the plan in the backend it was made in,
-through the backend protocol.
+through the backend protocol -- open loop (``replan=0``: every command in one ``execute``), or closed
+loop (``replan=N``: skill by skill, observing after each and replanning up to N times where a skill's
+effect is not seen; the ``closed_loop`` that ``nodtamp.solve`` hands in, :mod:`nodtamp.planning.replanning`).
 """
 
 from __future__ import annotations
 
 import contextlib
 import enum
+import numbers
 import os
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from nodtamp.errors import NodTampError
+from nodtamp.errors import InvalidInputError, NodTampError
 
 __all__ = ["Plan", "PlanStep", "Solution", "StageTimer", "Status"]
 
@@ -83,7 +86,9 @@ class Solution:
 
     Fields: status; plan (None unless SOLVED, or the partial plan of the last failure); timings
     (seconds per stage: perception, skeleton, reasoning, adaptation, motion, planning_total); messages
-    (what happened, in order); method; seed; backend (the world the plan was made in, for ``execute``).
+    (what happened, in order); method; seed; backend (the world the plan was made in, for ``execute``);
+    closed_loop: ``(solution, replans) -> Outcome``, the closed-loop execution ``execute(replan=N)`` runs
+    (``nodtamp.solve`` sets it: a ``nodtamp.planning.replanning.ClosedLoop``).
     """
 
     status: Status
@@ -95,6 +100,7 @@ class Solution:
     problem: Any = None
     backend: Any = None
     info: Mapping[str, Any] = field(default_factory=dict)
+    closed_loop: Any = None
 
     @property
     def skeleton(self) -> list[str]:
@@ -118,14 +124,25 @@ class Solution:
             for s in self.plan.steps
         ]
 
-    def execute(self, *, gif: str | os.PathLike[str] | None = None, gif_fps: float = 10.0) -> Any:
+    def execute(self, *, replan: int = 0, gif: str | os.PathLike[str] | None = None, gif_fps: float = 10.0) -> Any:
         """Run the plan in the backend it was made in and judge the goal; returns the backend's ``Outcome``.
-        ``gif``: also write an animation of the execution there, by the backend's
-        ``recording(path, fps)`` context (a backend without one cannot record)."""
+
+        ``replan``: 0 runs every command open loop in one ``execute`` call; N > 0 runs skill by skill,
+        observes after each and replans from the observed state where a skill's effect is not seen, up
+        to N times in all (``Outcome.info["replans"]``: one record per replan, ``info["effect_checks"]``:
+        one per executed skill). ``gif``: also write an animation of the execution there, by the
+        backend's ``recording(path, fps)`` context (a backend without one cannot record)."""
         if self.status is not Status.SOLVED or self.plan is None:
             raise NodTampError(f"cannot execute a solution with status {self.status.value}: {self.messages[-1:]}")
         if self.backend is None:
             raise NodTampError("this solution has no backend to execute in (it was closed)")
+        if isinstance(replan, bool) or not isinstance(replan, numbers.Integral) or replan < 0:
+            raise InvalidInputError("replan", replan, "a number of replans >= 0 (0: open loop)")
+        if replan > 0 and self.closed_loop is None:
+            raise NodTampError(
+                "this solution has no closed_loop to replan with (make it with nodtamp.solve.solve), "
+                "or execute it open loop with replan=0"
+            )
         recording: Any = contextlib.nullcontext()
         if gif is not None:
             if not hasattr(self.backend, "recording"):
@@ -135,7 +152,9 @@ class Solution:
                 )
             recording = self.backend.recording(gif, gif_fps)
         with recording:
-            return self.backend.execute(self.plan.commands)
+            if replan == 0:
+                return self.backend.execute(self.plan.commands)
+            return self.closed_loop(self, int(replan))
 
     def close(self) -> None:
         if self.backend is not None:
@@ -158,4 +177,8 @@ class Solution:
         if outcome is not None:
             d["success"] = bool(outcome.success)
             d["outcome_messages"] = list(outcome.messages)
+            info = getattr(outcome, "info", None) or {}
+            d["replans"] = list(info.get("replans", []))
+            if "effect_checks" in info:
+                d["effect_checks"] = list(info["effect_checks"])
         return d

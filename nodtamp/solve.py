@@ -16,6 +16,11 @@ its action, except where the set-points sweep the arm into another object: then 
 aside without blocking its actions and the next one is asked for in top-k order
 (:meth:`SkeletonGenerator.widen`), since that neighbour may be moved first. When every order sweeps into a
 neighbour, the first is planned without the check.
+
+A problem whose init holds an object (``(holding mug_0 g_mug_1)``: a replan from an observed state,
+:mod:`nodtamp.planning.replanning`) is refined from that grasp: the object observed in the hand rides in
+it from the start. Every ``Solution`` carries its ``closed_loop`` (the same method, settings, library
+and backend replan there), which ``Solution.execute(replan=N)`` runs.
 """
 
 from __future__ import annotations
@@ -129,6 +134,64 @@ def _bind(skeleton: Any, problem: Any, library: Any, method: Method, rng: np.ran
     return (solve_binding(streams, goal_refs) if ucs else random_binding(streams, rng)), None
 
 
+def _held_object(problem: Any) -> str | None:
+    """The object the init says the hand holds (``(holding obj g)``), or None."""
+    from nodtamp.planning.domain import HOLDING
+
+    held = [a[1] for a in problem.init if a[0] == HOLDING and len(a) > 1]
+    return held[0] if held else None
+
+
+def _perceive(obs: Any, settings: SolveSettings, seed: int, prior_clouds: Any) -> dict[str, Any]:
+    """The observed clouds; with ``prior_clouds`` (name -> PointCloud), an object no camera sees now
+    takes its cloud from there (``ObjectNotVisibleError`` when it has none)."""
+    from nodtamp.perception import ObjectNotVisibleError, segment_point_clouds
+
+    kw = {"noise_sigma_m": settings.noise_sigma_m, "rng": np.random.default_rng(seed)}
+    try:
+        return segment_point_clouds(obs, settings.n_points, **kw)
+    except ObjectNotVisibleError as e:
+        if not prior_clouds or e.object_name not in prior_clouds:
+            raise
+    kw["rng"] = np.random.default_rng(seed)
+    clouds = segment_point_clouds(obs, settings.n_points, skip_missing=True, **kw)
+    for name in obs.masks:
+        if name not in clouds:
+            if name not in prior_clouds:
+                return segment_point_clouds(obs, settings.n_points, names=[name], **kw)  # raises, naming it
+            clouds[name] = prior_clouds[name]
+    return clouds
+
+
+def _refine_holding(
+    held: str,
+    skeleton: Any,
+    binding: Any,
+    clouds: Any,
+    obs: Any,
+    adapt: Any,
+    refine_settings: Any,
+    timer: StageTimer,
+    messages: list[str],
+    seed: int,
+) -> Any:
+    """``refine_plan`` from a hand that holds ``held`` as observed: it rides in the hand of the planning
+    scene from the joints now, with its grasp the TCP pose now in its observed cloud's frame."""
+    from nodtamp.planning.refine import HELD_GRIPPER_WIDTH_M, _Refiner
+    from nodtamp.skills import GRIPPER, grasp_relation
+
+    q = np.asarray(obs.joint_positions, dtype=float)
+    refiner = _Refiner(clouds, q, adapt, refine_settings, timer, messages, seed)
+    try:
+        refiner.scene.attach(held, q_grasp=q)
+        refiner.scene.gripper_width = HELD_GRIPPER_WIDTH_M
+        refiner.T_world_ee_grasp = np.asarray(obs.T_world_ee, dtype=float)
+        refiner.state = {(held, GRIPPER): grasp_relation(obs.T_world_ee, np.asarray(clouds[held].points))}
+        return refiner.run(skeleton, binding)
+    finally:
+        refiner.scene.close()
+
+
 def solve(
     problem: Any,
     *,
@@ -139,6 +202,7 @@ def solve(
     backend: Any = None,
     backend_factory: BackendFactory | None = None,
     model_provider: Any = None,
+    prior_clouds: Any = None,
 ) -> Solution:
     """Plan ``problem`` (a ``nodtamp.planning.Problem`` or a path to its PDDL file) in its scene drawn
     with ``seed``.
@@ -151,13 +215,16 @@ def solve(
         backend_factory: ``(problem, seed) -> backend``, used when ``backend`` is None (``nodtamp.solve``
             passes the problem's simulated scene, ``nodtamp.tasks.make_backend``).
         model_provider: category -> NDF model (default: the shipped weights).
+        prior_clouds: name -> ``PointCloud`` seen earlier, for objects no camera sees now (a mug stowed
+            in a cabinet, when replanning); without it such an object is ``NOT_VISIBLE``.
 
     Returns a :class:`Solution`; planning failures (and an object no camera sees) are statuses, not
     exceptions.
     """
-    from nodtamp.perception import ObjectNotVisibleError, segment_point_clouds
+    from nodtamp.perception import ObjectNotVisibleError
     from nodtamp.planning.problem import load_problem
     from nodtamp.planning.refine import refine_plan
+    from nodtamp.planning.replanning import ClosedLoop
     from nodtamp.planning.skeleton import NoSkeletonError, SkeletonGenerator
     from nodtamp.skills import SkillLibrary
     from nodtamp.skills.baselines import adapt_with
@@ -180,19 +247,33 @@ def solve(
     if backend is None:
         backend = backend_factory(problem, seed)
 
+    def replan(observed: Any, seen: Any) -> Solution:
+        return solve(
+            observed,
+            seed=seed,
+            method=method,
+            settings=settings,
+            library=library,
+            backend=backend,
+            model_provider=model_provider,
+            prior_clouds=seen,
+        )
+
+    closed_loop = ClosedLoop(replan, settings.n_points, settings.noise_sigma_m, settings.lift_m, int(seed))
+
     def finish(status: Status, plan: Plan | None = None, **info: Any) -> Solution:
         timer.t["planning_total"] = time.perf_counter() - t_start
         for k in STAGES:
             timer.t.setdefault(k, 0.0)
-        return Solution(status, plan, dict(timer.t), tuple(messages), method, int(seed), problem, backend, info)
+        return Solution(
+            status, plan, dict(timer.t), tuple(messages), method, int(seed), problem, backend, info, closed_loop
+        )
 
     # Perception.
     t0 = time.perf_counter()
     obs = backend.observe()
     try:
-        clouds = segment_point_clouds(
-            obs, settings.n_points, noise_sigma_m=settings.noise_sigma_m, rng=np.random.default_rng(seed)
-        )
+        clouds = _perceive(obs, settings, seed, prior_clouds)
     except ObjectNotVisibleError as e:
         timer.add("perception", time.perf_counter() - t0)
         messages.append(str(e))
@@ -214,8 +295,15 @@ def solve(
     )
     refine_settings = _refine_settings(method, settings)
 
+    held = _held_object(problem)
+
     def refine(skeleton: Any, binding: Any, refine_settings: Any = refine_settings) -> tuple[Status, Plan, Any]:
-        refinement = refine_plan(skeleton, binding, clouds, q_start, adapt, refine_settings, timer, messages, seed)
+        if held is None:
+            refinement = refine_plan(skeleton, binding, clouds, q_start, adapt, refine_settings, timer, messages, seed)
+        else:
+            refinement = _refine_holding(
+                held, skeleton, binding, clouds, obs, adapt, refine_settings, timer, messages, seed
+            )
         return _status(refinement), Plan(skeleton, binding, refinement.steps), refinement.failure
 
     rng = np.random.default_rng(seed)

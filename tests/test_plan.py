@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 from types import SimpleNamespace
 
 import pytest
 
-from nodtamp.errors import NodTampError
+from nodtamp.errors import InvalidInputError, NodTampError
 from nodtamp.methods import METHODS
 from nodtamp.plan import Plan, PlanStep, Solution, StageTimer, Status
 
@@ -85,6 +86,27 @@ def test_execute_runs_the_commands_and_records_through_the_backend(tmp_path):
     sol = _solution(plain)
     sol.close()
     assert plain.closed
+
+
+def test_execute_replan_runs_the_closed_loop_and_zero_stays_open_loop():
+    backend = FakeBackend()
+    calls = []
+
+    def closed_loop(solution, replans):
+        calls.append((solution, replans))
+        return SimpleNamespace(success=True, messages=(), info={"replans": [{"step": 0, "action": "pick mug_0"}]})
+
+    sol = dataclasses.replace(_solution(backend), closed_loop=closed_loop)
+    assert sol.execute().success and backend.executed == [["a", "b", "c"]] and calls == []
+    out = sol.execute(replan=3)
+    assert calls == [(sol, 3)] and backend.executed == [["a", "b", "c"]]
+    assert sol.to_dict(out)["replans"] == [{"step": 0, "action": "pick mug_0"}]
+    assert sol.to_dict(SimpleNamespace(success=True, messages=()))["replans"] == []
+    for bad in (-1, 1.5, True):
+        with pytest.raises(InvalidInputError, match="replan"):
+            sol.execute(replan=bad)
+    with pytest.raises(NodTampError, match="closed_loop"):
+        _solution(FakeBackend()).execute(replan=1)
 
 
 def test_stage_timer_sums():

@@ -131,6 +131,24 @@ def test_an_object_no_camera_sees_is_a_status_naming_it(library):
         sol.close()
 
 
+def test_an_object_out_of_sight_takes_its_cloud_seen_earlier(library):
+    """A replan's ``prior_clouds``: an object no camera sees now (a mug stowed in a cabinet) is planned
+    around with the cloud seen before, and only such an object."""
+    from nodtamp.perception import segment_point_clouds
+
+    problem = nodtamp.load_problem(PROBLEMS / "mug_picking.pddl")
+    backend = HideObject(make_backend(problem, 2), "mug")
+    seen = segment_point_clouds(backend._inner.observe(), 2000)
+    sol = solve(problem, seed=2, library=library, backend=backend, prior_clouds={"other": seen["mug"]})
+    assert sol.status is Status.NOT_VISIBLE and "'mug' is not visible" in sol.messages[-1]
+    sol = solve(problem, seed=2, library=library, backend=backend, prior_clouds=seen)
+    try:
+        assert sol.status is Status.SOLVED and sol.skeleton == ["pick mug"], sol.messages
+        assert sol.closed_loop is not None
+    finally:
+        sol.close()
+
+
 def test_solve_needs_a_backend_or_a_factory(library):
     with pytest.raises(nodtamp.NodTampError, match="backend_factory"):
         solve(PROBLEMS / "mug_picking.pddl", library=library)

@@ -1,0 +1,274 @@
+"""Closed-loop execution: run a plan skill by skill, observe after each, replan when its effect is not seen.
+
+After every skill's commands the backend is observed (``observe()``: RGB-D -> segmented clouds, the TCP
+pose, the gripper width) and the skill's effect is checked from that alone
+(:mod:`nodtamp.perception.effects`): after a pick the object is in the gripper; after an object-object
+skill it left the hand and lies in / on its target. When the effect is not seen and replans are left,
+the observed state becomes a new :class:`~nodtamp.planning.problem.Problem` (``dataclasses.replace`` of
+the solved one):
+
+* init: the solved problem's init with the effects seen so far (a relation seen earlier and no longer
+  seen is dropped), and the observed hand -- ``(holding obj g)`` when the object is still at the fingers
+  (the grasp symbol of the pick that took it), else ``(handempty)``;
+* goal: the goal atoms that do not hold in that init.
+
+It is planned by the ``replan`` callable (``nodtamp.solve`` passes ``solve`` with the same method,
+settings, library and backend) and its plan runs from its first skill; a plan starting with an empty
+hand whose fingers are closed first opens them. The backend's ground truth only judges the end: every
+skill but a plan's last runs with ``check_goal=False`` where the backend's ``execute`` takes it, and the
+returned ``Outcome`` is the last judged one, with every step report, and ``info["replans"]`` (one
+:class:`ReplanRecord` dict per replan) and ``info["effect_checks"]`` (one per executed skill).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import inspect
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from nodtamp.backend import GripperCommand, Outcome
+from nodtamp.perception import ObjectNotVisibleError, segment_point_clouds
+from nodtamp.perception.effects import EffectCheck, check_held, check_relation, floor_height
+from nodtamp.planning.domain import HAND_EMPTY, HOLDING
+from nodtamp.skills.modes import HAND_OBJECT
+
+__all__ = ["ClosedLoop", "ReplanRecord", "goal_holds", "observed_problem"]
+
+OPEN_WIDTH_M = 0.07  # fingers opened at least this far need no opening before a pick (fully open: 0.08 m)
+
+Replan = Callable[[Any, Mapping[str, Any]], Any]
+"""(observed problem, the last seen cloud of every object) -> a ``Solution`` planned in the same backend."""
+
+
+@dataclass(frozen=True)
+class ReplanRecord:
+    """One replan: the executed skill ``step`` (0-based over the whole run) whose effect was not seen
+    (``action``, its demo ``label``), the effect ``check`` and its evidence, the observed ``hand``
+    (``empty`` / ``holding mug_0``), the replanned ``init`` and ``goal`` (PDDL atoms), and the replan's
+    ``status``, ``skeleton`` and planning seconds."""
+
+    step: int
+    action: str
+    label: str
+    check: EffectCheck
+    hand: str
+    init: tuple[str, ...]
+    goal: tuple[str, ...]
+    status: str
+    skeleton: tuple[str, ...]
+    planning_s: float
+    message: str = ""
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "step": self.step,
+            "action": self.action,
+            "label": self.label,
+            "effect": self.check.effect,
+            "evidence": dict(self.check.evidence),
+            "reason": self.check.reason,
+            "hand": self.hand,
+            "init": list(self.init),
+            "goal": list(self.goal),
+            "status": self.status,
+            "skeleton": list(self.skeleton),
+            "planning_s": round(self.planning_s, 3),
+            "message": self.message,
+        }
+
+
+def _fmt(atom: Sequence[str]) -> str:
+    return "(" + " ".join(atom) + ")"
+
+
+def goal_holds(goal_atom: Sequence[str], facts: Sequence[Sequence[str]]) -> bool:
+    """A goal atom holds in ``facts``; one with its grasp argument left open (``("holding", "mug")``)
+    holds when a fact extends it."""
+    g = tuple(goal_atom)
+    return any(tuple(f)[: len(g)] == g for f in facts)
+
+
+def observed_problem(problem: Any, facts: Sequence[Sequence[str]], held: tuple[str, str] | None) -> Any:
+    """``problem`` with init ``facts`` (hand atoms replaced by the observed hand: ``held`` = (object,
+    grasp symbol) or None for an empty hand) and the goal atoms that do not hold there."""
+    init = [tuple(f) for f in facts if f[0] not in (HAND_EMPTY, HOLDING)]
+    init.append((HOLDING, *held) if held is not None else (HAND_EMPTY,))
+    init = list(dict.fromkeys(init))
+    goal = tuple(g for g in problem.goal if not goal_holds(g, init))
+    return dataclasses.replace(problem, init=tuple(init), goal=goal)
+
+
+def _takes_check_goal(backend: Any) -> bool:
+    try:
+        return "check_goal" in inspect.signature(backend.execute).parameters
+    except (TypeError, ValueError):
+        return False
+
+
+@dataclass(frozen=True)
+class ClosedLoop:
+    """Closed-loop execution of a ``Solution`` (see the module docstring). ``replan``: the planner for
+    observed problems; ``n_points`` / ``noise_sigma_m``: the perception of the effect checks (those of
+    the solve); ``lift_m``: a pick's lift (a held object rises with it); ``seed``: of the clouds' draws."""
+
+    replan: Replan
+    n_points: int = 2000
+    noise_sigma_m: float = 0.0
+    lift_m: float = 0.12
+    seed: int = 0
+
+    def __call__(self, solution: Any, replans: int) -> Any:
+        return _Run(self, solution, int(replans)).run()
+
+
+class _Run:
+    """One closed-loop execution: the backend, the believed facts, the last seen clouds, the records."""
+
+    def __init__(self, loop: ClosedLoop, solution: Any, budget: int):
+        self.loop, self.solution, self.budget = loop, solution, budget
+        self.backend = solution.backend
+        self.problem = solution.problem
+        self.rng = np.random.default_rng(loop.seed)
+        self.judge_kw = _takes_check_goal(self.backend)
+        self.outcomes: list[Any] = []
+        self.judged = False
+        self.records: list[ReplanRecord] = []
+        self.checks: list[dict[str, Any]] = []
+        self.facts: list[tuple[str, ...]] = [tuple(a) for a in self.problem.init]
+        self.achieved: list[tuple[str, ...]] = []  # relations the run made (re-checked before a replan)
+        obs = self.backend.observe()
+        self.clouds = self._perceive(obs)
+        self.seen = dict(self.clouds)  # the last seen cloud of every object (one out of sight keeps its last)
+        self.floor_z = floor_height(self.clouds) if self.clouds else 0.0
+
+    def _perceive(self, obs: Any) -> dict[str, Any]:
+        try:
+            return segment_point_clouds(
+                obs, self.loop.n_points, noise_sigma_m=self.loop.noise_sigma_m, rng=self.rng, skip_missing=True
+            )
+        except ObjectNotVisibleError:  # pragma: no cover - skip_missing never raises it
+            return {}
+
+    def _execute(self, commands: Sequence[Any], judge: bool) -> None:
+        if judge or not self.judge_kw:
+            out = self.backend.execute(list(commands))
+        else:
+            out = self.backend.execute(list(commands), check_goal=False)
+        self.outcomes.append(out)
+        self.judged = judge or not self.judge_kw
+
+    def run(self) -> Any:
+        plan = self.solution.plan
+        i, n_exec, open_first = 0, 0, False
+        while i < len(plan.steps):
+            step, action = plan.steps[i], plan.skeleton.actions[i]
+            commands = tuple(step.commands)
+            if open_first:
+                commands = (GripperCommand(False), *commands)
+                open_first = False
+            self._execute(commands, judge=i == len(plan.steps) - 1)
+            before = self.clouds
+            obs = self.backend.observe()
+            self.clouds = self._perceive(obs)
+            self.seen.update(self.clouds)
+            check = self._check(action, before, obs)
+            self.checks.append({"step": n_exec, "action": str(action), **check.to_dict()})
+            n_exec += 1
+            if check.seen:
+                self._apply(action)
+                i += 1
+                continue
+            if len(self.records) >= self.budget:
+                i += 1  # no replans left: the rest of the plan runs as planned
+                continue
+            held = self._hand(action, obs)
+            new_problem = observed_problem(self.problem, self._still_seen(obs), held)
+            if not new_problem.goal:
+                i += 1
+                continue
+            new = self.loop.replan(new_problem, dict(self.seen))
+            self.records.append(
+                ReplanRecord(
+                    n_exec - 1,
+                    str(action),
+                    step.label,
+                    check,
+                    "empty" if held is None else f"holding {held[0]}",
+                    tuple(_fmt(a) for a in new_problem.init),
+                    tuple(_fmt(a) for a in new_problem.goal),
+                    new.status.value,
+                    tuple(new.skeleton),
+                    float(new.timings.get("planning_total", 0.0)),
+                    new.messages[-1] if new.messages else "",
+                )
+            )
+            if new.status.value != "SOLVED" or new.plan is None:
+                break
+            self.facts = list(new_problem.init)
+            plan, i = new.plan, 0
+            open_first = held is None and obs.gripper_width < OPEN_WIDTH_M
+        if not self.judged:
+            self._execute((), judge=True)
+        return self._outcome()
+
+    def _operator(self, action: Any) -> Any:
+        return self.problem.domain.operator(action.operator)
+
+    def _check(self, action: Any, before: Mapping[str, Any], obs: Any) -> EffectCheck:
+        op = self._operator(action)
+        if op.mode == HAND_OBJECT:
+            name = action.objects[0]
+            return check_held(
+                name,
+                self.clouds.get(name),
+                obs.T_world_ee,
+                obs.gripper_width,
+                cloud_before=before.get(name),
+                lift_m=self.loop.lift_m,
+            )
+        held, target = action.objects[:2]
+        return check_relation(op.relation, held, target, self.clouds, obs.T_world_ee, floor_z=self.floor_z)
+
+    def _apply(self, action: Any) -> None:
+        """The facts after ``action``'s effect was seen (the domain's add / delete lists)."""
+        op = self._operator(action)
+        hand = (HAND_EMPTY, HOLDING)
+        if op.mode == HAND_OBJECT:
+            self.facts = [f for f in self.facts if f[0] not in hand] + [(HOLDING, action.objects[0], *action.symbols)]
+        else:
+            rel = (op.relation, *action.objects[:2])
+            self.facts = [f for f in self.facts if f[0] not in hand] + [rel, (HAND_EMPTY,)]
+            self.achieved.append(rel)
+
+    def _hand(self, action: Any, obs: Any) -> tuple[str, str] | None:
+        """(object, grasp symbol) when the object of the failed skill is still seen at the fingers, else None."""
+        if self._operator(action).mode == HAND_OBJECT:
+            return None  # the pick's effect (this very check) was not seen: the fingers are opened first
+        name = action.objects[0]
+        at_hand = check_held(name, self.clouds.get(name), obs.T_world_ee, obs.gripper_width)
+        return (name, action.symbols[0]) if at_hand.seen and action.symbols else None
+
+    def _still_seen(self, obs: Any) -> list[tuple[str, ...]]:
+        """The facts, less the relations the run made that the clouds no longer show."""
+        out = []
+        for f in self.facts:
+            if f in self.achieved:
+                c = check_relation(f[0], f[1], f[2], self.seen, obs.T_world_ee, floor_z=self.floor_z)
+                if not c.seen:
+                    self.achieved.remove(f)
+                    continue
+            out.append(f)
+        return out
+
+    def _outcome(self) -> Any:
+        last = self.outcomes[-1]
+        messages = tuple(m for o in self.outcomes for m in getattr(o, "messages", ()))
+        steps = tuple(s for o in self.outcomes for s in getattr(o, "steps", ()))
+        info = dict(getattr(last, "info", {}) or {})
+        info["replans"] = [r.to_dict() for r in self.records]
+        info["effect_checks"] = list(self.checks)
+        return Outcome(bool(last.success), messages, steps, info)

@@ -1,0 +1,158 @@
+"""Closed-loop execution: the observed problem a replan plans, and end to end (real PyBullet) a pick whose
+fingers never close and a mug knocked out of the cabinet, each seen and replanned."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import pytest
+
+import nodtamp
+from nodtamp.backend import GripperCommand
+from nodtamp.plan import Status
+from nodtamp.planning.replanning import goal_holds, observed_problem
+from nodtamp.planning.skeleton import SkeletonGenerator
+from nodtamp.solve import solve
+from nodtamp.tasks import make_backend
+
+PROBLEMS = Path("problems")
+
+
+class Protocol:
+    """Only the backend protocol (observe / execute) over a real backend, recording every execute call."""
+
+    def __init__(self, inner):
+        self._inner, self.calls = inner, []
+
+    def observe(self):
+        return self._inner.observe()
+
+    def execute(self, steps, **kwargs):
+        self.calls.append(list(steps))
+        return self._inner.execute(self.perturb(list(steps)), **kwargs)
+
+    def perturb(self, steps):
+        return steps
+
+    def close(self):
+        self._inner.close()
+
+
+class MissedGrasp(Protocol):
+    """The first close of the fingers never happens (the command is dropped): the arm lifts with open
+    fingers and the object stays on the table."""
+
+    dropped = 0
+
+    def perturb(self, steps):
+        close = [i for i, s in enumerate(steps) if isinstance(s, GripperCommand) and s.close]
+        if close and not self.dropped:
+            del steps[close[0]]
+            self.dropped = 1
+        return steps
+
+
+class KnockedOut(Protocol):
+    """Right after the ``nth`` execute call, ``name`` is put back where it stood at the start
+    (ground-truth test code: the PyBullet world's own API), as if knocked out of its target."""
+
+    def __init__(self, inner, name, nth):
+        super().__init__(inner)
+        self.name, self.nth = name, nth
+        self.T_start = inner.world.get_pose(name)
+
+    def execute(self, steps, **kwargs):
+        out = super().execute(steps, **kwargs)
+        if len(self.calls) == self.nth:
+            self._inner.world.set_pose(self.name, self.T_start)
+        return out
+
+
+@pytest.fixture(scope="module")
+def library():
+    from nodtamp.skills import SkillLibrary
+
+    return SkillLibrary.from_domain("domains/tabletop")
+
+
+def test_the_observed_problem_keeps_what_was_seen_and_the_hand():
+    problem = nodtamp.load_problem(PROBLEMS / "table_clear_hard.pddl")
+    facts = [("in", "mug_0", "cabinet"), ("holding", "mug_1", "g_mug_1")]
+    holding = observed_problem(problem, facts, ("mug_1", "g_mug_1"))
+    assert holding.init == (("in", "mug_0", "cabinet"), ("holding", "mug_1", "g_mug_1"))
+    assert holding.goal == (("in", "mug_1", "bin"),) and holding.objects == problem.objects
+    assert problem.init == (("handempty",),)  # the parsed problem is left as it was
+    # The skeleton search plans from the observed state: the held mug goes straight into the bin.
+    gen = SkeletonGenerator(holding.domain, holding, planner="fast-downward")
+    assert [str(a) for a in gen.next().actions] == ["place mug_1 bin"]
+    dropped = observed_problem(problem, facts, None)  # the mug fell: the hand is empty, pick it again
+    assert dropped.init == (("in", "mug_0", "cabinet"), ("handempty",))
+    gen = SkeletonGenerator(dropped.domain, dropped, planner="fast-downward")
+    assert [str(a) for a in gen.next().actions] == ["pick mug_1", "place mug_1 bin"]
+    assert goal_holds(("holding", "mug"), [("holding", "mug", "g_mug_0")])
+    assert not goal_holds(("in", "mug_1", "bin"), facts)
+
+
+def test_a_missed_grasp_is_seen_and_replanned(library):
+    problem = nodtamp.load_problem(PROBLEMS / "mug_picking.pddl")
+    backend = MissedGrasp(make_backend(problem, 2))
+    sol = solve(problem, seed=2, library=library, backend=backend)
+    try:
+        assert sol.status is Status.SOLVED, sol.messages
+        t0 = time.perf_counter()
+        out = sol.execute(replan=2)
+        print(f"closed-loop execution with one replan: {time.perf_counter() - t0:.1f} s")
+        assert backend.dropped == 1
+        assert out.success, out.messages  # judged by the simulator's goal check
+        replans = out.info["replans"]
+        assert len(replans) == 1, replans
+        r = replans[0]
+        assert r["step"] == 0 and r["action"] == "pick mug" and r["effect"] == "holding mug"
+        assert r["evidence"]["tcp_distance_m"] > 0.03 and r["evidence"]["rise_m"] < 0.02
+        assert r["hand"] == "empty" and r["init"] == ["(handempty)"] and r["goal"] == ["(holding mug)"]
+        assert r["status"] == "SOLVED" and r["skeleton"] == ["pick mug"]
+        checks = out.info["effect_checks"]
+        assert [c["seen"] for c in checks] == [False, True]
+        d = sol.to_dict(out)
+        json.dumps(d)
+        assert d["replans"] == replans and d["success"] is True
+    finally:
+        sol.close()
+
+
+def test_open_loop_runs_the_plan_in_one_call_and_the_missed_grasp_fails(library):
+    problem = nodtamp.load_problem(PROBLEMS / "mug_picking.pddl")
+    backend = MissedGrasp(make_backend(problem, 2))
+    sol = solve(problem, seed=2, library=library, backend=backend)
+    try:
+        assert sol.status is Status.SOLVED, sol.messages
+        out = sol.execute(replan=0)
+        assert backend.calls == [list(sol.plan.commands)]  # today's open loop: every command in one call
+        assert backend.dropped == 1 and not out.success and "replans" not in out.info
+        assert sol.to_dict(out)["replans"] == []
+    finally:
+        sol.close()
+
+
+@pytest.mark.slow  # two four-skill solves: 60-160 s here
+def test_a_mug_knocked_out_of_the_cabinet_is_seen_and_stowed_again(library):
+    problem = nodtamp.load_problem(PROBLEMS / "table_clear_hard.pddl")
+    backend = KnockedOut(make_backend(problem, 3), "mug_0", nth=2)  # after "insert mug_0 cabinet"
+    sol = solve(problem, seed=3, library=library, backend=backend)
+    try:
+        assert sol.status is Status.SOLVED, sol.messages
+        assert sol.skeleton[:2] == ["pick mug_0", "insert mug_0 cabinet"], sol.skeleton
+        out = sol.execute(replan=3)
+        assert out.success, out.messages  # judged by the simulator's goal check
+        (r,) = out.info["replans"]
+        assert r["step"] == 1 and r["action"] == "insert mug_0 cabinet" and r["effect"] == "in mug_0 cabinet"
+        assert "outside the footprint of cabinet" in r["reason"]
+        assert r["hand"] == "empty" and r["init"] == ["(handempty)"]
+        assert r["goal"] == ["(in mug_0 cabinet)", "(in mug_1 bin)"]
+        assert r["status"] == "SOLVED" and "insert mug_0 cabinet" in r["skeleton"]
+        assert [c["seen"] for c in out.info["effect_checks"]][:2] == [True, False]
+        assert all(c["seen"] for c in out.info["effect_checks"][2:])
+    finally:
+        sol.close()
