@@ -225,7 +225,7 @@ def _cmd_solve(args: argparse.Namespace) -> int:
     outcome = None
     try:
         if sol.status is Status.SOLVED and not args.no_execute:
-            outcome = sol.execute(gif=args.gif)
+            outcome = sol.execute(gif=args.gif, replan=args.replan)
             print(f"executed: success={outcome.success} {'; '.join(outcome.messages)}")
             if args.gif:
                 print(f"wrote {args.gif}")
@@ -245,11 +245,11 @@ def _cmd_eval(args: argparse.Namespace) -> int:
 
     out = args.out or f"results/{args.task}_{args.method}.jsonl"
     rows = run_trials(
-        args.task, args.method, args.trials, out, seed=args.seed, workers=args.workers, noise_cm=args.noise_cm,
-        ray=args.ray,
+        args.task, args.method, args.trials, out, seed=args.seed, split=args.split, workers=args.workers,
+        noise_cm=args.noise_cm, ray=args.ray, replan=args.replan,
     )
     ok = sum(r["success"] for r in rows)
-    print(f"{args.task} {args.method}: {ok}/{len(rows)} successful -> {out}")
+    print(f"{args.task} {args.method}: {ok}/{len(rows)} successful ({args.split} seeds) -> {out}")
     return 0
 
 
@@ -341,6 +341,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--gif", default=None, help="write an animation of the execution here")
     p.add_argument("--json", default=None, help="write status, success, skeleton, chosen_demos, timings")
     p.add_argument("--no-execute", action="store_true", help="plan only")
+    p.add_argument("--replan", type=int, default=0,
+                   help="closed loop: replan up to N times where a skill's effect is not seen (0: open loop)")
     p.add_argument("--threads", type=int, default=1,
                    help="torch CPU threads (default 1: on 2 shared cores more threads stall; 0 = torch's choice)")
     p.set_defaults(func=_cmd_solve)
@@ -349,12 +351,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--task", required=True,
                    help="MugPicking, MugInsertion, TableClear, TableClearHard, ToolHang or a problems/*.pddl")
     p.add_argument("--method", default="ours", choices=tuple(METHODS), help=METHOD_HELP)
-    p.add_argument("--trials", type=int, default=20)
-    p.add_argument("--seed", type=int, default=0, help="first seed (trial i uses seed + i)")
+    p.add_argument("--trials", type=int, default=20, help="trials (with --split report: the first N report seeds)")
+    p.add_argument("--split", default="dev", choices=("dev", "report"),
+                   help="seed block (nodtamp.evaluate): dev = development seeds 0-999 from --seed; report = the "
+                        "20 report seeds every results cell uses (no --seed)")
+    p.add_argument("--seed", type=int, default=None,
+                   help="dev split: first seed (default 0; trial i uses seed + i; must stay out of the report seeds)")
     p.add_argument("--workers", type=int, default=1, help="local worker processes")
     p.add_argument("--ray", default=None, metavar="auto|ADDRESS",
                    help="run the trials on a Ray cluster instead (needs nodtamp[ray]): auto or HOST:PORT")
     p.add_argument("--noise-cm", type=float, default=0.0, help="camera depth noise sigma (cm)")
+    p.add_argument("--replan", type=int, default=0,
+                   help="closed loop: replan up to N times where a skill's effect is not seen (0: open loop)")
     p.add_argument("--out", default=None, help="JSONL file (default results/TASK_METHOD.jsonl)")
     p.set_defaults(func=_cmd_eval)
 

@@ -49,3 +49,29 @@ class DemoFormatError(NodTampError, ValueError):
     def __init__(self, path: str, problem: str):
         self.path = path
         super().__init__(f"{path}: {problem}")
+
+
+class LayoutError(NodTampError, RuntimeError):
+    """No layout of a scene passed its checks within the tries: names the objects whose placement failed
+    most often and the checks that rejected them (``objects``: ``(name, {check: rejections})``, most
+    failures first; ``rejections``: check kind -> rejected layouts; ``tries``: layouts drawn)."""
+
+    def __init__(
+        self,
+        scene: str,
+        seed: int,
+        tries: int,
+        rejections: dict[str, int],
+        objects: list[tuple[str, dict[str, int]]],
+        hint: str,
+    ):
+        self.scene, self.seed, self.tries = scene, seed, tries
+        self.rejections, self.objects = dict(rejections), list(objects)
+        by_kind = ", ".join(f"{k} {n}" for k, n in self.rejections.items() if n) or "none"
+        named = "; ".join(
+            f"{name} ({', '.join(f'{check} {n}' for check, n in checks.items())})" for name, checks in self.objects
+        )
+        super().__init__(
+            f"{scene}: no layout for seed {seed} in {tries} tries (rejected by {by_kind}); objects that could "
+            f"not be placed, most failures first: {named or '(none recorded)'}; {hint}"
+        )

@@ -1,19 +1,28 @@
 """Evaluation trials: one method on one task (or problem file) over seeded held-out scenes, as JSONL.
 
-``run_trials`` plans and executes ``trials`` scenes (seed ``seed + i`` -> held-out instance set
-``(seed + i) % 9`` and a layout drawn from the task's reset ranges), writes one JSON line per finished
-trial, and on a rerun skips the trials already in the file (resume). ``workers > 1`` runs trials in a
-local process pool; ``ray="auto"`` or ``ray="HOST:PORT"`` runs them as Ray tasks on a cluster (extra
-``nodtamp[ray]``; one CPU per trial; every node needs this package and its problems folder at the same
-path -- the driver sends the absolute problem path). The result of a trial depends only on its seed,
-not on which executor or worker ran it (timings aside).
+Seed protocol: development seeds are 0-999 (:data:`DEV_SEEDS`), the report seeds the block of 20 after
+them (:data:`REPORT_SEEDS`); every reported cell comes from the report seeds, and nothing is tuned on them.
+``run_trials(..., split="report")`` runs the first ``trials`` report seeds; ``split="dev"`` (the default)
+runs seeds ``seed .. seed + trials - 1`` and refuses a range that reaches into the report seeds
+(:func:`trial_seeds`).
 
-A trial line: ``task``, ``problem``, ``method``, ``seed``, ``objects`` (name -> instance name), ``status``
-(the planner's), ``success`` (ground truth after execution), ``failure_stage`` (``skeleton``,
-``binding``, ``adaptation``, ``motion``, ``timeout``, ``perception`` (an object no camera sees),
-``execution``, ``error`` (the trial raised) or null), ``skeleton``, ``chosen_demos``, ``timings`` (planning
-stages, ``execution``, ``total``), ``noise_cm``, ``messages``, ``corrections_used`` (per planned step: its
-``action``, demo ``label`` and ``corrections``: name -> ``{"fired": bool, "taken": bool}``).
+``run_trials`` plans and executes ``trials`` scenes (seed ``s`` -> held-out instance set ``s % 9`` and a
+layout drawn from the task's reset ranges), writes one JSON line per finished trial, and on a rerun
+skips the trials already in the file (resume). ``workers > 1`` runs trials in a local process pool;
+``ray="auto"`` or ``ray="HOST:PORT"`` runs them as Ray tasks on a cluster (extra ``nodtamp[ray]``; one
+CPU per trial; every node needs this package and its problems folder at the same path -- the driver
+sends the absolute problem path). The result of a trial depends only on its seed, not on which executor
+or worker ran it (timings aside).
+
+A trial line: ``task``, ``problem``, ``method``, ``seed``, ``split`` (``dev`` or ``report``: the block of
+the seed), ``objects`` (name -> instance name), ``status`` (the planner's), ``success`` (ground truth
+after execution), ``failure_stage`` (``skeleton``, ``binding``, ``adaptation``, ``motion``, ``timeout``,
+``perception`` (an object no camera sees), ``execution``, ``error`` (the trial raised) or null),
+``skeleton``, ``chosen_demos``, ``timings`` (planning stages, ``execution``, ``total``), ``noise_cm``,
+``messages``, ``corrections_used`` (per planned step: its ``action``, demo ``label`` and
+``corrections``: name -> ``{"fired": bool, "taken": bool}``), ``layout_rejections`` (the scene's:
+``tries`` = layouts drawn for the seed and, per check kind -- ``footprint``, ``reach``, ``approach``,
+``other`` -- the drawn layouts it rejected; see ``nodtamp.tasks.layout``; null when the trial raised).
 """
 
 from __future__ import annotations
@@ -29,7 +38,24 @@ from nodtamp.errors import InvalidInputError, UnknownNameError
 from nodtamp.methods import get_method
 from nodtamp.plan import Status
 
-__all__ = ["PROBLEM_OF_TASK", "problem_path", "read_results", "run_trial", "run_trials"]
+__all__ = [
+    "DEV_SEEDS",
+    "PROBLEM_OF_TASK",
+    "REPORT_SEEDS",
+    "SPLITS",
+    "problem_path",
+    "read_results",
+    "run_trial",
+    "run_trials",
+    "seed_split",
+    "trial_seeds",
+]
+
+#: Development seeds: tune, debug and try things on these.
+DEV_SEEDS = range(0, 1000)
+#: Report seeds: every results cell, nothing else.
+REPORT_SEEDS = range(1000, 1020)
+SPLITS = ("dev", "report")
 
 PROBLEM_OF_TASK = {
     "MugPicking": "mug_picking.pddl",
@@ -49,6 +75,41 @@ FAILURE_STAGE = {
 }
 
 
+def seed_split(seed: int) -> str:
+    """``"report"`` for a seed of :data:`REPORT_SEEDS`, else ``"dev"``."""
+    return "report" if int(seed) in REPORT_SEEDS else "dev"
+
+
+def trial_seeds(trials: int, split: str = "dev", seed: int | None = None) -> list[int]:
+    """The seeds of ``trials`` trials: the first ``trials`` of :data:`REPORT_SEEDS` for ``split="report"``
+    (``seed`` must be None), else ``seed .. seed + trials - 1`` (``seed`` default 0), which must stay out
+    of the report seeds."""
+    if split not in SPLITS:
+        raise UnknownNameError("seed split", split, SPLITS)
+    if not isinstance(trials, int) or trials < 1:
+        raise InvalidInputError("trials", trials, "an integer >= 1")
+    first, last = REPORT_SEEDS[0], REPORT_SEEDS[-1]
+    if split == "report":
+        if seed is not None:
+            raise InvalidInputError(
+                "seed", seed, "no seed with split 'report' (its trials use the report seeds, the first N of them)"
+            )
+        if trials > len(REPORT_SEEDS):
+            raise InvalidInputError("trials", trials, f"at most {len(REPORT_SEEDS)} with split 'report'")
+        return list(REPORT_SEEDS[:trials])
+    start = 0 if seed is None else int(seed)
+    if start < 0:
+        raise InvalidInputError("seed", start, "a development seed >= 0")
+    seeds = list(range(start, start + trials))
+    if any(s in REPORT_SEEDS for s in seeds):
+        raise InvalidInputError(
+            "seed", f"{start} with {trials} trials (seeds {start}..{seeds[-1]})",
+            f"development seeds outside the report seeds {first}..{last} (use {DEV_SEEDS[0]}..{DEV_SEEDS[-1]}), "
+            "or split 'report' (nodtamp eval --split report) for a reported cell",
+        )
+    return seeds
+
+
 def problem_path(task: str, problems_dir: str | os.PathLike[str] = "problems") -> Path:
     """The problem file of a benchmark task name, or ``task`` itself when it is a ``.pddl`` path."""
     if str(task).endswith(".pddl"):
@@ -63,13 +124,15 @@ def problem_path(task: str, problems_dir: str | os.PathLike[str] = "problems") -
 
 
 def run_trial(
-    task: str, method: str, seed: int, noise_cm: float = 0.0, gif: str | None = None, problem: str | None = None
+    task: str, method: str, seed: int, noise_cm: float = 0.0, gif: str | None = None, problem: str | None = None,
+    replan: int = 0,
 ) -> dict[str, Any]:
     """Plan and execute one trial; never raises for what happens in the trial: planning and execution
     failures are recorded, and so is an exception (``status`` ``ERROR``, ``failure_stage`` ``error``, the
     exception and its innermost frames in ``messages``) so that one crashing trial does not end a sweep.
     A problem file that does not load still raises. ``problem``: the problem file (default:
-    ``problem_path(task)``, relative to the working directory)."""
+    ``problem_path(task)``, relative to the working directory). ``replan``: closed-loop replans allowed
+    (``Solution.execute(replan=...)``; 0 = open loop)."""
     import torch
 
     from nodtamp.planning.problem import load_problem
@@ -83,10 +146,12 @@ def run_trial(
         "problem": problem.name,
         "method": get_method(method).name,
         "seed": int(seed),
+        "split": seed_split(seed),
         "noise_cm": float(noise_cm),
+        "replan": int(replan),
     }
     try:
-        rec.update(_plan_and_execute(problem, method, seed, noise_cm, gif))
+        rec.update(_plan_and_execute(problem, method, seed, noise_cm, gif, replan))
     except Exception as e:  # noqa: BLE001 -- any crash is this trial's result, the sweep goes on
         import traceback
 
@@ -95,25 +160,36 @@ def run_trial(
             status="ERROR", success=False, failure_stage="error", skeleton=[], chosen_demos=[],
             timings={}, trajectory_poses=0,
             messages=[f"error: {type(e).__name__}: {e}", "".join(frames).strip()], cost_tables=[],
-            corrections_used=[],
+            corrections_used=[], layout_rejections=None, replans=[],
         )
     rec["timings"]["total"] = round(time.perf_counter() - t0, 3)
     return rec
 
 
-def _make_backend(problem: Any, seed: int) -> Any:
-    """The trial's simulated scene (the problem's layout for ``seed``) in a ``PyBulletBackend``."""
-    from nodtamp.tasks import make_backend
+def _make_scene(problem: Any, seed: int) -> Any:
+    """The trial's ground-truth scene: the problem's layout for ``seed``."""
+    from nodtamp.tasks import make_scene
 
-    return make_backend(problem, seed)
+    return make_scene(problem, seed)
 
 
-def _plan_and_execute(problem: Any, method: str, seed: int, noise_cm: float, gif: str | None) -> dict[str, Any]:
+def _make_backend(problem: Any, seed: int, scene: Any = None) -> Any:
+    """The trial's simulated scene (``scene``, default the problem's layout for ``seed``) in a
+    ``PyBulletBackend``."""
+    from nodtamp.tasks.task import make_scene_backend
+
+    return make_scene_backend(scene if scene is not None else _make_scene(problem, seed))
+
+
+def _plan_and_execute(
+    problem: Any, method: str, seed: int, noise_cm: float, gif: str | None, replan: int = 0
+) -> dict[str, Any]:
     """The outcome fields of a trial line (everything but its identity)."""
     from nodtamp.solve import SolveSettings, solve
 
     settings = SolveSettings(noise_sigma_m=noise_cm / 100.0)
-    backend = _make_backend(problem, seed)
+    scene = _make_scene(problem, seed)
+    backend = _make_backend(problem, seed, scene=scene)
     try:
         # The ground truth of the trial (which held-out instance each object is), for the trial line.
         objects = {name: o.instance.name for name, o in backend.world.objects.items()}
@@ -125,7 +201,7 @@ def _plan_and_execute(problem: Any, method: str, seed: int, noise_cm: float, gif
         outcome = None
         t_exec = time.perf_counter()
         if sol.status is Status.SOLVED:
-            outcome = sol.execute(gif=gif)
+            outcome = sol.execute(gif=gif, replan=replan)
         exec_s = time.perf_counter() - t_exec
     finally:
         sol.close()
@@ -142,7 +218,9 @@ def _plan_and_execute(problem: Any, method: str, seed: int, noise_cm: float, gif
         trajectory_poses=int(sum(len(s.adapted.T_world_ee) for s in sol.plan.steps)) if sol.plan else 0,
         messages=d["messages"] + d.get("outcome_messages", []),
         cost_tables=d.get("cost_tables", []),
+        replans=d.get("replans", []),
         corrections_used=d["corrections_used"],
+        layout_rejections=scene.meta.get("layout_rejections"),
     )
 
 
@@ -174,9 +252,9 @@ def read_results(path: str | os.PathLike[str]) -> list[dict[str, Any]]:
     return out
 
 
-def _run(args: tuple[str, str, int, float, str]) -> dict[str, Any]:
-    task, method, seed, noise_cm, problem = args
-    return run_trial(task, method, seed, noise_cm, problem=problem)
+def _run(args: tuple[str, str, int, float, str, int]) -> dict[str, Any]:
+    task, method, seed, noise_cm, problem, replan = args
+    return run_trial(task, method, seed, noise_cm, problem=problem, replan=replan)
 
 
 def _check_reachable(address: str, timeout_s: float = 3.0) -> None:
@@ -226,33 +304,39 @@ def run_trials(
     trials: int,
     out: str | os.PathLike[str],
     *,
-    seed: int = 0,
+    seed: int | None = None,
+    split: str = "dev",
     workers: int = 1,
     noise_cm: float = 0.0,
     progress: bool = True,
     ray: str | None = None,
+    replan: int = 0,
 ) -> list[dict[str, Any]]:
     """Run the trials not yet in ``out`` (JSONL, appended as they finish); returns all of this cell's lines.
 
-    ``workers``: local processes; ``ray``: a Ray cluster address (``auto`` or ``HOST:PORT``) to run the
-    trials on instead (``workers`` is then unused: the cluster's CPUs set the parallelism)."""
+    ``split`` / ``seed``: which seeds (:func:`trial_seeds`: ``dev`` runs ``seed`` (default 0) ..
+    ``seed + trials - 1``, ``report`` the first ``trials`` report seeds). ``workers``: local processes;
+    ``ray``: a Ray cluster address (``auto`` or ``HOST:PORT``) to run the trials on instead (``workers``
+    is then unused: the cluster's CPUs set the parallelism). ``replan``: closed-loop replans per trial
+    (part of a trial's identity, so open- and closed-loop trials may share a file)."""
     from tqdm import tqdm
 
     get_method(method)
     problem = str(problem_path(task).resolve())
-    if trials < 1 or workers < 1:
-        raise InvalidInputError("trials/workers", (trials, workers), "integers >= 1")
+    if workers < 1:
+        raise InvalidInputError("workers", workers, "an integer >= 1")
+    seeds = trial_seeds(trials, split, seed)
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
 
     def key(r: dict[str, Any]) -> tuple:
-        return (r["task"], r["method"], int(r["seed"]), float(r.get("noise_cm", 0.0)))
+        return (r["task"], r["method"], int(r["seed"]), float(r.get("noise_cm", 0.0)), int(r.get("replan", 0)))
 
     done = {key(r) for r in read_results(out)}
     todo = [
-        (task, method, seed + i, float(noise_cm), problem)
-        for i in range(trials)
-        if (task, method, seed + i, float(noise_cm)) not in done
+        (task, method, s, float(noise_cm), problem, int(replan))
+        for s in seeds
+        if (task, method, s, float(noise_cm), int(replan)) not in done
     ]
     bar = tqdm(total=trials, initial=trials - len(todo), desc=f"{task} {method}", disable=not progress)
     results: Iterable[dict[str, Any]]
@@ -278,5 +362,5 @@ def run_trials(
         if pool is not None:
             pool.close()
             pool.join()
-    mine = {(task, method, seed + i, float(noise_cm)) for i in range(trials)}
+    mine = {(task, method, s, float(noise_cm), int(replan)) for s in seeds}
     return sorted((r for r in read_results(out) if key(r) in mine), key=lambda r: r["seed"])

@@ -2,21 +2,29 @@
 
 Reads every ``*.jsonl`` under a results folder and writes a Markdown page with:
 
-* the success-rate table in the paper's layout (Table 2: tasks x methods), our rate with its trial
-  count beside the paper's number;
+* the success-rate table in the paper's layout (Table 2: tasks x methods): per cell our rate, its
+  successes / trials and the seed split they come from (``report`` or ``dev``; a cell whose folder holds
+  both counts the report trials and says how many others it left out), the 95 % Wilson score interval,
+  and the paper's number;
 * the noise sweep: trials of ``problems/tool_hang_stage1.pddl`` (the first ToolHang stage) by depth
   noise sigma, as a table and ``success_vs_noise.png``;
 * the runtime breakdown by planning stage (median seconds) and ``time_vs_length.png`` (planning time
   against the number of adapted trajectory poses);
+* layout rejections: per task, the fraction of the drawn layouts each layout check rejected;
 * ``compatibility_heatmap.png``: the reasoner's cost table of a TableClearHard trial (pick demos x
   place/insert demos), like the paper's feature-matching figure;
 * where trial lines carry ``corrections_used``: per task and method, the fraction of planned skills on
   which each correction outside the paper fired and was taken.
 
-``--json`` writes ``success.<task>.<method>`` (rate), ``trials.<task>.<method>``, ``noise.<sigma_cm>``
-(rate), ``runtime.<stage>`` (median seconds) and ``corrections.<task>.<method>.<correction>``
-(``fired`` / ``taken`` fractions and ``skills``). :func:`update_results_block` writes the success table
-into a Markdown file (the README) between ``<!-- results:start -->`` and ``<!-- results:end -->``.
+``--json`` writes ``success.<task>.<method>`` (rate), ``trials.<task>.<method>``, ``ci95.<task>.<method>``
+(``[lo, hi]``), ``split.<task>.<method>`` (``report`` / ``dev``), ``not_pooled.<task>.<method>`` (split ->
+trials left out, only for cells whose folder mixes splits), ``noise.<sigma_cm>`` (rate) and
+``noise_ci95.<sigma_cm>``, ``runtime.<stage>`` (median seconds), ``layout_rejection.<task>`` (``scenes``,
+``layouts`` drawn and per check -- ``footprint``, ``reach``, ``approach``, ``other`` -- the fraction of the
+drawn layouts it rejected) and ``corrections.<task>.<method>.<correction>`` (``fired`` / ``taken``
+fractions and ``skills``). :func:`update_results_block` writes the success table into a Markdown file (the
+README) between ``<!-- results:start -->`` and ``<!-- results:end -->``. The statistics live in
+:mod:`nodtamp.report_stats`, the plots in :mod:`nodtamp.report_plots`.
 """
 
 from __future__ import annotations
@@ -31,8 +39,20 @@ from typing import Any
 import numpy as np
 
 from nodtamp.errors import InvalidInputError
+from nodtamp.report_plots import plot_heatmap, plot_noise, plot_time
+from nodtamp.report_stats import (
+    cell_of,
+    corrections_use,
+    first_binding,
+    heatmap_table,
+    layout_rejection,
+    pairing,
+    row_split,
+    seed_ranges,
+    wilson_interval,
+)
 
-__all__ = ["PAPER_TABLE", "build_report", "results_table", "update_results_block"]
+__all__ = ["PAPER_TABLE", "build_report", "first_binding", "results_table", "update_results_block"]
 
 TASKS = ("MugPicking", "MugInsertion", "TableClear", "TableClearHard", "ToolHang")
 METHOD_ORDER = ("ndf+", "mimicgen+", "nsc", "o-mp", "o-sr", "ours-paper", "ours")
@@ -68,166 +88,32 @@ def _rows(results_dir: Path) -> list[dict[str, Any]]:
 
 
 def _provenance(rows: list[dict[str, Any]]) -> list[str]:
-    """Markdown lines: for every results file, the cells its counted trials fill, the commits that ran
-    them and the ``nodtamp eval`` command that makes such a cell."""
+    """Markdown lines: for every results file, the cells its counted trials fill, their seeds, the commits
+    that ran them and the ``nodtamp eval`` command that makes such a cell."""
     cells: dict[str, dict[tuple[str, str, float], list[dict[str, Any]]]] = defaultdict(lambda: defaultdict(list))
     for r in rows:
         cells[r["_file"]][(str(r["task"]), str(r["method"]), float(r.get("noise_cm", 0.0)))].append(r)
     lines = [
         "## Where the trials come from",
         "",
-        "Each cell was made by `nodtamp eval --task TASK --method METHOD --trials N --seed 0 --workers 2 "
-        "[--noise-cm SIGMA] --out results/FILE` (TASK a task name or a problem file; the seeds are 0..N-1).",
+        "Each cell was made by `nodtamp eval --task TASK --method METHOD --split report --trials N "
+        "[--noise-cm SIGMA] --out results/FILE` (report seeds) or `... --split dev --seed S --trials N` "
+        "(development seeds S..S+N-1); TASK is a task name or a problem file.",
         "",
-        "| file | task | method | noise (cm) | trials | commit |",
-        "|---|---|---|---|---|---|",
+        "| file | task | method | noise (cm) | trials | seeds | commit |",
+        "|---|---|---|---|---|---|---|",
     ]
     for f in sorted(cells):
         for (task, method, n), rs in sorted(cells[f].items()):
             commits = ", ".join(sorted({str(r.get("commit") or "?") for r in rs}))
-            lines.append(f"| {f} | {task} | {method} | {n:g} | {len(rs)} | {commits} |")
+            splits = defaultdict(list)
+            for r in rs:
+                splits[row_split(r)].append(int(r["seed"]))
+            seeds = "; ".join(
+                f"report ({len(v)})" if s == "report" else f"dev {seed_ranges(v)}" for s, v in sorted(splits.items())
+            )
+            lines.append(f"| {f} | {task} | {method} | {n:g} | {len(rs)} | {seeds} | {commits} |")
     return lines + [""]
-
-
-def _plot_noise(noise: dict[float, tuple[int, int]], path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    xs = sorted(noise)
-    fig, ax = plt.subplots(figsize=(4.5, 3.2))
-    ax.plot(xs, [noise[x][0] / noise[x][1] for x in xs], "o-")
-    ax.set_xlabel("depth noise sigma (cm)")
-    ax.set_ylabel("success rate")
-    ax.set_ylim(-0.05, 1.05)
-    ax.set_title("ToolHang first stage vs noise")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-
-
-def _plot_time(rows: list[dict[str, Any]], path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(4.5, 3.2))
-    for task in sorted({r["task"] for r in rows}):
-        pts = [(r["trajectory_poses"], r["timings"].get("planning_total")) for r in rows if r["task"] == task]
-        pts = [p for p in pts if p[0] > 0 and p[1] is not None]  # a trial that raised has no plan
-        if pts:
-            x, y = zip(*pts, strict=True)
-            ax.scatter(x, y, s=12, label=task)
-    ax.set_xlabel("adapted trajectory poses (all skills)")
-    ax.set_ylabel("planning time (s)")
-    ax.legend(fontsize=6)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-
-
-def _plot_heatmap(table: dict[str, Any], path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    C = np.asarray(table["costs"], dtype=float)
-    fig, ax = plt.subplots(figsize=(4.2, 3.4))
-    im = ax.imshow(C, cmap="viridis_r")
-    ax.set_xticks(range(len(table["cols"])), table["cols"], rotation=30, ha="right", fontsize=7)
-    ax.set_yticks(range(len(table["rows"])), table["rows"], fontsize=7)
-    for i in range(C.shape[0]):
-        for j in range(C.shape[1]):
-            ax.text(j, i, f"{C[i, j]:.2f}", ha="center", va="center", color="w", fontsize=8)
-    fig.colorbar(im, ax=ax, label="||z_eff - z_pre||")
-    ax.set_title("grasp compatibility (feature distance)", fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-
-
-def _heatmap_table(rows: list[dict[str, Any]]) -> dict[str, Any] | None:
-    """The TableClearHard trials' cost tables merged into one matrix: every pick demo seen (rows) x every
-    place/insert demo seen (columns), each cell the feature distance of the column's grasp to the row's
-    (NaN where no trial compared them). o-sr / nsc trials list every demo of a step, so they fill it."""
-    cells: dict[tuple[str, str], float] = {}
-    for r in rows:
-        if r["task"] != "TableClearHard":
-            continue
-        for t in r.get("cost_tables", []):
-            for i, a in enumerate(t["rows"]):
-                for j, b in enumerate(t["cols"]):
-                    cells[(a, b)] = float(t["costs"][i][j])
-    if not cells:
-        return None
-    rows_l = sorted({a for a, _ in cells})
-    cols_l = sorted({b for _, b in cells})
-    costs = [[cells.get((a, b), float("nan")) for b in cols_l] for a in rows_l]
-    return {"rows": rows_l, "cols": cols_l, "costs": costs}
-
-
-def first_binding(messages: list[str]) -> dict[str, tuple[str, str]]:
-    """``{action: (demo label, ...)}`` of the first ``binding:`` message of a trial, e.g.
-    ``{"pick mug_0": "mug_handle_pick", "insert mug_0 cabinet": "mug_cabinet_insert"}``."""
-    for m in messages:
-        if m.startswith("binding: "):
-            body = m[len("binding: ") :].rsplit(" (cost", 1)[0]
-            out = {}
-            for part in body.split(", "):
-                action, _, label = part.partition(" <- ")
-                out[action.strip()] = label.strip()
-            return out
-    return {}
-
-
-def _pairing(rows: list[dict[str, Any]]) -> dict[str, tuple[int, int]]:
-    """method -> (trials whose first binding picks the cabinet's mug by the handle and the bin's by the
-    rim, TableClearHard trials with a binding)."""
-    out: dict[str, list[bool]] = defaultdict(list)
-    for r in rows:
-        if r["task"] != "TableClearHard" or float(r.get("noise_cm", 0.0)) != 0.0:
-            continue
-        b = first_binding(r.get("messages", []))
-        if not b:
-            continue
-        grasp = {a.split()[1]: lab for a, lab in b.items() if a.startswith("pick ")}
-        ok = True
-        for a in b:
-            words = a.split()
-            if len(words) == 3 and words[2] == "cabinet":
-                ok &= "handle" in grasp.get(words[1], "")
-            elif len(words) == 3 and words[2] == "bin":
-                ok &= "rim" in grasp.get(words[1], "")
-        out[r["method"]].append(ok)
-    return {m: (sum(v), len(v)) for m, v in out.items()}
-
-
-def _corrections(rows: list[dict[str, Any]]) -> dict[str, dict[str, dict[str, dict[str, float]]]]:
-    """task -> method -> correction -> ``{"fired": f, "taken": f, "skills": n}``: the fraction of the
-    planned skills (steps of trials without noise whose lines carry ``corrections_used``) on which each
-    correction fired and was taken."""
-    counts: dict[tuple[str, str], dict[str, list[int]]] = defaultdict(lambda: defaultdict(lambda: [0, 0]))
-    skills: dict[tuple[str, str], int] = defaultdict(int)
-    for r in rows:
-        if float(r.get("noise_cm", 0.0)) != 0.0 or not r.get("corrections_used"):
-            continue
-        key = (str(r["task"]), str(r["method"]))
-        for step in r["corrections_used"]:
-            skills[key] += 1
-            for name, use in step.get("corrections", {}).items():
-                c = counts[key][name]
-                c[0] += bool(use.get("fired"))
-                c[1] += bool(use.get("taken"))
-    out: dict[str, dict[str, dict[str, dict[str, float]]]] = {}
-    for (task, method), n in skills.items():
-        out.setdefault(task, {})[method] = {
-            name: {"fired": fired / n, "taken": taken / n, "skills": n}
-            for name, (fired, taken) in sorted(counts[(task, method)].items())
-        }
-    return out
 
 
 def _ordered_methods(methods: set[str]) -> list[str]:
@@ -241,9 +127,11 @@ def _ordered_tasks(tasks: set[str]) -> list[str]:
 
 def results_table(figures: Mapping[str, Any]) -> list[str]:
     """The README's success table (Markdown lines) from report figures (``build_report``'s, or
-    ``docs/results.json``): a row per method, a column per benchmark task, ``successes/trials`` per cell,
-    the paper's Table 2 row for ``ours`` below it, then one line per problem outside the five tasks."""
+    ``docs/results.json``): a row per method, a column per benchmark task, ``successes/trials`` and the
+    95 % Wilson interval per cell (a cell of development seeds marked ``dev``), the paper's Table 2 row for
+    ``ours`` below it, then one line per problem outside the five tasks."""
     success, trials = figures.get("success", {}), figures.get("trials", {})
+    splits = figures.get("split", {})
     tasks = [t for t in TASKS if t in success]
     methods = _ordered_methods({m for t in tasks for m in success[t]})
 
@@ -251,12 +139,18 @@ def results_table(figures: Mapping[str, Any]) -> list[str]:
         rate, n = success.get(t, {}).get(m), trials.get(t, {}).get(m)
         if rate is None:
             return "-"
-        return f"{round(rate * n)}/{n}" if n else f"{rate:.2f}"
+        if not n:
+            return f"{rate:.2f}"
+        k = round(rate * n)
+        lo, hi = wilson_interval(k, n)
+        dev = " dev" if splits.get(t, {}).get(m) == "dev" else ""
+        return f"{k}/{n}{dev} [{lo:.2f}, {hi:.2f}]"
 
     trial_counts = sorted({n for t in tasks for n in trials.get(t, {}).values()})
     lines = [
-        f"`nodtamp eval`, {'/'.join(map(str, trial_counts)) or 'N'} trials a cell; successes / trials "
-        "(`nodtamp report` writes this block from `docs/results.json`).",
+        f"`nodtamp eval`, {'/'.join(map(str, trial_counts)) or 'N'} trials a cell; successes / trials and the "
+        "95 % Wilson interval, on the report seeds unless marked `dev` (`nodtamp report` writes this block "
+        "from `docs/results.json`).",
         "",
         "| method | " + " | ".join(tasks) + " |",
         "|---|" + "---|" * len(tasks),
@@ -300,6 +194,156 @@ def update_results_block(
     return path
 
 
+def _success_section(rows: list[dict[str, Any]], figures: dict[str, Any]) -> list[str]:
+    """The tasks x methods table (trials without noise), filling ``success`` / ``trials`` / ``ci95`` /
+    ``split`` / ``not_pooled`` of ``figures``."""
+    by_cell: dict[tuple[str, str], list[dict[str, Any]]] = defaultdict(list)
+    for r in rows:
+        if float(r.get("noise_cm", 0.0)) == 0.0:
+            by_cell[(str(r["task"]), str(r["method"]))].append(r)
+    tasks = _ordered_tasks({t for t, _ in by_cell})
+    methods = _ordered_methods({m for _, m in by_cell})
+    lines = [
+        "| task | " + " | ".join(methods) + " |",
+        "|---|" + "---|" * len(methods),
+    ]
+    mixed = []
+    for t in tasks:
+        cols = []
+        for m in methods:
+            cell = cell_of(by_cell.get((t, m), []))
+            paper = PAPER_TABLE.get(t, {}).get(m)
+            ps = f" ({paper:.2f})" if paper is not None else ""
+            if cell is None:
+                cols.append(f"-{ps}")
+                continue
+            figures["success"].setdefault(t, {})[m] = cell.rate
+            figures["trials"].setdefault(t, {})[m] = cell.trials
+            figures["ci95"].setdefault(t, {})[m] = list(cell.ci95)
+            figures["split"].setdefault(t, {})[m] = cell.split
+            if cell.left_out:
+                figures.setdefault("not_pooled", {}).setdefault(t, {})[m] = dict(cell.left_out)
+                mixed.append(f"{t} / {m}")
+            cols.append(cell.text() + ps)
+        lines.append(f"| {t} | " + " | ".join(cols) + " |")
+    lines.append("")
+    if mixed:
+        lines += [
+            "Cells whose folder holds trials of both seed splits count only the report seeds; the trials left "
+            "out are named in the cell (\"not pooled\"): " + ", ".join(mixed) + ".",
+            "",
+        ]
+    return lines
+
+
+def _runtime_section(ours: list[dict[str, Any]], figures: dict[str, Any], folder: Path) -> list[str]:
+    lines = ["## Runtime by stage (median seconds, method `ours`)", ""]
+    lines += ["| stage | median s | max s |", "|---|---|---|"]
+    for st in STAGES:
+        vals = [r["timings"][st] for r in ours if st in r.get("timings", {})]
+        if vals:
+            figures["runtime"][st] = float(np.median(vals))
+            lines.append(f"| {st} | {np.median(vals):.2f} | {np.max(vals):.2f} |")
+    plot_time(ours, folder / "time_vs_length.png")
+    lines += ["", "![planning time vs trajectory length](time_vs_length.png)", ""]
+    stages: dict[str, int] = defaultdict(int)
+    for r in ours:
+        if not r["success"]:
+            stages[r.get("failure_stage") or "execution"] += 1
+    if stages:
+        lines += ["## Where `ours` failed", "", "| stage | trials |", "|---|---|"]
+        lines += [f"| {k} | {v} |" for k, v in sorted(stages.items())] + [""]
+    return lines
+
+
+def _noise_section(rows: list[dict[str, Any]], figures: dict[str, Any], folder: Path) -> list[str]:
+    by_sigma: dict[float, list[dict[str, Any]]] = defaultdict(list)
+    for r in rows:
+        if str(r["task"]).endswith(NOISE_PROBLEM) and r["method"] == "ours":
+            by_sigma[float(r.get("noise_cm", 0.0))].append(r)
+    if len(by_sigma) < 2:
+        return []
+    lines = ["## Noise sweep (`ours`, first ToolHang stage)", "", "| sigma (cm) | success | 95 % CI |", "|---|---|---|"]
+    counts = {}
+    for n in sorted(by_sigma):
+        cell = cell_of(by_sigma[n])
+        assert cell is not None
+        figures["noise"][f"{n:g}"] = cell.rate
+        figures.setdefault("noise_ci95", {})[f"{n:g}"] = list(cell.ci95)
+        counts[n] = (cell.successes, cell.trials)
+        left = "".join(f"; +{k} {s} not pooled" for s, k in sorted(cell.left_out.items()))
+        lo, hi = cell.ci95
+        lines.append(f"| {n:g} | {cell.successes}/{cell.trials} {cell.split}{left} | [{lo:.2f}, {hi:.2f}] |")
+    plot_noise(counts, folder / "success_vs_noise.png")
+    return lines + ["", "![success vs noise](success_vs_noise.png)", ""]
+
+
+def _layout_section(rows: list[dict[str, Any]], figures: dict[str, Any]) -> list[str]:
+    rejection = layout_rejection(rows)
+    if not rejection:
+        return []
+    figures["layout_rejection"] = rejection
+    lines = [
+        "## Layout rejections",
+        "",
+        "Layouts are drawn by rejection (`nodtamp.tasks.layout`). Per task, over one scene per seed of its "
+        "trials: the layouts drawn and the fraction of them each check rejected -- footprints closer than "
+        "3 cm (`footprint`), a needed grasp or placement out of the Panda's reach (`reach`, IK), the "
+        "demonstrated approach running into a fixture (`approach`), any other task check (`other`).",
+        "",
+        "| task | scenes | layouts drawn | footprint | reach | approach | other |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for t in _ordered_tasks(set(rejection)):
+        f = rejection[t]
+        lines.append(
+            f"| {t} | {f['scenes']} | {f['layouts']} | {f['footprint']:.2f} | {f['reach']:.2f} | "
+            f"{f['approach']:.2f} | {f['other']:.2f} |"
+        )
+    return lines + [""]
+
+
+def _pairing_section(rows: list[dict[str, Any]], figures: dict[str, Any]) -> list[str]:
+    paired = pairing(rows)
+    if not paired:
+        return []
+    lines = [
+        "## TableClearHard pairing",
+        "",
+        "The first binding of each trial: does the mug inserted into the cabinet get the handle grasp and the "
+        "mug placed in the bin the rim grasp (the only pairing whose demos fit together)?",
+        "",
+        "| method | paired as demonstrated | trials |",
+        "|---|---|---|",
+    ]
+    for m in [m for m in METHOD_ORDER if m in paired]:
+        ok, n = paired[m]
+        figures.setdefault("pairing", {})[m] = {"paired": ok, "trials": n}
+        lines.append(f"| {m} | {ok} | {n} |")
+    return lines + [""]
+
+
+def _corrections_section(rows: list[dict[str, Any]], figures: dict[str, Any]) -> list[str]:
+    corrections = corrections_use(rows)
+    if not corrections:
+        return []
+    figures["corrections"] = corrections
+    lines = [
+        "## Corrections outside the paper",
+        "",
+        "The fraction of planned skills on which each correction fired (its condition held) and was taken "
+        "(its result replaced the paper's), from the trials' `corrections_used`.",
+        "",
+        "| task | method | correction | fired | taken | skills |",
+        "|---|---|---|---|---|---|",
+    ]
+    for t in _ordered_tasks(set(corrections)):
+        for m in _ordered_methods(set(corrections[t])):
+            for name, c in corrections[t][m].items():
+                lines.append(f"| {t} | {m} | {name} | {c['fired']:.2f} | {c['taken']:.2f} | {c['skills']} |")
+    return lines + [""]
+
+
 def build_report(
     results_dir: str | os.PathLike[str],
     out: str | os.PathLike[str] = "docs/RESULTS.md",
@@ -312,115 +356,29 @@ def build_report(
     rows = _rows(Path(results_dir))
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    cells: dict[tuple[str, str], list[bool]] = defaultdict(list)
-    noise: dict[float, list[bool]] = defaultdict(list)
-    for r in rows:
-        n = float(r.get("noise_cm", 0.0))
-        if n == 0.0:
-            cells[(r["task"], r["method"])].append(bool(r["success"]))
-        if str(r["task"]).endswith(NOISE_PROBLEM) and r["method"] == "ours":
-            noise[n].append(bool(r["success"]))
-    figures: dict[str, Any] = {"success": {}, "trials": {}, "noise": {}, "runtime": {}}
-    tasks = [t for t in TASKS if any(k[0] == t for k in cells)] + sorted(
-        {k[0] for k in cells if k[0] not in TASKS}
-    )
-    methods = [m for m in METHOD_ORDER if any(k[1] == m for k in cells)]
+    figures: dict[str, Any] = {"success": {}, "trials": {}, "ci95": {}, "split": {}, "noise": {}, "runtime": {}}
     lines = ["# Results", ""]
     if command:
         lines += ["Made by:", "", "```bash", command, "```", ""]
     lines += [
-        f"{len(rows)} trials from `{results_dir}`. Each cell: our success rate (successes/trials) and, in "
-        "brackets, the paper's Table 2 figure. Trials run on the 9 held-out mugs, seeds 0..N-1.",
+        f"{len(rows)} trials from `{results_dir}`. Each cell: our success rate, successes/trials and the seeds "
+        "they ran on (`report`: the report seeds; `dev`: development seeds), the 95 % Wilson score interval "
+        "in square brackets and, in brackets, the paper's Table 2 figure. Trials run on the 9 held-out "
+        "instances.",
         "",
-        "| task | " + " | ".join(methods) + " |",
-        "|---|" + "---|" * len(methods),
     ]
-    for t in tasks:
-        cols = []
-        for m in methods:
-            got = cells.get((t, m))
-            paper = PAPER_TABLE.get(t, {}).get(m)
-            ps = f" ({paper:.2f})" if paper is not None else ""
-            if got:
-                rate = sum(got) / len(got)
-                figures["success"].setdefault(t, {})[m] = rate
-                figures["trials"].setdefault(t, {})[m] = len(got)
-                cols.append(f"{rate:.2f} ({sum(got)}/{len(got)}){ps}")
-            else:
-                cols.append(f"-{ps}")
-        lines.append(f"| {t} | " + " | ".join(cols) + " |")
-    lines.append("")
-
-    # Runtime by stage.
+    lines += _success_section(rows, figures)
     ours = [r for r in rows if r["method"] == "ours" and float(r.get("noise_cm", 0.0)) == 0.0] or rows
-    lines += ["## Runtime by stage (median seconds, method `ours`)", ""]
-    lines += ["| stage | median s | max s |", "|---|---|---|"]
-    for st in STAGES:
-        vals = [r["timings"][st] for r in ours if st in r.get("timings", {})]
-        if vals:
-            figures["runtime"][st] = float(np.median(vals))
-            lines.append(f"| {st} | {np.median(vals):.2f} | {np.max(vals):.2f} |")
-    _plot_time(ours, out.parent / "time_vs_length.png")
-    lines += ["", "![planning time vs trajectory length](time_vs_length.png)", ""]
-
-    # Failure stages.
-    stages = defaultdict(int)
-    for r in ours:
-        if not r["success"]:
-            stages[r.get("failure_stage") or "execution"] += 1
-    if stages:
-        lines += ["## Where `ours` failed", "", "| stage | trials |", "|---|---|"]
-        lines += [f"| {k} | {v} |" for k, v in sorted(stages.items())] + [""]
-
-    if len(noise) > 1:
-        lines += ["## Noise sweep (`ours`, first ToolHang stage)", "", "| sigma (cm) | success |", "|---|---|"]
-        for n in sorted(noise):
-            figures["noise"][f"{n:g}"] = sum(noise[n]) / len(noise[n])
-            lines.append(f"| {n:g} | {sum(noise[n])}/{len(noise[n])} |")
-        _plot_noise({k: (sum(v), len(v)) for k, v in noise.items()}, out.parent / "success_vs_noise.png")
-        lines += ["", "![success vs noise](success_vs_noise.png)", ""]
-
+    lines += _runtime_section(ours, figures, out.parent)
+    lines += _noise_section(rows, figures, out.parent)
+    lines += _layout_section(rows, figures)
     lines += _provenance(rows)
-
-    pairing = _pairing(rows)
-    if pairing:
-        lines += [
-            "## TableClearHard pairing",
-            "",
-            "The first binding of each trial: does the mug inserted into the cabinet get the handle grasp and the "
-            "mug placed in the bin the rim grasp (the only pairing whose demos fit together)?",
-            "",
-            "| method | paired as demonstrated | trials |",
-            "|---|---|---|",
-        ]
-        for m in [m for m in METHOD_ORDER if m in pairing]:
-            ok, n = pairing[m]
-            figures.setdefault("pairing", {})[m] = {"paired": ok, "trials": n}
-            lines.append(f"| {m} | {ok} | {n} |")
-        lines.append("")
-
-    table = _heatmap_table(rows)
+    lines += _pairing_section(rows, figures)
+    table = heatmap_table(rows)
     if table is not None:
-        _plot_heatmap(table, out.parent / "compatibility_heatmap.png")
+        plot_heatmap(table, out.parent / "compatibility_heatmap.png")
         lines += ["## TableClearHard compatibility", "", "![compatibility heatmap](compatibility_heatmap.png)", ""]
-
-    corrections = _corrections(rows)
-    if corrections:
-        figures["corrections"] = corrections
-        lines += [
-            "## Corrections outside the paper",
-            "",
-            "The fraction of planned skills on which each correction fired (its condition held) and was taken "
-            "(its result replaced the paper's), from the trials' `corrections_used`.",
-            "",
-            "| task | method | correction | fired | taken | skills |",
-            "|---|---|---|---|---|---|",
-        ]
-        for t in _ordered_tasks(set(corrections)):
-            for m in _ordered_methods(set(corrections[t])):
-                for name, c in corrections[t][m].items():
-                    lines.append(f"| {t} | {m} | {name} | {c['fired']:.2f} | {c['taken']:.2f} | {c['skills']} |")
-        lines.append("")
+    lines += _corrections_section(rows, figures)
     out.write_text("\n".join(lines) + "\n")
     if json_path is not None:
         Path(json_path).write_text(json.dumps(figures, indent=1) + "\n")

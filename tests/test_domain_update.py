@@ -49,7 +49,8 @@ def test_an_unknown_skill_type_names_the_line_to_add_and_changes_nothing(tmp_pat
     dom = _copy_domain(tmp_path / "dom")
     before = _snapshot(dom)
     demo = _relabelled(tmp_path, {"name": "mug_bin_drop"})
-    with pytest.raises(DemoFormatError, match=r"mug_rim_stack\.npz: skill 'mug_bin_drop' is of type 'drop'.*\"drop\": \"on\""):
+    pattern = r"mug_rim_stack\.npz: skill 'mug_bin_drop' is of type 'drop'.*\"drop\": \"on\""
+    with pytest.raises(DemoFormatError, match=pattern):
         add_demo(dom, demo)
     assert _snapshot(dom) == before
     assert not list(tmp_path.glob(".add-demo-*"))  # the staging folder is gone

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from nodtamp.errors import InvalidInputError, UnknownNameError
-from nodtamp.evaluate import problem_path, read_results, run_trials
+from nodtamp.evaluate import DEV_SEEDS, REPORT_SEEDS, problem_path, read_results, run_trials, seed_split, trial_seeds
 
 # What a trial's outcome is, whichever executor ran it (timings and the commit aside).
 OUTCOME = ("task", "problem", "method", "seed", "noise_cm", "objects", "status", "success", "failure_stage",
@@ -33,6 +33,13 @@ def test_trial_line_and_resume(local_trial):
     assert [(c["action"], c["label"]) for c in r["corrections_used"]] == [("pick mug", r["chosen_demos"][0])]
     assert r["objects"]["mug"].startswith("mug_test")
     assert (r["failure_stage"] is None) == r["success"]
+    # The split of the seed and the scene's layout rejections (the same scene the trial ran on).
+    import nodtamp
+    from nodtamp.tasks import make_scene
+
+    assert r["split"] == "dev"
+    scene = make_scene(nodtamp.load_problem(problem_path("MugPicking")), 2)
+    assert r["layout_rejections"] == scene.meta["layout_rejections"] and r["layout_rejections"]["tries"] >= 1
     # A rerun finds the trial done and runs nothing; a truncated line (interrupted run) is ignored.
     with out.open("a") as f:
         f.write('{"task": "MugPick')
@@ -117,7 +124,7 @@ def test_a_trial_that_raises_is_recorded_and_the_sweep_goes_on(tmp_path, monkeyp
     assert err["status"] == "ERROR" and err["success"] is False and err["failure_stage"] == "error"
     assert err["messages"][0] == "error: TypeError: injected failure"
     assert "make_scene_that_fails_on_seed_3" in err["messages"][1]
-    assert err["method"] == "ours" and err["timings"]["total"] >= 0
+    assert err["method"] == "ours" and err["timings"]["total"] >= 0 and err["layout_rejections"] is None
     assert by_seed[2]["status"] != "ERROR" and by_seed[2]["skeleton"] == ["pick mug"]
     # The recorded error is a finished trial: a rerun runs nothing.
     assert len(run_trials("MugPicking", "ours", 2, out, seed=2, progress=False)) == 2
@@ -171,3 +178,37 @@ def test_ours_paper_trial_line(tmp_path):
     (r,) = run_trials("MugPicking", "ours-paper", 1, tmp_path / "p.jsonl", seed=2, progress=False)
     assert r["method"] == "ours-paper" and r["skeleton"] == ["pick mug"] and r["status"] != "ERROR", r["messages"]
     assert not any(c["taken"] for step in r["corrections_used"] for c in step["corrections"].values())
+
+
+def test_seed_protocol_picks_and_guards_the_seeds():
+    # Computing which seeds a split names runs nothing on them.
+    assert DEV_SEEDS == range(0, 1000) and len(REPORT_SEEDS) == 20 and REPORT_SEEDS[0] == DEV_SEEDS[-1] + 1
+    assert trial_seeds(3) == [0, 1, 2] and trial_seeds(2, "dev", 100) == [100, 101]
+    assert trial_seeds(3, "report") == list(REPORT_SEEDS[:3]) and trial_seeds(20, "report") == list(REPORT_SEEDS)
+    assert seed_split(DEV_SEEDS[-1]) == "dev" and seed_split(REPORT_SEEDS[-1]) == "report"
+    # A development range that reaches into the report block is refused, naming the block and the way out.
+    last_dev = DEV_SEEDS[-1]
+    with pytest.raises(InvalidInputError, match=r"outside the report seeds .*split 'report'"):
+        trial_seeds(5, "dev", last_dev - 2)
+    assert trial_seeds(3, "dev", last_dev - 2)[-1] == last_dev
+    with pytest.raises(InvalidInputError, match="no seed with split 'report'"):
+        trial_seeds(3, "report", 0)
+    with pytest.raises(InvalidInputError, match="at most 20"):
+        trial_seeds(21, "report")
+    with pytest.raises(InvalidInputError, match="trials"):
+        trial_seeds(0)
+    with pytest.raises(UnknownNameError, match="'report'"):
+        trial_seeds(3, "test")
+
+
+def test_run_trials_and_eval_refuse_dev_seeds_in_the_report_block(tmp_path, capsys):
+    from nodtamp import cli
+
+    out = tmp_path / "r.jsonl"
+    with pytest.raises(InvalidInputError, match="report seeds"):
+        run_trials("MugPicking", "ours", 4, out, seed=DEV_SEEDS[-1] - 1, progress=False)
+    assert not out.exists()  # refused before any trial ran
+    args = ["eval", "--task", "MugPicking", "--trials", "4", "--seed", str(DEV_SEEDS[-1] - 1), "--out", str(out)]
+    assert cli.main(args) == 2 and "report seeds" in capsys.readouterr().err
+    assert cli.main(["eval", "--task", "MugPicking", "--split", "report", "--seed", "0", "--out", str(out)]) == 2
+    assert "no seed with split 'report'" in capsys.readouterr().err and not out.exists()

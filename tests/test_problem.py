@@ -61,7 +61,9 @@ def tch_spec():
 
 
 def test_every_problem_file_is_shipped():
-    assert {p.name.removesuffix(".pddl") for p in PROBLEMS.glob("*.pddl")} == set(SHIPPED)
+    # The suite of problems no demo shows has its own checks (tests/test_problem_suite.py).
+    stems = {p.name.removesuffix(".pddl") for p in PROBLEMS.glob("*.pddl")}
+    assert {s for s in stems if not s.startswith("suite_")} == set(SHIPPED)
     for stem in SHIPPED:
         assert (PROBLEMS / f"{stem}.scene.json").exists()
 

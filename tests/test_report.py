@@ -7,7 +7,8 @@ import json
 import pytest
 
 from nodtamp.errors import InvalidInputError
-from nodtamp.report import PAPER_TABLE, build_report, first_binding, update_results_block
+from nodtamp.report import PAPER_TABLE, build_report, first_binding, results_table, update_results_block
+from nodtamp.report_stats import cell_of, layout_rejection, seed_ranges, wilson_interval
 
 
 def _row(task, method, seed, success, noise=0.0):
@@ -45,7 +46,15 @@ def test_report_figures_and_files(tmp_path):
     md = (tmp_path / "docs" / "RESULTS.md").read_text()
     assert f"({PAPER_TABLE['TableClearHard']['ours']:.2f})" in md and "nodtamp report x" in md
     # Provenance: the duplicate in dup.jsonl is not counted, so only a.jsonl fills cells.
-    assert "| a.jsonl | TableClearHard | ours | 0 | 4 | ? |" in md and "| dup.jsonl |" not in md
+    assert "| a.jsonl | TableClearHard | ours | 0 | 4 | dev 0-3 | ? |" in md and "| dup.jsonl |" not in md
+    # Every rate has its Wilson interval and the seeds it came from; the JSON has ci95 and split.
+    lo, hi = wilson_interval(3, 4)
+    assert f"| TableClearHard | - (0.55) | 0.25 (1/4 dev) [{wilson_interval(1, 4)[0]:.2f}, " in md
+    assert f"0.75 (3/4 dev) [{lo:.2f}, {hi:.2f}] (0.80) |" in md
+    assert figs["ci95"]["TableClearHard"]["ours"] == [pytest.approx(lo), pytest.approx(hi)]
+    assert figs["split"]["TableClearHard"] == {"ours": "dev", "o-sr": "dev"} and "not_pooled" not in figs
+    assert figs["noise_ci95"]["0"] == list(wilson_interval(3, 3))
+    assert "| 0.05 | 2/3 dev | [" in md
     for png in ("time_vs_length.png", "success_vs_noise.png", "compatibility_heatmap.png"):
         assert (tmp_path / "docs" / png).stat().st_size > 1000
     assert json.loads((tmp_path / "r.json").read_text()) == json.loads(json.dumps(figs))
@@ -101,8 +110,11 @@ def test_readme_results_block_is_rewritten(tmp_path):
     assert "old table" not in text and text.startswith("# nodtamp\n\n<!-- results:start -->\n`nodtamp eval`")
     assert text.endswith("<!-- results:end -->\n\nmore text\n")
     assert "| method | MugPicking |" in text
-    assert "| ours | 17/20 |\n| *paper: NOD-TAMP, Table 2* | 0.85 |\n| ours-paper | 10/20 |" in text
-    assert "- `custom`: ours 4/4" in text
+    assert (
+        "| ours | 17/20 [0.64, 0.95] |\n| *paper: NOD-TAMP, Table 2* | 0.85 |\n| ours-paper | 10/20 [0.30, 0.70] |"
+        in text
+    )
+    assert "- `custom`: ours 4/4 [0.51, 1.00]" in text
     assert update_results_block(readme, figures).read_text() == text  # the same figures: the same file
     with pytest.raises(InvalidInputError, match="results:start"):
         update_results_block(tmp_path / "results.json", figures)
@@ -115,4 +127,78 @@ def test_build_report_writes_the_readme_block(tmp_path):
     readme = tmp_path / "README.md"
     readme.write_text("<!-- results:start -->\n<!-- results:end -->\n")
     build_report(res, tmp_path / "docs" / "RESULTS.md", readme=readme)
-    assert "| method | MugPicking |\n|---|---|\n| ours | 1/1 |" in readme.read_text()
+    assert "| method | MugPicking |\n|---|---|\n| ours | 1/1 dev [0.21, 1.00] |" in readme.read_text()
+
+
+def test_wilson_interval_matches_the_closed_form_values():
+    # Known values (Wilson 1927; e.g. Brown, Cai & DasGupta 2001, Table 1 style): 17/20, 0/4, 4/4, 10/20.
+    assert wilson_interval(17, 20) == (pytest.approx(0.6396, abs=1e-4), pytest.approx(0.9476, abs=1e-4))
+    assert wilson_interval(0, 4) == (0.0, pytest.approx(0.4899, abs=1e-4))
+    assert wilson_interval(4, 4) == (pytest.approx(0.5101, abs=1e-4), 1.0)
+    lo, hi = wilson_interval(10, 20)
+    assert lo == pytest.approx(1 - hi) and lo == pytest.approx(0.2993, abs=1e-4)
+    with pytest.raises(InvalidInputError, match="successes"):
+        wilson_interval(5, 4)
+    with pytest.raises(InvalidInputError, match="trials >= 1"):
+        wilson_interval(0, 0)
+
+
+def test_a_cell_counts_one_split_and_names_what_it_left_out():
+    # Trial lines carry their split; the lines marked "report" here use other seeds (no test touches a
+    # report seed), which also shows that the recorded split, not the seed, decides.
+    dev = [{"seed": s, "success": s % 2 == 0, "split": "dev"} for s in range(6)]
+    report = [{"seed": 50 + i, "success": True, "split": "report"} for i in range(3)]
+    cell = cell_of(dev + report)
+    assert (cell.split, cell.successes, cell.trials, dict(cell.left_out)) == ("report", 3, 3, {"dev": 6})
+    assert cell.text().startswith("1.00 (3/3 report; +6 dev not pooled) [")
+    only_dev = cell_of(dev)
+    assert (only_dev.split, only_dev.successes, only_dev.trials, dict(only_dev.left_out)) == ("dev", 3, 6, {})
+    old = cell_of([{"seed": 4, "success": True}])  # a line from before the split field: its seed decides
+    assert old.split == "dev" and old.seeds == (4,)
+    assert cell_of([]) is None
+    assert seed_ranges([5, 0, 1, 2, 7, 6, 100]) == "0-2, 5-7, 100"
+
+
+def test_a_folder_mixing_splits_says_so(tmp_path):
+    rows = [_row("MugPicking", "ours", s, True) for s in range(4)]
+    rows += [{**_row("MugPicking", "ours", 50 + i, i == 0), "split": "report"} for i in range(2)]
+    res = tmp_path / "results"
+    res.mkdir()
+    (res / "a.jsonl").write_text("\n".join(json.dumps(r) for r in rows) + "\n")
+    figs = build_report(res, tmp_path / "RESULTS.md")
+    assert figs["success"]["MugPicking"]["ours"] == 0.5 and figs["trials"]["MugPicking"]["ours"] == 2
+    assert figs["split"]["MugPicking"]["ours"] == "report"
+    assert figs["not_pooled"] == {"MugPicking": {"ours": {"dev": 4}}}
+    md = (tmp_path / "RESULTS.md").read_text()
+    assert "0.50 (1/2 report; +4 dev not pooled) [" in md and "count only the report seeds" in md
+    assert "| a.jsonl | MugPicking | ours | 0 | 6 | dev 0-3; report (2) | ? |" in md
+    # The README block marks only development cells.
+    block = "\n".join(results_table(figs))
+    assert "| ours | 1/2 [0.09, 0.91] |" in block
+
+
+def test_layout_rejection_fractions_count_each_scene_once(tmp_path):
+    def lr(tries, footprint, reach, approach):
+        return {"tries": tries, "footprint": footprint, "reach": reach, "approach": approach, "other": 0}
+
+    rows = [
+        {**_row("TableClearHard", "ours", 0, True), "layout_rejections": lr(10, 6, 1, 2)},
+        {**_row("TableClearHard", "o-sr", 0, False), "layout_rejections": lr(10, 6, 1, 2)},  # same scene
+        {**_row("TableClearHard", "ours", 1, True), "layout_rejections": lr(30, 20, 5, 4)},
+        {**_row("MugPicking", "ours", 0, True), "layout_rejections": lr(1, 0, 0, 0)},
+        {**_row("MugPicking", "ours", 1, False), "layout_rejections": None},  # a trial that raised
+    ]
+    rej = layout_rejection(rows)
+    assert rej["TableClearHard"] == {"scenes": 2, "layouts": 40, "footprint": 26 / 40, "reach": 6 / 40,
+                                     "approach": 6 / 40, "other": 0.0}
+    assert rej["MugPicking"] == {"scenes": 1, "layouts": 1, "footprint": 0.0, "reach": 0.0, "approach": 0.0,
+                                 "other": 0.0}
+    res = tmp_path / "results"
+    res.mkdir()
+    (res / "a.jsonl").write_text("\n".join(json.dumps(r) for r in rows) + "\n")
+    figs = build_report(res, tmp_path / "RESULTS.md", tmp_path / "r.json")
+    assert json.loads((tmp_path / "r.json").read_text())["layout_rejection"] == rej
+    md = (tmp_path / "RESULTS.md").read_text()
+    assert "| MugPicking | 1 | 1 | 0.00 | 0.00 | 0.00 | 0.00 |" in md
+    assert "| TableClearHard | 2 | 40 | 0.65 | 0.15 | 0.15 | 0.00 |" in md
+    assert figs["trials"]["TableClearHard"]["o-sr"] == 1

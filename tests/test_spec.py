@@ -18,7 +18,8 @@ from nodtamp.tasks.task import check_scene_goal
 ROOT = Path(__file__).resolve().parents[1]
 PROBLEMS = ROOT / "problems"
 DOMAIN_DIR = ROOT / "domains" / "tabletop"
-SHIPPED = sorted(p.name.removesuffix(".pddl") for p in PROBLEMS.glob("*.pddl"))
+# The suite_* problems draw their layouts in tests/test_problem_suite.py.
+SHIPPED = sorted(p.name.removesuffix(".pddl") for p in PROBLEMS.glob("*.pddl") if not p.name.startswith("suite_"))
 
 GOOD = """(define (problem p)
   (:domain tabletop)

@@ -213,3 +213,98 @@ def test_cabinet_is_deeper_than_wide():
         assert c.interior_depth == pytest.approx(DEPTH_RATIO * c.interior_width)
         sx, sy, _ = c.outer_size
         assert sx > 1.3 * sy
+
+
+# (x, y, yaw) of every object, drawn by the layout code before rejections were tallied (recorded from the
+# commit before nodtamp.tasks.layout existed): tallying must not change a single draw of any seed.
+LAYOUTS_BEFORE_TALLIES = {
+    ("TableClearHard", 0): {"cabinet": [0.697336, 0.219546, 0.100891], "bin": [0.66745, -0.277902, -0.210111],
+                            "mug_0": [0.43219, -0.140126, 1.606643], "mug_1": [0.35486, 0.066007, 0.820915]},
+    ("TableClearHard", 1): {"cabinet": [0.71225, 0.235366, 0.128431], "bin": [0.641772, -0.25456, 0.288122],
+                            "mug_0": [0.45363, -0.111346, 1.747478], "mug_1": [0.355379, 0.113076, 1.689426]},
+    ("ToolHang", 0): {"stand": [0.613696, 0.001583, -1.891257], "frame": [0.521653, 0.223194, 1.830138],
+                      "tool": [0.480664, -0.22164, -3.095909]},
+    ("three_mugs", 0): {"cabinet": [0.705692, 0.192798, -0.226607], "bin_0": [0.353984, 0.461769, -0.059378],
+                        "bin_1": [0.655494, -0.28007, 0.007224], "mug_2": [0.441921, -0.146931, 1.972311],
+                        "mug_0": [0.405247, 0.115684, 1.134827], "mug_1": [0.38462, -0.339028, 1.905366]},
+}
+# The tallies of those draws (layouts drawn, and rejected per check).
+REJECTIONS = {
+    ("TableClearHard", 0): {"tries": 53, "footprint": 48, "reach": 0, "approach": 4, "other": 0},
+    ("TableClearHard", 1): {"tries": 153, "footprint": 146, "reach": 0, "approach": 6, "other": 0},
+    ("ToolHang", 0): {"tries": 1, "footprint": 0, "reach": 0, "approach": 0, "other": 0},
+    ("three_mugs", 0): {"tries": 26, "footprint": 22, "reach": 0, "approach": 3, "other": 0},
+}
+
+
+@pytest.mark.parametrize("key", sorted(LAYOUTS_BEFORE_TALLIES))
+def test_layouts_are_the_ones_drawn_before_rejections_were_tallied(key):
+    from pathlib import Path
+
+    import nodtamp
+    from nodtamp.tasks import make_scene
+
+    name, seed = key
+    if name in TASKS:
+        scene = get_task(name).make_scene(seed)
+    else:
+        scene = make_scene(nodtamp.load_problem(Path(__file__).parents[1] / "problems" / f"{name}.pddl"), seed)
+    got = {
+        o.name: [float(o.T_world_obj[0, 3]), float(o.T_world_obj[1, 3]),
+                 math.atan2(o.T_world_obj[1, 0], o.T_world_obj[0, 0])]
+        for o in scene.objects
+    }
+    assert set(got) == set(LAYOUTS_BEFORE_TALLIES[key])
+    for obj, xyyaw in LAYOUTS_BEFORE_TALLIES[key].items():
+        np.testing.assert_allclose(got[obj], xyyaw, atol=2e-6, err_msg=obj)
+    rej = scene.meta["layout_rejections"]
+    assert rej == REJECTIONS[key]
+    # Every drawn layout but the accepted one was rejected by exactly one check.
+    assert sum(rej[k] for k in ("footprint", "reach", "approach", "other")) == rej["tries"] - 1
+    json.dumps(scene.to_dict())  # the tallies travel with the scene
+
+
+def _spec_file(tmp_path, objects, reach=None):
+    spec = {"format_version": 1, "objects": objects}
+    if reach is not None:
+        spec["reach"] = reach
+    p = tmp_path / "s.scene.json"
+    p.write_text(json.dumps(spec))
+    return p
+
+
+def test_a_spec_with_no_layout_names_the_objects_and_the_check(tmp_path, monkeypatch):
+    from nodtamp.errors import LayoutError, NodTampError
+    from nodtamp.tasks import task as task_module
+    from nodtamp.tasks.spec import scene_from_spec_file
+
+    # Two mugs drawn at the same spot: every layout overlaps, and the second mug is the one not placed.
+    same = {"x": [0.40, 0.40], "y": [0.0, 0.0]}
+    crowded = _spec_file(tmp_path, [{"name": "a", "category": "mug", **same}, {"name": "b", "category": "mug", **same}])
+    with pytest.raises(LayoutError) as e:
+        scene_from_spec_file(crowded, 0)
+    err = e.value
+    assert isinstance(err, NodTampError) and isinstance(err, RuntimeError)
+    assert err.tries == task_module.MAX_LAYOUT_TRIES and err.rejections["footprint"] == err.tries
+    assert err.objects == [("b", {"footprint (overlaps a)": err.tries})]
+    assert "b (footprint (overlaps a) 1000)" in str(err) and "seed 0" in str(err)
+    # A mug beyond the Panda's reach with its pick checked: IK rejects every layout (fewer tries: IK is slow).
+    monkeypatch.setattr(task_module, "MAX_LAYOUT_TRIES", 4)
+    far = _spec_file(tmp_path, [{"name": "far", "category": "mug", "x": [1.3, 1.4], "y": [0.0, 0.1]}],
+                     reach=[["holding", "far"]])
+    with pytest.raises(LayoutError, match=r"far \(mug_grasps_reachable 4\)") as e:
+        scene_from_spec_file(far, 0)
+    assert e.value.rejections == {"footprint": 0, "reach": 4, "approach": 0, "other": 0}
+
+
+def test_a_task_check_outside_the_primitives_counts_as_other():
+    from nodtamp.tasks.mug_picking import MugPicking
+
+    class NearMugPicking(MugPicking):  # a task whose own extra check rejects mugs beyond x = 0.45 m
+        def _feasible(self, placements, instances):
+            return placements["mug"][0, 3] < 0.45 and super()._feasible(placements, instances)
+
+    scene = NearMugPicking().make_scene(0)
+    rej = scene.meta["layout_rejections"]
+    assert scene.object("mug").T_world_obj[0, 3] < 0.45
+    assert rej["other"] == rej["tries"] - 1 - rej["reach"] and rej["footprint"] == rej["approach"] == 0

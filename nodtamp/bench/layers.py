@@ -42,12 +42,14 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("sim",),
     ("tasks",),
     ("evaluate", "bench"),
-    ("report",),
+    ("report", "report_stats", "report_plots"),
     ("cli", "__init__", "__main__"),
 )
 
 PLANNING_PATH: tuple[str, ...] = ("perception", "ndf", "skills", "planning", "methods", "plan", "solve")
-GROUND_TRUTH: tuple[str, ...] = ("tasks", "shapes", "sim", "bench", "evaluate", "report", "cli")
+GROUND_TRUTH: tuple[str, ...] = (
+    "tasks", "shapes", "sim", "bench", "evaluate", "report", "report_stats", "report_plots", "cli"
+)
 #: The only units that may import ``bench``: nothing the library runs depends on a benchmark.
 BENCH_USERS: tuple[str, ...] = ("cli", "__main__")
 #: Units on the planning path that may import a ground-truth unit: (importer prefix, imported prefix).

@@ -8,6 +8,9 @@ Two poses are compared by the Euclidean distance of their descriptors (in [0, 2]
 
 from __future__ import annotations
 
+import hashlib
+import weakref
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
@@ -15,7 +18,7 @@ import torch
 
 from nodtamp.errors import InvalidInputError
 from nodtamp.geometry_torch import transform_points_torch
-from nodtamp.ndf.model import EncodedCloud, NDFModel, check_cloud
+from nodtamp.ndf.model import DecoderContext, EncodedCloud, NDFModel, check_cloud
 
 # The Panda hand around its tool centre point (TCP, between the fingertips): z = approach (along
 # the fingers, into the object), y = closing direction. The box covers both fingers (up to 4 cm
@@ -73,21 +76,68 @@ def centroid_frame(cloud_world: np.ndarray) -> np.ndarray:
     return T
 
 
+# Encoded clouds kept per model (least recently used dropped first): a solve sees each object's cloud in
+# several skills (a pick, then the place that holds the same object, each looked ahead once).
+ENCODE_CACHE_SIZE = 32
+_ENCODE_CACHE: weakref.WeakKeyDictionary[NDFModel, OrderedDict] = weakref.WeakKeyDictionary()
+
+
+def _weights_version(model: NDFModel) -> tuple[int, ...]:
+    """In-place-update counters of the model's tensors: any optimiser step or ``load_state_dict`` bumps one."""
+    return tuple(t._version for t in model.state_dict(keep_vars=True).values())
+
+
+def encode_cloud(model: NDFModel, cloud: torch.Tensor) -> tuple[EncodedCloud, DecoderContext]:
+    """``model.encode(cloud)`` and its :class:`DecoderContext`, without gradient, cached by content.
+
+    cloud: (N, 3) or (B, N, 3) metres (checked). The same cloud (equal bytes, dtype and shape) for the same
+    model and weights is encoded once per process: every skill of a solve that looks at one observed
+    object reuses its encoding. The cache is keyed by the model object and checked against its weights'
+    in-place-update counters, so a model trained or reloaded after an encoding is encoded afresh.
+    """
+    check_cloud(cloud)
+    arr = cloud.detach().cpu().contiguous().numpy()
+    key = (str(arr.dtype), arr.shape, hashlib.blake2b(arr.tobytes(), digest_size=16).digest())
+    version = _weights_version(model)
+    cache = _ENCODE_CACHE.setdefault(model, OrderedDict())
+    hit = cache.get(key)
+    if hit is not None and hit[0] == version:
+        cache.move_to_end(key)
+        return hit[1], hit[2]
+    with torch.no_grad():
+        enc = model.encode(cloud)
+        ctx = model.decoder_context(enc)
+    cache[key] = (version, enc, ctx)
+    while len(cache) > ENCODE_CACHE_SIZE:
+        cache.popitem(last=False)
+    return enc, ctx
+
+
+def clear_encode_cache() -> None:
+    """Forget every cached encoding (:func:`encode_cloud`)."""
+    _ENCODE_CACHE.clear()
+
+
 @dataclass(frozen=True)
 class DescriptorField:
     """An NDF conditioned on one observed cloud: evaluate psi(T | P) for batches of poses.
 
     model: the trained NDF; encoded: the cloud's latent (computed once); query_points: (Q, 3)
-    in the query frame.
+    in the query frame; context: the decoder's cloud-only terms (:class:`DecoderContext`; None: the
+    reference path, :meth:`NDFModel.point_descriptors`, the same numbers up to float32 round-off).
     """
 
     model: NDFModel
     encoded: EncodedCloud
     query_points: torch.Tensor
+    context: DecoderContext | None = None
 
     @classmethod
     def build(cls, model: NDFModel, cloud: np.ndarray | torch.Tensor, query_points: np.ndarray | torch.Tensor,
-              dtype: torch.dtype = torch.float32) -> DescriptorField:
+              dtype: torch.dtype = torch.float32, cached: bool = True) -> DescriptorField:
+        """The field of ``model`` on ``cloud`` (N, 3) metres at ``query_points`` (Q, 3). ``cached``: the
+        encoding from :func:`encode_cloud` and the folded decoder path; False encodes afresh and evaluates
+        by the reference path (:meth:`NDFModel.point_descriptors`), for checks."""
         cloud_t = torch.as_tensor(np.asarray(cloud) if not isinstance(cloud, torch.Tensor) else cloud, dtype=dtype)
         check_cloud(cloud_t)
         q = torch.as_tensor(query_points, dtype=dtype)
@@ -95,9 +145,17 @@ class DescriptorField:
             raise InvalidInputError("query_points", f"shape {tuple(q.shape)}", "(Q >= 1, 3)")
         if not torch.isfinite(q).all():
             raise InvalidInputError("query_points", "NaN or inf values", "finite coordinates")
+        if cached:
+            enc, ctx = encode_cloud(model, cloud_t)
+            return cls(model=model, encoded=enc, query_points=q, context=ctx)
         with torch.no_grad():
             enc = model.encode(cloud_t)
         return cls(model=model, encoded=enc, query_points=q)
+
+    def with_query_points(self, query_points: torch.Tensor) -> DescriptorField:
+        """The same conditioned field on other query points (Q', 3) in the query frame."""
+        return DescriptorField(model=self.model, encoded=self.encoded, query_points=query_points,
+                               context=self.context)
 
     @property
     def dim(self) -> int:
@@ -108,7 +166,10 @@ class DescriptorField:
         squeeze = T_world_query.ndim == 2
         T = T_world_query.unsqueeze(0) if squeeze else T_world_query
         pts = transform_points_torch(T.to(self.query_points.dtype), self.query_points)  # (B, Q, 3)
-        d = self.model.point_descriptors(self.encoded, pts)
+        if self.context is None:
+            d = self.model.point_descriptors(self.encoded, pts)
+        else:
+            d = self.model.context_descriptors(self.context, pts)
         z = d.flatten(1) / (self.query_points.shape[0] ** 0.5)
         return z[0] if squeeze else z
 

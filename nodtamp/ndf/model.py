@@ -161,6 +161,37 @@ class InvariantDecoder(nn.Module):
         b2 = u2 / u2.norm(dim=-1, keepdim=True).clamp_min(1e-6)
         return torch.stack([b1, b2, torch.cross(b1, b2, dim=-1)], dim=-1)
 
+    def context(self, latent: torch.Tensor, frame: torch.Tensor | None, centre: torch.Tensor) -> DecoderContext:
+        """The cloud-only terms of the first layer for latent (B, C, 3) (see :class:`DecoderContext`)."""
+        H, C = self.embed.out_features, latent.shape[1]
+        w = self.fc_in.weight  # (H, H + 1 + 2C): [embedding | |x|^2 | <x, z_c> | <z_c, W z>]
+        w_norm, w_z, w_inv = w[:, H], w[:, H + 1 : H + 1 + C], w[:, H + 1 + C :]
+        z_inv = (latent * self.z_dir(latent)).sum(-1)  # (B, C)
+        # <x, z_c> weighted by w_z: x^T (latent^T w_z^T), a (3, H) matrix per cloud.
+        point_w = torch.cat([latent.transpose(1, 2) @ w_z.T, w_norm.expand(len(latent), 1, H)], 1)
+        bias = (z_inv @ w_inv.T + self.fc_in.bias).unsqueeze(1)
+        # sin(embed(F^T x)): F's columns fold into the embedding's weight (latent frame only; the
+        # principal frame's coordinates are taken unsigned first, which does not fold).
+        embed_w = None if frame is not None else self.canonical_frame(latent) @ self.embed.weight.T
+        return DecoderContext(centre=centre, embed_w=embed_w, frame=frame, point_w=point_w, bias=bias)
+
+    def activations(self, query: torch.Tensor, ctx: DecoderContext) -> torch.Tensor:
+        """Hidden activations (B, Q, n_blocks*H) at query points (B, Q, 3), network units, cloud-centred:
+        what :meth:`forward` returns second, computed from a :class:`DecoderContext`."""
+        if ctx.embed_w is None:
+            pre = torch.nn.functional.linear((query @ ctx.frame).abs(), self.embed.weight, self.embed.bias)
+        else:
+            pre = query @ ctx.embed_w + self.embed.bias
+        H = self.embed.out_features
+        emb = torch.sin(pre)
+        x = torch.cat([query, (query * query).sum(-1, keepdim=True)], -1)
+        h = torch.nn.functional.linear(emb, self.fc_in.weight[:, :H]) + x @ ctx.point_w + ctx.bias
+        acts = []
+        for block in self.blocks:
+            h = block(h)
+            acts.append(h)
+        return torch.cat(acts, -1)
+
     def forward(self, query: torch.Tensor, latent: torch.Tensor,
                 frame: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """frame: (B, 3, 3) the cloud's own frame (config ``frame="pca"``); None: from the latent."""
@@ -184,6 +215,28 @@ class InvariantDecoder(nn.Module):
             h = block(h)
             acts.append(h)
         return self.fc_out(torch.relu(h)), torch.cat(acts, -1)
+
+
+@dataclass(frozen=True)
+class DecoderContext:
+    """The decoder's first layer with every term that depends only on the cloud folded in (inference).
+
+    The first layer is linear in the latent-dependent inputs ``<x, z_c>`` and ``<z_c, W z>``, so for a
+    fixed cloud they fold into a (3, H) matrix on the query and a bias: per query point the layer costs
+    a (H + 4) x H product instead of (H + 1 + 2C) x H, and nothing is repeated per pose of a batch. The
+    same numbers as :meth:`InvariantDecoder.forward` up to float32 round-off.
+
+    centre: (Bc, 3) cloud mean, metres; embed_w: (Bc, 3, H) the latent frame folded into the Fourier
+    embedding (``frame`` None), else None; frame: (Bc, 3, 3) principal frame (config ``frame="pca"``),
+    else None; point_w: (Bc, 4, H) the first layer's weight on (query, |query|^2) with the latent folded
+    in; bias: (Bc, 1, H). Bc is the encoded batch (1 for one cloud, broadcast over any pose batch).
+    """
+
+    centre: torch.Tensor
+    embed_w: torch.Tensor | None
+    frame: torch.Tensor | None
+    point_w: torch.Tensor
+    bias: torch.Tensor
 
 
 @dataclass(frozen=True)
@@ -237,6 +290,19 @@ class NDFModel(nn.Module):
             latent = latent.expand(q.shape[0], -1, -1)
             frame = None if frame is None else frame.expand(q.shape[0], -1, -1)
         return self.decoder(q, latent, frame)
+
+    def decoder_context(self, enc: EncodedCloud) -> DecoderContext:
+        """The decoder's cloud-only terms, computed once per encoded cloud (see :class:`DecoderContext`)."""
+        return self.decoder.context(enc.latent, enc.frame, enc.centre)
+
+    def context_descriptors(self, ctx: DecoderContext, query: torch.Tensor) -> torch.Tensor:
+        """:meth:`point_descriptors` from a :class:`DecoderContext`: (B, Q, D), each L2-normalised; query
+        (B, Q, 3) or (Q, 3) metres, world frame. Equal to it up to float32 round-off, and cheaper: the
+        latent's terms are folded once per cloud, not once per query batch."""
+        if query.ndim == 2:
+            query = query.unsqueeze(0)
+        acts = self.decoder.activations((query - ctx.centre[:, None]) * self.cfg.coord_scale, ctx)
+        return acts / acts.norm(dim=-1, keepdim=True).clamp_min(1e-8)
 
     def signed_distance(self, enc: EncodedCloud, query: torch.Tensor) -> torch.Tensor:
         """Predicted signed distance (B, Q) in metres (negative inside), truncated in training."""

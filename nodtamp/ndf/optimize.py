@@ -85,6 +85,36 @@ def check_refiner(refiner: str) -> None:
         raise UnknownNameError("pose refiner", refiner, REFINERS)
 
 
+class PoseAdam:
+    """Adam (Kingma and Ba) over a few pose tensors, each with its own step size per call.
+
+    The update of ``torch.optim.Adam`` (betas 0.9 / 0.999, eps 1e-8, no weight decay), the same float32
+    operations in the same order, without its per-process set-up: the first ``torch.optim`` optimiser
+    of a process imports ``torch._dynamo`` (about 2 s here), paid by every planning run.
+    """
+
+    BETA1, BETA2, EPS = 0.9, 0.999, 1e-8
+
+    def __init__(self, params: list[torch.Tensor]):
+        self.params = params
+        self.exp_avg = [torch.zeros_like(p) for p in params]
+        self.exp_avg_sq = [torch.zeros_like(p) for p in params]
+        self.steps = 0
+
+    @torch.no_grad()
+    def step(self, grads: tuple[torch.Tensor, ...], lrs: list[float]) -> None:
+        """One update of every parameter by its gradient in ``grads``, with step size ``lrs[i]``."""
+        self.steps += 1
+        b1, b2 = self.BETA1, self.BETA2
+        bias_correction1 = 1 - b1 ** float(self.steps)
+        bias_correction2_sqrt = (1 - b2 ** float(self.steps)) ** 0.5
+        for p, g, m, v, lr in zip(self.params, grads, self.exp_avg, self.exp_avg_sq, lrs, strict=True):
+            m.lerp_(g, 1 - b1)
+            v.mul_(b2).addcmul_(g, g, value=1 - b2)
+            denom = (v.sqrt() / bias_correction2_sqrt).add_(self.EPS)
+            p.addcdiv_(m, denom, value=-(lr / bias_correction1))
+
+
 def optimize_poses(field: DescriptorField, targets: torch.Tensor, init_poses: np.ndarray, iters: int,
                    lr_translation: float = 0.004, lr_rotation: float = 0.04, rotation: str = "axis_angle", *,
                    dof: str = "se3", axis=WORLD_UP, tilt_weight: float = 0.0,
@@ -118,7 +148,7 @@ def optimize_poses(field: DescriptorField, targets: torch.Tensor, init_poses: np
         rot = torch.zeros(len(init), 3, requires_grad=True)
     else:
         rot = matrix_to_rot6d_torch(R0).clone().requires_grad_(True)
-    opt = torch.optim.Adam([{"params": [t], "lr": lr_translation}, {"params": [rot], "lr": lr_rotation}])
+    opt = PoseAdam([t, rot])
     base_lrs = [lr_translation, lr_rotation]
     up0 = R0.transpose(1, 2) @ a  # the axis in each init query frame, (B, 3)
     if dof == "xyz_yaw" and max_turn is not None:
@@ -145,15 +175,13 @@ def optimize_poses(field: DescriptorField, targets: torch.Tensor, init_poses: np
     penalise = dof == "se3" and tilt_weight > 0
     for i in range(iters):
         scale = 0.1 + 0.9 * 0.5 * (1 + np.cos(np.pi * i / max(iters, 1)))
-        for group, base in zip(opt.param_groups, base_lrs, strict=True):
-            group["lr"] = base * scale
         R = rotations()
         loss = (field(make_pose_torch(R, t)) - targets).norm(dim=-1)
         if penalise:
             loss = loss + tilt_weight * ((R.transpose(1, 2) @ a) - up0).pow(2).sum(-1)
-        opt.zero_grad()
-        loss.sum().backward()
-        opt.step()
+        # Gradients of the pose variables only: the field's weights are fixed here.
+        grads = torch.autograd.grad(loss.sum(), [t, rot])
+        opt.step(grads, [base * scale for base in base_lrs])
     with torch.no_grad():
         T = pose()
         losses = (field(T) - targets).norm(dim=-1)
@@ -177,7 +205,7 @@ def subset_field(field: DescriptorField, targets: torch.Tensor, idx: np.ndarray
     Descriptors are per-point unit vectors scaled by 1/sqrt(Q); a subset rescales by sqrt(Q/Q').
     """
     Q, D = field.query_points.shape[0], field.model.descriptor_dim
-    sub = DescriptorField(model=field.model, encoded=field.encoded, query_points=field.query_points[idx])
+    sub = field.with_query_points(field.query_points[idx])
     z = targets.reshape(targets.shape[0], Q, D)[:, idx].flatten(1) * (Q / len(idx)) ** 0.5
     return sub, z
 

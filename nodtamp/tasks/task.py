@@ -4,7 +4,10 @@ A task places its objects by drawing (x, y, yaw) for each from its :class:`Place
 ``numpy`` Generator seeded by the scene seed, rejecting layouts where footprints overlap or where a grasp
 or placement the task needs is out of the Panda's reach (checked with IK on the ground-truth semantic
 frames, as a benchmark designer would; planners never see those frames). Trial ``i`` of an evaluation
-uses the held-out test instances ``test_instances()[i % 9]``.
+uses the held-out test instances ``test_instances()[i % 9]``. The scene's ``meta["layout_rejections"]``
+counts the drawn layouts and those each check rejected (:mod:`nodtamp.tasks.layout`); a seed with no
+layout in :data:`MAX_LAYOUT_TRIES` tries raises a ``LayoutError`` naming the objects that could not be
+placed.
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ from nodtamp.errors import InvalidInputError, UnknownNameError
 from nodtamp.geometry import make_pose, rot_z
 from nodtamp.shapes import ShapeInstance
 from nodtamp.tasks import predicates as pred
+from nodtamp.tasks.layout import LayoutTally, TrackedPlacements, note_check, tallying
 from nodtamp.tasks.scene import ObjectPlacement, Scene
 
 __all__ = [
@@ -65,7 +69,8 @@ def reachable(
     from nodtamp.sim.kinematics import HOME_JOINTS, JOINT_LOWER, JOINT_UPPER, PandaKinematics
 
     kin = PandaKinematics(lower=JOINT_LOWER + joint_margin_rad, upper=JOINT_UPPER - joint_margin_rad)
-    return all(kin.ik(T, HOME_JOINTS, n_random=n_random, rng=np.random.default_rng(0)).success for T in poses)
+    ok = all(kin.ik(T, HOME_JOINTS, n_random=n_random, rng=np.random.default_rng(0)).success for T in poses)
+    return note_check("reach", ok)
 
 
 # The Panda hand (palm and fingers) as a box in the TCP frame (z = approach, y = finger closing axis),
@@ -93,8 +98,8 @@ def hand_clear_of_box(
         T_box_ee = T_box_world @ np.asarray(T, dtype=float)
         pts = grid @ T_box_ee[:3, :3].T + T_box_ee[:3, 3]
         if np.any(np.all((pts > lo) & (pts < hi), axis=1)):
-            return False
-    return True
+            return note_check("approach", False)
+    return note_check("approach", True)
 
 
 def offset_along_approach(T_world_grasp: np.ndarray, distance: float) -> np.ndarray:
@@ -176,9 +181,15 @@ class Task(ABC):
                 raise InvalidInputError(role, f"a {inst.category}", f"a {self.roles[role]} instance")
         rng = np.random.default_rng(seed)
         order = self.placement_order or tuple(self.roles)
-        for _ in range(MAX_LAYOUT_TRIES):
-            poses = self._sample_layout(rng, chosen, order)
-            if poses is not None and self._feasible(poses, chosen):
+        with tallying() as tally:
+            for _ in range(MAX_LAYOUT_TRIES):
+                tally.begin()
+                poses = self._sample_layout(rng, chosen, order, tally)
+                if poses is None:
+                    continue
+                if not self._feasible(TrackedPlacements(poses, tally), chosen):
+                    tally.rejected()
+                    continue
                 objects = tuple(ObjectPlacement(n, chosen[n], poses[n]) for n in self.roles)
                 return Scene(
                     self.name,
@@ -188,25 +199,47 @@ class Task(ABC):
                     meta={
                         "split": split,
                         "reset_ranges": {k: v.to_dict() for k, v in self.reset_ranges.items()},
+                        "layout_rejections": tally.summary(),
                     },
                 )
-        raise RuntimeError(f"{self.name}: no feasible layout in {MAX_LAYOUT_TRIES} tries for seed {seed}")
+        raise tally.error(
+            self.name,
+            int(seed),
+            "widen or move the x / y / yaw ranges of those objects (receptacles at x 0.56-0.73 m, |y| 0.14-0.30 m, "
+            "a cabinet to a side; mugs at x 0.30-0.52 m) or check fewer atoms for reach",
+        )
 
     def _sample_layout(
-        self, rng: np.random.Generator, instances: Mapping[str, ShapeInstance], order: Sequence[str]
+        self,
+        rng: np.random.Generator,
+        instances: Mapping[str, ShapeInstance],
+        order: Sequence[str],
+        tally: LayoutTally | None = None,
     ) -> dict[str, np.ndarray] | None:
+        """One draw of (x, y, yaw) per object in ``order``, or None (told to ``tally``) at the first object
+        whose footprint comes within :data:`FOOTPRINT_GAP_M` of an object placed before it (the objects
+        after it are not drawn)."""
         poses: dict[str, np.ndarray] = {}
-        circles: list[tuple[np.ndarray, float]] = []
+        circles: list[tuple[np.ndarray, float, str]] = []
         for name in order:
             inst = instances[name]
             x, y, yaw = self.reset_ranges[name].sample(rng)
             T = make_pose(rot_z(yaw), [x, y, 0.0]) @ self.resting_pose(name, inst)
             mine = _footprint(inst, T)
-            if any(
-                np.linalg.norm(centre - c) < radius + r + FOOTPRINT_GAP_M for centre, radius in mine for c, r in circles
-            ):
+            hit = next(
+                (
+                    owner
+                    for centre, radius in mine
+                    for c, r, owner in circles
+                    if np.linalg.norm(centre - c) < radius + r + FOOTPRINT_GAP_M
+                ),
+                None,
+            )
+            if hit is not None:
+                if tally is not None:
+                    tally.footprint(name, hit)
                 return None
-            circles.extend(mine)
+            circles.extend((c, r, name) for c, r in mine)
             poses[name] = T
         return poses
 
