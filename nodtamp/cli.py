@@ -17,6 +17,7 @@ from nodtamp.methods import METHODS
 
 CATEGORIES = ("mug", "bowl", "bin", "cabinet", "stand", "frame", "tool")
 BENCHES = ("ndf", "planning", "sim", "skills", "toolhang")
+GRASP_HELP = "how the simulator holds grasps: finger friction + a bounded constraint aid, or friction alone"
 METHOD_HELP = "pipeline configuration: " + ", ".join(METHODS) + " (nodtamp.methods.METHODS)"
 
 
@@ -215,7 +216,10 @@ def _cmd_solve(args: argparse.Namespace) -> int:
 
         torch.set_num_threads(args.threads)
     settings = SolveSettings(planner=args.planner, noise_sigma_m=args.noise_cm / 100.0)
-    sol = solve(args.problem, seed=args.seed, method=args.method, settings=settings, backend_factory=make_backend)
+    def backend_factory(problem, seed):
+        return make_backend(problem, seed, grasp_mode=args.grasp)
+
+    sol = solve(args.problem, seed=args.seed, method=args.method, settings=settings, backend_factory=backend_factory)
     print(f"status: {sol.status.value}")
     for m in sol.messages:
         print(f"  {m}")
@@ -246,7 +250,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     out = args.out or f"results/{args.task}_{args.method}.jsonl"
     rows = run_trials(
         args.task, args.method, args.trials, out, seed=args.seed, split=args.split, workers=args.workers,
-        noise_cm=args.noise_cm, ray=args.ray, replan=args.replan,
+        noise_cm=args.noise_cm, ray=args.ray, replan=args.replan, grasp_mode=args.grasp,
     )
     ok = sum(r["success"] for r in rows)
     print(f"{args.task} {args.method}: {ok}/{len(rows)} successful ({args.split} seeds) -> {out}")
@@ -345,6 +349,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="closed loop: replan up to N times where a skill's effect is not seen (0: open loop)")
     p.add_argument("--threads", type=int, default=1,
                    help="torch CPU threads (default 1: on 2 shared cores more threads stall; 0 = torch's choice)")
+    p.add_argument("--grasp", default="constraint", choices=("constraint", "friction"), help=GRASP_HELP)
     p.set_defaults(func=_cmd_solve)
 
     p = sub.add_parser("eval", help="run seeded trials of one method on one task, one JSON line per trial (resumes)")
@@ -363,6 +368,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--noise-cm", type=float, default=0.0, help="camera depth noise sigma (cm)")
     p.add_argument("--replan", type=int, default=0,
                    help="closed loop: replan up to N times where a skill's effect is not seen (0: open loop)")
+    p.add_argument("--grasp", default="constraint", choices=("constraint", "friction"), help=GRASP_HELP)
     p.add_argument("--out", default=None, help="JSONL file (default results/TASK_METHOD.jsonl)")
     p.set_defaults(func=_cmd_eval)
 

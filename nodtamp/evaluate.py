@@ -125,14 +125,15 @@ def problem_path(task: str, problems_dir: str | os.PathLike[str] = "problems") -
 
 def run_trial(
     task: str, method: str, seed: int, noise_cm: float = 0.0, gif: str | None = None, problem: str | None = None,
-    replan: int = 0,
+    replan: int = 0, grasp_mode: str = "constraint",
 ) -> dict[str, Any]:
     """Plan and execute one trial; never raises for what happens in the trial: planning and execution
     failures are recorded, and so is an exception (``status`` ``ERROR``, ``failure_stage`` ``error``, the
     exception and its innermost frames in ``messages``) so that one crashing trial does not end a sweep.
     A problem file that does not load still raises. ``problem``: the problem file (default:
     ``problem_path(task)``, relative to the working directory). ``replan``: closed-loop replans allowed
-    (``Solution.execute(replan=...)``; 0 = open loop)."""
+    (``Solution.execute(replan=...)``; 0 = open loop). ``grasp_mode``: how the simulator holds grasps
+    (``constraint`` or ``friction``, see ``nodtamp.sim.grasp``)."""
     import torch
 
     from nodtamp.planning.problem import load_problem
@@ -149,9 +150,10 @@ def run_trial(
         "split": seed_split(seed),
         "noise_cm": float(noise_cm),
         "replan": int(replan),
+        "grasp_mode": str(grasp_mode),
     }
     try:
-        rec.update(_plan_and_execute(problem, method, seed, noise_cm, gif, replan))
+        rec.update(_plan_and_execute(problem, method, seed, noise_cm, gif, replan, grasp_mode))
     except Exception as e:  # noqa: BLE001 -- any crash is this trial's result, the sweep goes on
         import traceback
 
@@ -173,23 +175,24 @@ def _make_scene(problem: Any, seed: int) -> Any:
     return make_scene(problem, seed)
 
 
-def _make_backend(problem: Any, seed: int, scene: Any = None) -> Any:
+def _make_backend(problem: Any, seed: int, scene: Any = None, grasp_mode: str = "constraint") -> Any:
     """The trial's simulated scene (``scene``, default the problem's layout for ``seed``) in a
-    ``PyBulletBackend``."""
+    ``PyBulletBackend`` holding grasps by ``grasp_mode``."""
     from nodtamp.tasks.task import make_scene_backend
 
-    return make_scene_backend(scene if scene is not None else _make_scene(problem, seed))
+    return make_scene_backend(scene if scene is not None else _make_scene(problem, seed), grasp_mode=grasp_mode)
 
 
 def _plan_and_execute(
-    problem: Any, method: str, seed: int, noise_cm: float, gif: str | None, replan: int = 0
+    problem: Any, method: str, seed: int, noise_cm: float, gif: str | None, replan: int = 0,
+    grasp_mode: str = "constraint",
 ) -> dict[str, Any]:
     """The outcome fields of a trial line (everything but its identity)."""
     from nodtamp.solve import SolveSettings, solve
 
     settings = SolveSettings(noise_sigma_m=noise_cm / 100.0)
     scene = _make_scene(problem, seed)
-    backend = _make_backend(problem, seed, scene=scene)
+    backend = _make_backend(problem, seed, scene=scene, grasp_mode=grasp_mode)
     try:
         # The ground truth of the trial (which held-out instance each object is), for the trial line.
         objects = {name: o.instance.name for name, o in backend.world.objects.items()}
@@ -252,9 +255,9 @@ def read_results(path: str | os.PathLike[str]) -> list[dict[str, Any]]:
     return out
 
 
-def _run(args: tuple[str, str, int, float, str, int]) -> dict[str, Any]:
-    task, method, seed, noise_cm, problem, replan = args
-    return run_trial(task, method, seed, noise_cm, problem=problem, replan=replan)
+def _run(args: tuple[str, str, int, float, str, int, str]) -> dict[str, Any]:
+    task, method, seed, noise_cm, problem, replan, grasp_mode = args
+    return run_trial(task, method, seed, noise_cm, problem=problem, replan=replan, grasp_mode=grasp_mode)
 
 
 def _check_reachable(address: str, timeout_s: float = 3.0) -> None:
@@ -311,6 +314,7 @@ def run_trials(
     progress: bool = True,
     ray: str | None = None,
     replan: int = 0,
+    grasp_mode: str = "constraint",
 ) -> list[dict[str, Any]]:
     """Run the trials not yet in ``out`` (JSONL, appended as they finish); returns all of this cell's lines.
 
@@ -318,7 +322,8 @@ def run_trials(
     ``seed + trials - 1``, ``report`` the first ``trials`` report seeds). ``workers``: local processes;
     ``ray``: a Ray cluster address (``auto`` or ``HOST:PORT``) to run the trials on instead (``workers``
     is then unused: the cluster's CPUs set the parallelism). ``replan``: closed-loop replans per trial
-    (part of a trial's identity, so open- and closed-loop trials may share a file)."""
+    and ``grasp_mode`` (``constraint`` / ``friction``) are part of a trial's identity, so such variants
+    may share a file."""
     from tqdm import tqdm
 
     get_method(method)
@@ -330,14 +335,21 @@ def run_trials(
     out.parent.mkdir(parents=True, exist_ok=True)
 
     def key(r: dict[str, Any]) -> tuple:
-        return (r["task"], r["method"], int(r["seed"]), float(r.get("noise_cm", 0.0)), int(r.get("replan", 0)))
+        return (
+            r["task"], r["method"], int(r["seed"]), float(r.get("noise_cm", 0.0)), int(r.get("replan", 0)),
+            str(r.get("grasp_mode", "constraint")),
+        )
 
+    from nodtamp.sim.grasp import GraspMode
+
+    try:
+        grasp_mode = GraspMode(grasp_mode).value
+    except ValueError:
+        raise InvalidInputError("grasp mode", grasp_mode, [m.value for m in GraspMode]) from None
+    variant = (float(noise_cm), int(replan), grasp_mode)
     done = {key(r) for r in read_results(out)}
-    todo = [
-        (task, method, s, float(noise_cm), problem, int(replan))
-        for s in seeds
-        if (task, method, s, float(noise_cm), int(replan)) not in done
-    ]
+    todo = [(task, method, s, float(noise_cm), problem, int(replan), grasp_mode)
+            for s in seeds if (task, method, s, *variant) not in done]
     bar = tqdm(total=trials, initial=trials - len(todo), desc=f"{task} {method}", disable=not progress)
     results: Iterable[dict[str, Any]]
     pool = None
@@ -362,5 +374,5 @@ def run_trials(
         if pool is not None:
             pool.close()
             pool.join()
-    mine = {(task, method, s, float(noise_cm), int(replan)) for s in seeds}
+    mine = {(task, method, s, *variant) for s in seeds}
     return sorted((r for r in read_results(out) if key(r) in mine), key=lambda r: r["seed"])

@@ -19,9 +19,14 @@ DOMAIN_DIR = ROOT / "domains" / "tabletop"
 NEW_DEMO = "bowl_stack"  # the worked example's demo (examples/bowl_stack)
 
 
-def _copy_domain(dst: Path, without: tuple[str, ...] = (NEW_DEMO,)) -> Path:
-    """domains/tabletop without the given demos (and their domain entries are re-made by add_demo)."""
+def _copy_domain(dst: Path, without: tuple[str, ...] = (NEW_DEMO,), emit: bool = False) -> Path:
+    """domains/tabletop without the given demos; ``emit``: with its domain files emitted without them
+    (as the domain was before the demos were added)."""
     shutil.copytree(DOMAIN_DIR, dst, ignore=shutil.ignore_patterns(*(f"{n}.*" for n in without)))
+    if emit:
+        from nodtamp.planning.emit import build_domain, write_domain
+
+        write_domain(build_domain(dst))
     return dst
 
 
@@ -134,7 +139,7 @@ def test_a_new_skill_end_to_end_record_add_solve_execute(tmp_path):
     from nodtamp.tasks.demo_session import record_demo_script
     from nodtamp.tasks.spec import scene_from_spec_file
 
-    dom = _copy_domain(tmp_path / "tabletop")
+    dom = _copy_domain(tmp_path / "tabletop", emit=True)
     assert "stack-bowl-bowl" not in (dom / "domain.pddl").read_text()
     example = ROOT / "examples" / "bowl_stack"
     spec = importlib.util.spec_from_file_location("bowl_stack_example", example / "demonstrate.py")

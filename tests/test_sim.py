@@ -144,6 +144,19 @@ def test_scripted_handle_pick_lifts_mug_by_friction():
         assert b.world.get_pose("mug")[2, 3] > 0.12
 
 
+def test_friction_grasp_mode_never_adds_a_constraint():
+    """The grasp physics ablation: the fingers alone lift the mug; the manager still says it is held."""
+    with PyBulletBackend(settle_s=0.5, grasp_mode="friction") as b:
+        b.world.add_object(get_family("mug").demo_instance(), make_pose(_rz(1.8), [0.5, 0.0, 0.0]), name="mug")
+        b.world.settle()
+        _handle_pick(b, b.world.get_pose("mug"))
+        assert b.grasp.held_name == "mug" and b.grasp.held.constraint_id == -1
+        assert p.getNumConstraints(physicsClientId=b.world.client) == 0
+        assert b.world.get_pose("mug")[2, 3] > 0.12
+    with pytest.raises(InvalidInputError, match="grasp mode.*'constraint', 'friction'"):
+        PyBulletBackend(grasp_mode="glue")
+
+
 def test_collisions_and_joint_paths():
     with PyBulletBackend(settle_s=0.0) as b:
         r = b.robot

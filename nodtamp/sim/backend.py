@@ -16,7 +16,7 @@ from nodtamp.errors import InvalidInputError
 from nodtamp.geometry import pos_quat_xyzw_from_pose
 from nodtamp.perception import CameraSpec
 from nodtamp.sim.controller import Controller
-from nodtamp.sim.grasp import GraspManager
+from nodtamp.sim.grasp import GraspManager, GraspMode
 from nodtamp.sim.render import render_pybullet
 from nodtamp.sim.robot import PandaRobot
 from nodtamp.sim.video import GifRecorder
@@ -80,6 +80,8 @@ class PyBulletBackend:
             rest (:data:`REST_LIN_TOL` / :data:`REST_ANG_TOL`) or this many seconds passed in all: a tool
             hung on a hook swings like a lightly damped pendulum for a few seconds (measured: 5 cm/s one
             second after the release, still at 4.5 s), and a fixed second judged it mid-swing.
+        grasp_mode: ``constraint`` (finger friction plus a bounded fixed-constraint aid once both fingers
+            touch) or ``friction`` (finger friction alone), see :mod:`nodtamp.sim.grasp`.
     """
 
     def __init__(
@@ -94,6 +96,7 @@ class PyBulletBackend:
         settle_max_s: float = 6.0,
         gui: bool = False,
         mesh_cache_dir: str | os.PathLike[str] | None = None,
+        grasp_mode: GraspMode | str = GraspMode.CONSTRAINT,
     ):
         self.world = world if world is not None else World(gui=gui, mesh_cache_dir=mesh_cache_dir)
         self.robot = robot if robot is not None else PandaRobot(self.world)
@@ -103,7 +106,7 @@ class PyBulletBackend:
         self.goal = goal
         self.settle_s = settle_s
         self.settle_max_s = settle_max_s
-        self.grasp = GraspManager(self.world, self.robot)
+        self.grasp = GraspManager(self.world, self.robot, mode=grasp_mode)
         self.controller = Controller(self.world, self.robot, self.grasp, control_hz=control_hz)
         self.timings: dict[str, list[float]] = {"render_s": [], "control_step_s": []}
 

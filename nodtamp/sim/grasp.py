@@ -8,25 +8,40 @@ closed and (b) both finger links report contact points with the object (within 1
 object with one finger, never attaches anything. The constraint is removed when the gripper is
 commanded open or when the fingers lose contact with the object for ``detach_after_steps`` control
 steps (the object slipped out).
+
+``GraspMode.FRICTION`` never adds the constraint: the object is held by finger friction alone (the grasp
+physics ablation). The manager still tracks which object both fingers hold (``held_name``), so records
+and recordings read the same in both modes.
 """
 
 from __future__ import annotations
 
+import enum
 from dataclasses import dataclass
 
 import numpy as np
 import pybullet as p
 
+from nodtamp.errors import InvalidInputError
 from nodtamp.geometry import invert_pose, pos_quat_xyzw_from_pose, pose_from_pos_quat_xyzw
 from nodtamp.sim.robot import HAND_LINK, PandaRobot
 from nodtamp.sim.world import World
 
-__all__ = ["GraspManager", "HeldObject"]
+__all__ = ["GraspManager", "GraspMode", "HeldObject"]
+
+
+class GraspMode(str, enum.Enum):
+    """How a closed gripper holds an object: finger friction plus the bounded fixed-constraint aid
+    (``constraint``, the default) or finger friction alone (``friction``)."""
+
+    CONSTRAINT = "constraint"
+    FRICTION = "friction"
 
 
 @dataclass(frozen=True, eq=False)
 class HeldObject:
-    """An object held in the hand: name, aid constraint id and ``T_hand_obj`` (4, 4) at attach time."""
+    """An object held in the hand: name, aid constraint id (-1: none, friction only) and ``T_hand_obj``
+    (4, 4) at attach time."""
 
     name: str
     constraint_id: int
@@ -43,6 +58,7 @@ class GraspManager:
             the object in the hand rather than the constraint overpowering them.
         attach_after_steps: consecutive control steps with both fingers in contact before attaching.
         detach_after_steps: consecutive control steps without contact of both fingers before detaching.
+        mode: ``GraspMode.CONSTRAINT`` (the aid as above) or ``GraspMode.FRICTION`` (never a constraint).
     """
 
     def __init__(
@@ -52,7 +68,12 @@ class GraspManager:
         max_force_n: float = 150.0,
         attach_after_steps: int = 2,
         detach_after_steps: int = 3,
+        mode: GraspMode | str = GraspMode.CONSTRAINT,
     ):
+        try:
+            self.mode = GraspMode(mode)
+        except ValueError:
+            raise InvalidInputError("grasp mode", mode, [m.value for m in GraspMode]) from None
         self.world, self.robot = world, robot
         self.max_force_n = max_force_n
         self.attach_after_steps = attach_after_steps
@@ -112,6 +133,10 @@ class GraspManager:
         T_world_com = pose_from_pos_quat_xyzw(np.array(pos), np.array(quat))
         parent_pos, parent_quat = pos_quat_xyzw_from_pose(invert_pose(T_world_hand_com) @ T_world_com)
         T_hand_com = invert_pose(T_world_hand) @ T_world_com
+        T_hand_obj = T_hand_com @ invert_pose(obj.T_obj_com)
+        if self.mode is GraspMode.FRICTION:  # held by the fingers alone: note it, add nothing
+            self._held(HeldObject(name, -1, T_hand_obj, self.world.time_s))
+            return
         cid = p.createConstraint(
             self.robot.body_id,
             HAND_LINK,
@@ -126,17 +151,20 @@ class GraspManager:
             physicsClientId=c,
         )
         p.changeConstraint(cid, maxForce=self.max_force_n, physicsClientId=c)
-        T_hand_obj = T_hand_com @ invert_pose(obj.T_obj_com)
-        self.held = HeldObject(name, cid, T_hand_obj, self.world.time_s)
+        self._held(HeldObject(name, cid, T_hand_obj, self.world.time_s))
+
+    def _held(self, held: HeldObject) -> None:
+        self.held = held
         self._touch_count.clear()
         self._lost_count = 0
-        self.events.append((self.world.time_s, "attach", name))
+        self.events.append((self.world.time_s, "attach", held.name))
 
     def release(self) -> None:
         """Remove the aid constraint (if any)."""
         if self.held is None:
             return
-        p.removeConstraint(self.held.constraint_id, physicsClientId=self.world.client)
+        if self.held.constraint_id >= 0:
+            p.removeConstraint(self.held.constraint_id, physicsClientId=self.world.client)
         self.events.append((self.world.time_s, "detach", self.held.name))
         self.held = None
         self._lost_count = 0

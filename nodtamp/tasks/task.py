@@ -276,10 +276,13 @@ def check_scene_goal(world: Any, robot: Any, scene: Scene) -> tuple[bool, dict[s
 
 
 def make_scene_backend(
-    scene: Scene, *, gui: bool = False, cameras: Any = None, settle_s: float = 1.0, mesh_cache_dir: Any = None
+    scene: Scene, *, gui: bool = False, cameras: Any = None, settle_s: float = 1.0, mesh_cache_dir: Any = None,
+    grasp_mode: str = "constraint",
 ) -> Any:
     """A ``PyBulletBackend`` (new world, Panda at the origin) with ``scene`` loaded and settled, whose
-    ``execute`` judges the scene's goal after ``settle_s`` seconds."""
+    ``execute`` judges the scene's goal after ``settle_s`` seconds; ``grasp_mode``: ``constraint`` (finger
+    friction plus the bounded fixed-constraint aid) or ``friction`` (fingers alone), see
+    ``nodtamp.sim.grasp``."""
     from nodtamp.sim import GoalReport, PyBulletBackend, World
 
     world = World(gui=gui, mesh_cache_dir=mesh_cache_dir)
@@ -294,7 +297,7 @@ def make_scene_backend(
         failed = [k for k, v in details.items() if not v["holds"]]
         return GoalReport(ok, details, "goal reached" if ok else f"goal not reached: {failed}")
 
-    return PyBulletBackend(world, cameras=cameras, goal=goal, settle_s=settle_s)
+    return PyBulletBackend(world, cameras=cameras, goal=goal, settle_s=settle_s, grasp_mode=grasp_mode)
 
 
 def _footprint(instance: ShapeInstance, T_world_obj: np.ndarray) -> list[tuple[np.ndarray, float]]:
