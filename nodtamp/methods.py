@@ -12,7 +12,9 @@ baselines:
   ``"replay"`` (mimicgen+: demo poses replayed in the object frame estimated by registering the demo cloud
   to the observed one, no shape adaptation);
 * ``corrections``: the adaptation steps outside the paper (``nodtamp.skills.Corrections``) on, or all off
-  (``ours-paper``: the paper's method alone, everything else as ``ours``).
+  (``ours-paper``: the paper's method alone, everything else as ``ours``). ``ndf+`` runs with them off
+  too: the paper's NDF+ is the field's key pose alone, and with the corrections on it inherited ours'
+  registration steps.
 
 The modes are string enums, so ``Method("x", motion="linear")`` and ``Method("x", motion=Motion.LINEAR)``
 are the same method.
@@ -86,7 +88,7 @@ METHODS: dict[str, Method] = {
     "o-sr": Method("o-sr", reasoning=Reasoning.RANDOM),
     "o-mp": Method("o-mp", motion=Motion.LINEAR),
     "nsc": Method("nsc", reasoning=Reasoning.RANDOM, motion=Motion.LINEAR),
-    "ndf+": Method("ndf+", adaptation=Adaptation.KEY_POSE),
+    "ndf+": Method("ndf+", adaptation=Adaptation.KEY_POSE, corrections=False),
     "mimicgen+": Method("mimicgen+", adaptation=Adaptation.REPLAY),
 }
 

@@ -15,6 +15,8 @@ PROBLEMS = Path("problems")
 
 def test_methods_are_named():
     assert set(METHODS) == {"ours", "ours-paper", "o-sr", "o-mp", "nsc", "ndf+", "mimicgen+"}
+    # The baselines as the paper defines them: NDF+ is the field's key pose without ours' corrections.
+    assert not METHODS["ndf+"].corrections and not METHODS["ours-paper"].corrections
     with pytest.raises(UnknownNameError, match="valid choices"):
         solve(PROBLEMS / "mug_picking.pddl", method="oracle")
     with pytest.raises(UnknownNameError, match="ucs"):
@@ -35,7 +37,7 @@ def test_ours_paper_is_ours_without_corrections():
     ours, paper = METHODS["ours"], METHODS["ours-paper"]
     assert ours.corrections and not paper.corrections
     assert (paper.reasoning, paper.motion, paper.adaptation) == (ours.reasoning, ours.motion, ours.adaptation)
-    assert all(m.corrections for name, m in METHODS.items() if name != "ours-paper")
+    assert all(m.corrections for name, m in METHODS.items() if name not in ("ours-paper", "ndf+"))
 
 
 def test_get_method():
