@@ -11,6 +11,7 @@ import torch
 from nodtamp.errors import InvalidInputError, UnknownNameError
 from nodtamp.geometry import invert_pose, make_pose, pose_distance, rot_z
 from nodtamp.ndf import WEIGHTS_DIR, load_model
+from nodtamp.ndf.descriptor import clear_encode_cache, encode_cache_info
 from nodtamp.perception import PointCloud
 from nodtamp.skills import (
     GRIPPER,
@@ -99,6 +100,23 @@ def test_adaptation_mechanics(demos, small_model):
         AdaptSettings(corrections="off")
     with pytest.raises(InvalidInputError):
         AdaptSettings(tilt_weight=-1.0)
+
+
+def test_each_observed_cloud_is_encoded_once_and_reused_by_every_skill(demos, small_model):
+    demo = demos["mug_handle_cabinet"]
+    skills = [extract_skill(demo, s, lambda c: small_model) for s in segment_demo(demo)]
+    clouds = _moved_clouds(demo, A_RIGID)
+    kw = dict(model_provider=lambda c: small_model, settings=AdaptSettings(n_starts=3, iters=6, refine_iters=2))
+    clear_encode_cache()
+    first = adapt_sequence([(s, None) for s in skills], clouds, **kw)
+    info = encode_cache_info(small_model)
+    # The pick encodes the mug, the insert finds its query frame on the same mug (a hit) and encodes the cabinet.
+    assert info["misses"] == 2 and info["hits"] >= 1, info
+    again = adapt_sequence([(s, None) for s in skills], clouds, **kw)
+    assert encode_cache_info(small_model)["misses"] == 2
+    for a, b in zip(first, again, strict=True):
+        np.testing.assert_array_equal(a.T_world_ee, b.T_world_ee)
+        np.testing.assert_array_equal(a.losses, b.losses)
 
 
 def test_bindings_and_observed_points(demos, small_model):

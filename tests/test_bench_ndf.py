@@ -4,9 +4,17 @@ from __future__ import annotations
 
 import numpy as np
 
-from nodtamp.bench.ndf import approach_trajectory, format_table, frame_in_stand, placement_transfer, trajectory_speed
+from nodtamp.bench.ndf import (
+    approach_trajectory,
+    format_table,
+    frame_in_stand,
+    placement_transfer,
+    skill_speed,
+    trajectory_speed,
+)
 from nodtamp.geometry import invert_pose
 from nodtamp.shapes.toolhang import demo_toolhang, toolhang_set
+from nodtamp.skills import AdaptSettings, Corrections
 
 
 def test_benchmark_pieces_run_and_score(small_model):
@@ -28,6 +36,21 @@ def test_benchmark_pieces_run_and_score(small_model):
     assert len(up["per_trial_mm"]) == 2 and up["max_deg"] < 1.0
     speed = trajectory_speed(small_model, rng, n_poses=3, n_starts=4, iters=4, refine_iters=2, repeats=2)
     assert speed["batched_s"] > 0 and speed["sequential_s"] > 0 and speed["ratio"] > 0 and speed["repeats"] == 2
+    assert speed["batched_vs_sequential"] == speed["ratio"]
+
+
+def test_skill_speed_times_every_skill_of_a_demo_chain():
+    fast = AdaptSettings(n_starts=2, iters=4, refine_iters=1, corrections=Corrections.off())
+    out = skill_speed(("mug_rim_bin",), repeats=1, settings=fast)
+    assert set(out["per_skill"]) == {"mug_rim_pick", "mug_bin_place"}
+    assert all(v["seconds"] > 0 and v["cpu_seconds"] > 0 for v in out["per_skill"].values())
+    assert out["max"] >= out["median"] > 0 and out["n_starts"] == 2 and out["repeats"] == 1
+    speed = {k: 1.0 for k in ("batched_s", "batched_err_mm", "sequential_s", "sequential_err_mm", "ratio",
+                              "adapt_only_ratio", "sequential_gn_s", "sequential_gn_err_mm",
+                              "batched_gn_localize_s", "batched_gn_localize_err_mm")}
+    text = format_table({"iou_full": 0.5, "iou_partial": 0.4, "invariance_error": 1e-6, "transfer": {},
+                         "speed": {**speed, "s_per_skill": out}})
+    assert "seconds per skill" in text and "mug_bin_place" in text
 
 
 def test_approach_trajectory_ends_on_the_grasp_and_backs_off_along_its_axis():

@@ -74,7 +74,7 @@ def test_a_cloud_is_encoded_once_per_model_and_again_after_its_weights_change():
     assert fresh is not enc and not torch.allclose(fresh.latent, enc.latent)
     with torch.no_grad():
         assert torch.allclose(fresh.latent, model.encode(P).latent)
-    assert not fresh.latent.requires_grad and not ctx.point_w.requires_grad
+    assert not fresh.latent.requires_grad and not ctx.in_w.requires_grad
     clear_encode_cache()
     assert encode_cloud(model, P)[0] is not fresh
 
@@ -91,3 +91,26 @@ def test_optimisers_on_the_cached_field_give_the_reference_poses(small_model):
     for solve in (lambda f: optimize_poses(f, targets, init, 30), lambda f: gauss_newton_poses(f, targets, init, 4)):
         (p_ref, l_ref), (p_fast, l_fast) = solve(ref), solve(fast)
         assert np.abs(p_fast - p_ref).max() < 1e-5 and np.abs(l_fast - l_ref).max() < 1e-5
+
+
+@pytest.mark.parametrize("mode", ["batched", "sequential"])
+def test_adapted_trajectory_on_the_cached_field_is_the_reference_one(small_model, mode):
+    from nodtamp.ndf import adapt_trajectory, ndf_optimize
+
+    P, qp = _cloud(6), gripper_query_points(30)
+    demo = _poses(P, 3, seed=7)
+    with torch.no_grad():
+        Z = DescriptorField.build(small_model, P, qp, cached=False)(torch.tensor(demo, dtype=torch.float32)).numpy()
+    kw = dict(demo_poses=demo, mode=mode, n_starts=6, iters=12, refine_iters=3)
+    ref = adapt_trajectory(small_model, P + 0.02, Z, qp, cached=False, rng=np.random.default_rng(0), **kw)
+    fast = adapt_trajectory(small_model, P + 0.02, Z, qp, rng=np.random.default_rng(0), **kw)
+    again = adapt_trajectory(small_model, P + 0.02, Z, qp, rng=np.random.default_rng(0), **kw)  # cache hit
+    # Positions to 1e-5 m; rotation entries to 1e-4 (0.006 deg): the Gauss-Newton Jacobian is a forward
+    # difference over 1e-2 rad, which scales float32 round-off of the descriptor by 100.
+    assert np.abs(fast.poses[:, :3, 3] - ref.poses[:, :3, 3]).max() < 1e-5
+    assert np.abs(fast.poses[:, :3, :3] - ref.poses[:, :3, :3]).max() < 1e-4
+    assert np.abs(fast.losses - ref.losses).max() < 1e-5
+    assert np.array_equal(again.poses, fast.poses)
+    o_ref = ndf_optimize(small_model, P, Z[0], qp, n_starts=6, iters=12, cached=False)
+    o_fast = ndf_optimize(small_model, P, Z[0], qp, n_starts=6, iters=12)
+    assert np.abs(o_fast.poses - o_ref.poses).max() < 1e-5

@@ -224,10 +224,76 @@ def trajectory_speed(model, rng: np.random.Generator, n_poses: int = 20, n_start
         out[f"{name}_localize_s"] = float(np.median([t[1] for t in times]))
     out["repeats"] = repeats
     out["ratio"] = out["sequential_s"] / out["batched_s"]
+    out["batched_vs_sequential"] = out["ratio"]  # the issue's name for the same figure
     # The random-start localisation is the same work in both modes; this ratio is the adaptation alone.
     out["adapt_only_ratio"] = (out["sequential_s"] - out["sequential_localize_s"]) / max(
         out["batched_s"] - out["batched_localize_s"], 1e-9)
     return out
+
+
+# The demos whose skill chains ``skill_speed`` adapts (every skill kind of the tabletop tasks).
+SPEED_DEMOS = ("mug_handle_cabinet", "mug_rim_bin", "frame_stand")
+
+
+def skill_speed(demos: tuple[str, ...] = SPEED_DEMOS, repeats: int = 3, settings=None,
+                demo_dir: str | Path | None = None) -> dict:
+    """Seconds per adapted skill, as ``solve`` adapts them: each shipped demo's skill chain (pick, then its
+    place / insert) adapted onto the demo's own scene moved rigidly (40 deg yaw, 14 cm shift), with the
+    solve's budget (:data:`nodtamp.solve.FAST_ADAPT`, corrections on) unless ``settings``
+    (an ``AdaptSettings``) says otherwise.
+
+    The encoded clouds are forgotten before each round, so a round pays what one solve pays (each cloud
+    encoded once, reused by the skills after). Wall seconds and this process's CPU seconds (steadier on
+    a shared machine), medians over ``repeats`` rounds; one untimed round first (first calls' set-up).
+    Returns ``per_skill`` (label -> seconds, cpu_seconds), ``median``, ``max`` (wall) and ``median_cpu``.
+    """
+    from nodtamp.bench.paths import DEMO_DIR
+    from nodtamp.geometry import rot_z
+    from nodtamp.ndf.descriptor import clear_encode_cache
+    from nodtamp.perception import PointCloud
+    from nodtamp.skills import AdaptSettings, adapt_skill, extract_skill, read_demo, segment_demo
+    from nodtamp.solve import FAST_ADAPT
+
+    settings = settings or AdaptSettings(n_starts=FAST_ADAPT.n_starts, iters=FAST_ADAPT.iters,
+                                         refine_iters=FAST_ADAPT.refine_iters)
+    A = make_pose(rot_z(0.7), np.array([0.08, -0.12, 0.0]))
+    chains = []
+    for name in demos:
+        demo = read_demo(Path(demo_dir or DEMO_DIR) / f"{name}.npz")
+        skills = [extract_skill(demo, seg, load_model) for seg in segment_demo(demo)]
+        clouds = {n: PointCloud(n, c.category, c.points @ A[:3, :3].T + A[:3, 3]) for n, c in demo.clouds.items()}
+        chains.append((skills, clouds))
+    times: dict[str, list[tuple[float, float]]] = {}
+    for r in range(max(int(repeats), 1) + 1):
+        clear_encode_cache()
+        for skills, clouds in chains:
+            state: dict = {}
+            for skill in skills:
+                c0 = time.process_time()
+                a = adapt_skill(skill, clouds, None, state, model_provider=load_model, settings=settings)
+                if r:
+                    times.setdefault(skill.label, []).append((a.seconds, time.process_time() - c0))
+                state = a.constraints
+    per_skill = {k: {"seconds": float(np.median([t[0] for t in v])), "cpu_seconds": float(np.median([t[1] for t in v]))}
+                 for k, v in times.items()}
+    wall = [v["seconds"] for v in per_skill.values()]
+    return {"per_skill": per_skill, "median": float(np.median(wall)), "max": float(np.max(wall)),
+            "median_cpu": float(np.median([v["cpu_seconds"] for v in per_skill.values()])),
+            "repeats": max(int(repeats), 1), "n_starts": settings.n_starts, "iters": settings.iters}
+
+
+def run_speed_benchmark(json_path: str | Path | None = None, seed: int = 0, repeats: int = 3) -> dict:
+    """Only the ``speed`` figures of :func:`run_ndf_benchmark` (batched vs sequential, seconds per skill);
+    with ``json_path``, merged into that file's ``speed`` (other keys kept) or written as ``{"speed": ...}``."""
+    speed = trajectory_speed(load_model("mug"), np.random.default_rng([seed, 1]), repeats=repeats)
+    speed["s_per_skill"] = skill_speed(repeats=repeats)
+    if json_path:
+        path = Path(json_path)
+        figures = json.loads(path.read_text()) if path.exists() else {}
+        figures["speed"] = speed
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(figures, indent=2) + "\n")
+    return speed
 
 
 def run_ndf_benchmark(json_path: str | Path | None = None, seed: int = 0, quick: bool = False,
@@ -266,6 +332,7 @@ def run_ndf_benchmark(json_path: str | Path | None = None, seed: int = 0, quick:
     figures["transfer"] = transfer
     # Its own stream: adding or dropping a section above must not move the speed case (poses, mug).
     figures["speed"] = trajectory_speed(mug_model, np.random.default_rng([seed, 1]), repeats=1 if quick else 3)
+    figures["speed"]["s_per_skill"] = skill_speed(repeats=1 if quick else 3)
     figures["diagnostics"] = run_diagnostics(instances=1 if quick else 3, seed=seed)
     figures["total_s"] = time.time() - t0
     print(format_table(figures))
@@ -297,6 +364,11 @@ def format_table(f: dict) -> str:
                  f"sequential with Gauss-Newton {s['sequential_gn_s']:.2f} s ({s['sequential_gn_err_mm']:.1f} mm); "
                  f"batched with a Gauss-Newton localisation {s['batched_gn_localize_s']:.2f} s "
                  f"({s['batched_gn_localize_err_mm']:.1f} mm)")
+    if s.get("s_per_skill"):
+        k = s["s_per_skill"]
+        lines.append(f"seconds per skill (solve's budget): median {k['median']:.2f}, max {k['max']:.2f} "
+                     f"(median CPU {k['median_cpu']:.2f}); " + ", ".join(
+                         f"{name} {v['seconds']:.2f}" for name, v in k["per_skill"].items()))
     if f.get("diagnostics"):
         lines.append("latent spectrum (s1 s2 s3) and decoder-frame spread over resamples, median / max deg")
         for cat, d in f["diagnostics"].items():

@@ -4,6 +4,10 @@ psi(T | P): place a fixed set of query points (expressed in the query frame) at 
 ``T_world_query``, evaluate the NDF conditioned on cloud P at those points, L2-normalise each
 point's activation vector and flatten; dividing by sqrt(Q) makes the whole descriptor unit norm.
 Two poses are compared by the Euclidean distance of their descriptors (in [0, 2]).
+
+The encoder part depends on the cloud alone: :func:`encode_cloud` encodes each cloud once per process and
+model (cached by content) together with the decoder's cloud-only terms (:class:`DecoderContext`), which
+every :class:`DescriptorField` built on that cloud then reuses, for every skill and demo that looks at it.
 """
 
 from __future__ import annotations
@@ -80,6 +84,7 @@ def centroid_frame(cloud_world: np.ndarray) -> np.ndarray:
 # several skills (a pick, then the place that holds the same object, each looked ahead once).
 ENCODE_CACHE_SIZE = 32
 _ENCODE_CACHE: weakref.WeakKeyDictionary[NDFModel, OrderedDict] = weakref.WeakKeyDictionary()
+_ENCODE_STATS: weakref.WeakKeyDictionary[NDFModel, dict[str, int]] = weakref.WeakKeyDictionary()
 
 
 def _weights_version(model: NDFModel) -> tuple[int, ...]:
@@ -100,10 +105,13 @@ def encode_cloud(model: NDFModel, cloud: torch.Tensor) -> tuple[EncodedCloud, De
     key = (str(arr.dtype), arr.shape, hashlib.blake2b(arr.tobytes(), digest_size=16).digest())
     version = _weights_version(model)
     cache = _ENCODE_CACHE.setdefault(model, OrderedDict())
+    stats = _ENCODE_STATS.setdefault(model, {"hits": 0, "misses": 0})
     hit = cache.get(key)
     if hit is not None and hit[0] == version:
         cache.move_to_end(key)
+        stats["hits"] += 1
         return hit[1], hit[2]
+    stats["misses"] += 1
     with torch.no_grad():
         enc = model.encode(cloud)
         ctx = model.decoder_context(enc)
@@ -114,8 +122,16 @@ def encode_cloud(model: NDFModel, cloud: torch.Tensor) -> tuple[EncodedCloud, De
 
 
 def clear_encode_cache() -> None:
-    """Forget every cached encoding (:func:`encode_cloud`)."""
+    """Forget every cached encoding (:func:`encode_cloud`) and its counts."""
     _ENCODE_CACHE.clear()
+    _ENCODE_STATS.clear()
+
+
+def encode_cache_info(model: NDFModel) -> dict[str, int]:
+    """``{"entries", "hits", "misses"}`` of :func:`encode_cloud` for ``model`` since the last clear: misses
+    are the clouds actually encoded."""
+    stats = _ENCODE_STATS.get(model, {"hits": 0, "misses": 0})
+    return {"entries": len(_ENCODE_CACHE.get(model, ())), **stats}
 
 
 @dataclass(frozen=True)

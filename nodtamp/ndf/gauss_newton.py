@@ -76,7 +76,9 @@ def gauss_newton_poses(field: DescriptorField, targets: torch.Tensor, init_poses
     def residuals(T: torch.Tensor, copies: int = 1) -> tuple[torch.Tensor, torch.Tensor]:
         """Residuals (M, D [+ 3]) and descriptor distances (M,) of poses T (M = B * copies, 4, 4), pose b's
         copies in rows b * copies .. (b + 1) * copies - 1."""
-        r = field(T) - targets.repeat_interleave(copies, 0)
+        # Pose b's copies against its own target by broadcasting: the same numbers as repeating the targets,
+        # without a (B * copies, D) copy of them.
+        r = (field(T).view(B, copies, -1) - targets[:, None]).view(B * copies, -1)
         dist = r.norm(dim=-1)
         if tilt_w is not None:
             up = T[:, :3, :3].transpose(1, 2) @ a

@@ -163,29 +163,27 @@ class InvariantDecoder(nn.Module):
 
     def context(self, latent: torch.Tensor, frame: torch.Tensor | None, centre: torch.Tensor) -> DecoderContext:
         """The cloud-only terms of the first layer for latent (B, C, 3) (see :class:`DecoderContext`)."""
-        H, C = self.embed.out_features, latent.shape[1]
+        H, C, B = self.embed.out_features, latent.shape[1], latent.shape[0]
         w = self.fc_in.weight  # (H, H + 1 + 2C): [embedding | |x|^2 | <x, z_c> | <z_c, W z>]
-        w_norm, w_z, w_inv = w[:, H], w[:, H + 1 : H + 1 + C], w[:, H + 1 + C :]
+        w_emb, w_norm, w_z, w_inv = w[:, :H], w[:, H : H + 1], w[:, H + 1 : H + 1 + C], w[:, H + 1 + C :]
         z_inv = (latent * self.z_dir(latent)).sum(-1)  # (B, C)
-        # <x, z_c> weighted by w_z: x^T (latent^T w_z^T), a (3, H) matrix per cloud.
-        point_w = torch.cat([latent.transpose(1, 2) @ w_z.T, w_norm.expand(len(latent), 1, H)], 1)
-        bias = (z_inv @ w_inv.T + self.fc_in.bias).unsqueeze(1)
-        # sin(embed(F^T x)): F's columns fold into the embedding's weight (latent frame only; the
+        # sum_c w_z[:, c] <x, z_c> = (w_z @ latent) x: a (H, 3) weight per cloud.
+        in_w = torch.cat([w_emb.expand(B, H, H), w_z @ latent, w_norm.expand(B, H, 1)], 2).contiguous()
+        in_b = z_inv @ w_inv.T + self.fc_in.bias
+        # embed(F^T x) = (E F^T) x + e: F's columns fold into the embedding's weight (latent frame only; the
         # principal frame's coordinates are taken unsigned first, which does not fold).
-        embed_w = None if frame is not None else self.canonical_frame(latent) @ self.embed.weight.T
-        return DecoderContext(centre=centre, embed_w=embed_w, frame=frame, point_w=point_w, bias=bias)
+        if frame is None:
+            embed_w = (self.embed.weight @ self.canonical_frame(latent).transpose(1, 2)).contiguous()
+        else:
+            embed_w = self.embed.weight.expand(B, H, 3).contiguous()
+        return DecoderContext(centre=centre, embed_w=embed_w, frame=frame, in_w=in_w, in_b=in_b)
 
     def activations(self, query: torch.Tensor, ctx: DecoderContext) -> torch.Tensor:
         """Hidden activations (B, Q, n_blocks*H) at query points (B, Q, 3), network units, cloud-centred:
         what :meth:`forward` returns second, computed from a :class:`DecoderContext`."""
-        if ctx.embed_w is None:
-            pre = torch.nn.functional.linear((query @ ctx.frame).abs(), self.embed.weight, self.embed.bias)
-        else:
-            pre = query @ ctx.embed_w + self.embed.bias
-        H = self.embed.out_features
-        emb = torch.sin(pre)
-        x = torch.cat([query, (query * query).sum(-1, keepdim=True)], -1)
-        h = torch.nn.functional.linear(emb, self.fc_in.weight[:, :H]) + x @ ctx.point_w + ctx.bias
+        x = query if ctx.frame is None else (query @ ctx.frame).abs()
+        emb = torch.sin(_linear(x, ctx.embed_w, self.embed.bias[None]))
+        h = _linear(torch.cat([emb, query, (query * query).sum(-1, keepdim=True)], -1), ctx.in_w, ctx.in_b)
         acts = []
         for block in self.blocks:
             h = block(h)
@@ -222,21 +220,30 @@ class DecoderContext:
     """The decoder's first layer with every term that depends only on the cloud folded in (inference).
 
     The first layer is linear in the latent-dependent inputs ``<x, z_c>`` and ``<z_c, W z>``, so for a
-    fixed cloud they fold into a (3, H) matrix on the query and a bias: per query point the layer costs
+    fixed cloud they fold into a (H, 4) weight on (x, |x|^2) and a bias: per query point the layer costs
     a (H + 4) x H product instead of (H + 1 + 2C) x H, and nothing is repeated per pose of a batch. The
     same numbers as :meth:`InvariantDecoder.forward` up to float32 round-off.
 
-    centre: (Bc, 3) cloud mean, metres; embed_w: (Bc, 3, H) the latent frame folded into the Fourier
-    embedding (``frame`` None), else None; frame: (Bc, 3, 3) principal frame (config ``frame="pca"``),
-    else None; point_w: (Bc, 4, H) the first layer's weight on (query, |query|^2) with the latent folded
-    in; bias: (Bc, 1, H). Bc is the encoded batch (1 for one cloud, broadcast over any pose batch).
+    Weights are in ``nn.Linear`` layout (out, in), one per encoded cloud (Bc of them; 1 for one cloud,
+    shared by any pose batch as one matrix product over all its points). centre: (Bc, 3) cloud mean,
+    metres; embed_w: (Bc, H, 3) the Fourier embedding's weight with the latent frame folded in (F^T x),
+    or for the principal frame (``frame`` not None) the plain weight, applied to |F^T x|; frame: (Bc, 3,
+    3) or None; in_w: (Bc, H, H + 4) the first layer's weight on (embedding, x, |x|^2); in_b: (Bc, H).
     """
 
     centre: torch.Tensor
-    embed_w: torch.Tensor | None
+    embed_w: torch.Tensor
     frame: torch.Tensor | None
-    point_w: torch.Tensor
-    bias: torch.Tensor
+    in_w: torch.Tensor
+    in_b: torch.Tensor
+
+
+def _linear(x: torch.Tensor, w: torch.Tensor, b: torch.Tensor | None) -> torch.Tensor:
+    """x (B, Q, in) by per-cloud weights w (Bc, out, in), bias b (Bc, out) or None; Bc is 1 or B."""
+    if w.shape[0] == 1:
+        return torch.nn.functional.linear(x, w[0], None if b is None else b[0])
+    y = x @ w.transpose(1, 2)
+    return y if b is None else y + b[:, None]
 
 
 @dataclass(frozen=True)

@@ -4,7 +4,9 @@ Every start is one row of a batch, so one forward/backward pass of the decoder s
 CPU the per-call overhead of small networks dominates. The search is coarse to fine: Adam on a subset
 of the query points finds the basins, the best starts are then refined on every point (by Adam here or
 by :func:`nodtamp.ndf.gauss_newton.gauss_newton_poses`). Pose families and start poses are in
-:mod:`nodtamp.ndf.poses`; trajectories in :mod:`nodtamp.ndf.trajectory`.
+:mod:`nodtamp.ndf.poses`; trajectories in :mod:`nodtamp.ndf.trajectory`. Gradients are taken for the pose
+variables alone (the field's weights are fixed) and stepped by :class:`PoseAdam`, ``torch.optim.Adam``'s
+update without its one-off set-up.
 """
 
 from __future__ import annotations
@@ -215,7 +217,7 @@ def ndf_optimize(model: NDFModel, cloud: np.ndarray, target_z: np.ndarray, query
                  rng: np.random.Generator | None = None, rotation: str = "axis_angle",
                  coarse_points: int = 64, keep: int = 4, fine_fraction: float = 0.4,
                  dof: str = "se3", reference_pose: np.ndarray | None = None, axis=WORLD_UP,
-                 yaw_window: float | None = None, fine_refiner: str = "adam") -> OptimizeResult:
+                 yaw_window: float | None = None, fine_refiner: str = "adam", cached: bool = True) -> OptimizeResult:
     """argmin_T ||target_z - psi(T | cloud)|| from ``n_starts`` random starts (or ``init_poses``) at once.
 
     cloud: (N, 3) metres, world frame. target_z: (Q*D,) descriptor (from :func:`descriptor`).
@@ -236,9 +238,10 @@ def ndf_optimize(model: NDFModel, cloud: np.ndarray, target_z: np.ndarray, query
     objects that rest upright on a known support, whose query pose keeps its tilt relative to gravity.
     Random starts are :func:`yaw_start_poses` of ``reference_pose`` (required unless ``init_poses``
     are given, whose rotations are then the bases). ``se3`` (default): the unrestricted search.
+    ``cached``: see :meth:`DescriptorField.build` (False: the reference path, for checks).
     """
     check_dof(dof)
-    field = DescriptorField.build(model, cloud, query_points)
+    field = DescriptorField.build(model, cloud, query_points, cached=cached)
     if init_poses is None:
         if n_starts < 1:
             raise InvalidInputError("n_starts", n_starts, "an integer >= 1")

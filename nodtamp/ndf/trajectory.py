@@ -49,7 +49,7 @@ def adapt_trajectory(model: NDFModel, cloud: np.ndarray, target_zs: np.ndarray, 
                      rng: np.random.Generator | None = None, rotation: str = "axis_angle",
                      dof: str = "se3", tilt_weight: float | None = None, axis=WORLD_UP,
                      yaw_window: float | None = None, refiner: str | None = None,
-                     localize_refiner: str = "adam") -> TrajectoryResult:
+                     localize_refiner: str = "adam", cached: bool = True) -> TrajectoryResult:
     """Adapt a feature trajectory Z (K, Q*D) to a new cloud: poses (K, 4, 4) T_world_query.
 
     ``batched`` (default): solve the key pose (where contact happens, ``key_index``) from random
@@ -73,6 +73,10 @@ def adapt_trajectory(model: NDFModel, cloud: np.ndarray, target_zs: np.ndarray, 
     for ``sequential``, the paper's gradient-descent reference. Either refiner serves either mode.
     ``localize_refiner``: the fine stage of the one random-start localisation (``fine_refiner`` of
     :func:`solve_field`); Adam by default in both modes.
+
+    ``cached`` (default): the cloud's encoding from the per-process cache and the folded decoder path
+    (:meth:`DescriptorField.build`); False encodes afresh by the reference path (the same poses up to
+    float32 round-off; for checks).
     """
     if mode not in TRAJECTORY_MODES:
         raise UnknownNameError("trajectory mode", mode, TRAJECTORY_MODES)
@@ -84,7 +88,7 @@ def adapt_trajectory(model: NDFModel, cloud: np.ndarray, target_zs: np.ndarray, 
         refine_iters = GAUSS_NEWTON_ITERS if refiner == "gauss_newton" else ADAM_REFINE_ITERS
     rng = rng or np.random.default_rng(0)
     t_start = time.perf_counter()
-    field = DescriptorField.build(model, cloud, query_points)
+    field = DescriptorField.build(model, cloud, query_points, cached=cached)
     Z = check_targets(target_zs, field.dim, len(np.atleast_2d(np.asarray(target_zs))))
     K = Z.shape[0]
     if demo_poses is not None:
