@@ -68,7 +68,13 @@ def test_bad_inputs():
 
 
 def test_every_demo_has_a_shipped_file():
-    assert sorted(DEMOS) == sorted(p.stem for p in SHIPPED.glob("*.npz"))
+    """The scripted demos are shipped; the others were recorded from user code (the worked example)."""
+    import json
+
+    by_user = {p.stem for p in SHIPPED.glob("*.json")
+               if json.loads(p.read_text()).get("recorded_by") == "nodtamp.tasks.demo_session"}
+    assert by_user == {"bowl_stack"}
+    assert sorted(DEMOS) == sorted(p.stem for p in SHIPPED.glob("*.npz") if p.stem not in by_user)
 
 
 @pytest.mark.slow

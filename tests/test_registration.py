@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from nodtamp.errors import InvalidInputError, UnknownNameError
 from nodtamp.geometry import make_pose, transform_points
 from nodtamp.perception.registration import (
+    _best_translation,
     chamfer_distance,
     coarse_register,
     register_clouds,
@@ -111,3 +114,52 @@ def test_register_clouds_recovers_a_yaw_and_chamfer_distance():
     assert chamfer_distance(full, full) == 0.0
     with pytest.raises(InvalidInputError, match="chamfer_distance"):
         chamfer_distance(full[:0], full)
+
+
+def _both_searches(src, tgt, centre, radius, span, **kw):
+    """The fast translation search and the reference (one tree query per point and shift) on one input."""
+    fast = _best_translation(src, tgt, np.asarray(centre, dtype=float), radius, span, **kw)
+    ref = _best_translation(src, tgt, np.asarray(centre, dtype=float), radius, span, reference=True, **kw)
+    return fast, ref
+
+
+def test_translation_search_matches_the_reference_on_a_captured_frame_in_stand_input():
+    """Inputs captured from a ToolHang solve (frame_stand_insert's local registration, development seed 0):
+    the fast grid scoring picks the same shift and reports the same cost as the reference."""
+    data = np.load(Path(__file__).parent / "data" / "registration_frame_stand_insert.npz")
+    (shift, cost), (shift_ref, cost_ref) = _both_searches(
+        data["source"], data["target"], data["centre"], float(data["radius"]), float(data["span_m"])
+    )
+    np.testing.assert_array_equal(shift, shift_ref)
+    assert cost == pytest.approx(cost_ref, rel=1e-12, abs=0.0)
+    assert np.abs(shift).max() > 0.005  # a real shift, not the trivial answer
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_translation_search_matches_the_reference_on_random_clouds(seed):
+    """Random peg and frame clouds, offsets, radii, spans, grids and caps: the same shift and cost."""
+    rng = np.random.default_rng(seed)
+    shape = _peg(rng.uniform(0.15, 0.25), seed=seed) if seed % 2 else _standing_frame(seed, half=bool(seed % 3))
+    T = _yaw_pose(rng.uniform(-8, 8), rng.uniform(-0.012, 0.012, 3))
+    other = _peg(0.22, seed=seed + 10) if seed % 2 else _standing_frame(seed + 10, half=True)
+    src = transform_points(T, shape)
+    centre = shape[rng.integers(len(shape))] + rng.normal(0, 0.01, 3)
+    radius = rng.uniform(0.04, 0.1)
+    kw = {} if seed < 3 else {"tau_m": rng.uniform(0.003, 0.008), "steps_m": (0.004, 0.002, 0.0005)}
+    (shift, cost), (shift_ref, cost_ref) = _both_searches(src, other, centre, radius, rng.uniform(0.01, 0.025), **kw)
+    np.testing.assert_array_equal(shift, shift_ref)
+    assert cost == pytest.approx(cost_ref, rel=1e-12, abs=0.0)
+
+
+def test_translation_search_breaks_ties_like_the_reference():
+    """A flat patch onto itself (every in-plane shift costs nearly the same, identical points at zero
+    distance): the same shift as the reference, and register_local's pose with the grid search on."""
+    rng = np.random.default_rng(3)
+    plane = np.c_[rng.uniform(-0.05, 0.05, (800, 2)), np.zeros(800)]
+    (shift, cost), (shift_ref, cost_ref) = _both_searches(plane, plane, [0.0, 0.0, 0.0], 0.04, 0.02)
+    np.testing.assert_array_equal(shift, shift_ref)
+    assert cost == pytest.approx(cost_ref, rel=1e-12, abs=0.0)
+    grid = np.stack(np.meshgrid(*[np.arange(0.0, 0.05, 0.0025)] * 3, indexing="ij"), -1).reshape(-1, 3)
+    (shift, cost), (shift_ref, cost_ref) = _both_searches(grid, grid + 0.001, grid.mean(0), 0.03, 0.02)
+    np.testing.assert_array_equal(shift, shift_ref)
+    assert cost == pytest.approx(cost_ref, rel=1e-12, abs=0.0)

@@ -127,13 +127,23 @@ SHIFT_PRICE = 0.01  # metres of truncated Chamfer distance per metre of shift in
 
 
 def _best_translation(
-    src: np.ndarray, tgt: np.ndarray, centre: np.ndarray, radius: float, span_m: float,
-    tau_m: float = 0.005, steps_m: tuple[float, ...] = (0.005, 0.001), max_points: int = 400,
+    src: np.ndarray,
+    tgt: np.ndarray,
+    centre: np.ndarray,
+    radius: float,
+    span_m: float,
+    tau_m: float = 0.005,
+    steps_m: tuple[float, ...] = (0.005, 0.001),
+    max_points: int = 400,
+    *,
+    reference: bool = False,
 ) -> tuple[np.ndarray, float]:
     """Translation (3,) within +-``span_m`` (0: none) minimising the truncated two-way Chamfer distance
     between the balls of ``src`` and ``tgt`` around ``centre`` (the target's ball moving with the shift),
     coarse to fine over the grid ``steps_m``, and that distance (metres; points farther than ``tau_m``
-    from any partner cost ``tau_m``)."""
+    from any partner cost ``tau_m``). Each grid is scored by :func:`_grid_costs`; ``reference=True``
+    scores it with one tree query per point and shift instead (the slower original, bit for bit the same
+    scores: kept to check the fast path against)."""
     from scipy.spatial import cKDTree
 
     rng = np.random.default_rng(0)
@@ -148,8 +158,7 @@ def _best_translation(
     tree_c, tree_s = cKDTree(cand), cKDTree(s_ball)
 
     def costs(ts: np.ndarray) -> np.ndarray:
-        """The distance at each of the translations ``ts`` (G, 3), all in one batched tree query each way
-        (a Python loop over the grid's 700+ translations was most of a registration's time)."""
+        """The distance at each of the translations ``ts`` (G, 3), all in one batched tree query each way."""
         d1, _ = tree_c.query((s_ball[None] + ts[:, None]).reshape(-1, 3), distance_upper_bound=tau_m)
         c1 = np.minimum(d1, tau_m).reshape(len(ts), len(s_ball)).mean(1)
         # The target's ball moves with the shift: cand point j counts for shift g when within the radius.
@@ -164,12 +173,140 @@ def _best_translation(
     for step in steps_m if span_m > 0 else ():
         ax = np.arange(-half, half + 1e-9, step)
         grid = np.stack(np.meshgrid(ax, ax, ax, indexing="ij"), -1).reshape(-1, 3) + best
+        if reference:
+            cost = costs(grid)
+        else:
+            cost = _grid_costs(s_ball, cand, centre, radius, (ax + best[0], ax + best[1], ax + best[2]), tau_m)
         # A flat patch costs the same wherever it slides: a small price on the shift keeps it in place
         # (1 cm costs 0.1 mm of Chamfer distance) instead of drifting to the grid's first corner.
-        score = costs(grid) + SHIFT_PRICE * np.linalg.norm(grid, axis=1)
+        score = cost + SHIFT_PRICE * np.linalg.norm(grid, axis=1)
         best = grid[int(np.argmin(score))]
         half = step
     return best, float(costs(best[None])[0])
+
+
+_EPS_M = 1e-9  # metres of slack on every window below: far above rounding (1e-17 m), far below a grid step
+
+
+def _grid_costs(
+    s_ball: np.ndarray,
+    cand: np.ndarray,
+    centre: np.ndarray,
+    radius: float,
+    axes: tuple[np.ndarray, np.ndarray, np.ndarray],
+    tau_m: float,
+) -> np.ndarray:
+    """The truncated two-way Chamfer distance of :func:`_best_translation` (metres) at every shift of the
+    grid ``axes`` (three (n,) arrays; shift g = (a * n + b) * n + c is ``(X[a], Y[b], Z[c])``, the order of
+    ``meshgrid(..., indexing="ij")``), for the source ball ``s_ball`` (N, 3) and the target's candidates
+    ``cand`` (C, 3): (n**3,).
+
+    Bit for bit the scores of one tree query per point and shift (:func:`_lattice_nearest_sq` takes the
+    tree's own floating-point steps) with the sums taken in the same order, so ties break the same way.
+    """
+    X, Y, Z = (np.asarray(a, dtype=float) for a in axes)
+    G, N, C = len(X) * len(Y) * len(Z), len(s_ball), len(cand)
+    tau2 = tau_m * tau_m
+    step = float(np.max(np.abs(np.diff(X)))) if len(X) > 1 else tau_m
+    width = int(min(6, 2 + tau_m / max(step, 1e-12)))  # blocks about tau_m across (fastest, measured)
+    d1 = _lattice_nearest_sq(s_ball, cand, (X, Y, Z), tau_m, width).reshape(G, N)  # the shifted source, s + t
+    c1 = np.minimum(np.where(d1 < tau2, np.sqrt(d1), np.inf), tau_m).mean(1)
+    d2 = _lattice_nearest_sq(cand, s_ball, (-X, -Y, -Z), tau_m, width).reshape(G, C)  # the target moved back, c - t
+    inside = _inside(cand, centre, radius, X, Y, Z)
+    g, _ = np.nonzero(inside)
+    d2 = d2[inside]
+    n = np.bincount(g, minlength=G)
+    c2 = np.bincount(g, weights=np.minimum(np.where(d2 < tau2, np.sqrt(d2), np.inf), tau_m), minlength=G)
+    return np.where(n > 0, c1 + c2 / np.maximum(n, 1), 2 * tau_m)
+
+
+def _lattice_nearest_sq(
+    points: np.ndarray,
+    partners: np.ndarray,
+    axes: tuple[np.ndarray, np.ndarray, np.ndarray],
+    tau_m: float,
+    width: int = 3,
+) -> np.ndarray:
+    """Squared distance (m^2) from every ``points[p] + (axes[0][a], axes[1][b], axes[2][c])`` (points (P, 3),
+    axes three evenly spaced (n_k,) arrays) to its nearest of ``partners`` (M, 3) where that is closer
+    than ``tau_m`` (elsewhere: at least ``tau_m**2``, or inf): (n0, n1, n2, P).
+
+    The floating-point steps of ``cKDTree(partners).query`` -- the shifted point rounded first, minus the
+    partner, squares summed x, y, z -- without a tree walk per point and shift: the lattice is cut into
+    blocks of ``width`` nodes a side, every point/partner pair within reach (one tree query) is listed
+    for each block whose box lies within ``tau_m`` of their offset, and each (point, block) takes the
+    running minimum over its partners, all (point, block)s at once, the squares separable per axis.
+    """
+    from scipy.spatial import cKDTree
+
+    n, P = [len(a) for a in axes], len(points)
+    nb = [-(-k // width) for k in n]
+    ext = []  # each axis continued evenly to whole blocks (the extra nodes are cut off at the end)
+    for ax, k, b in zip(axes, n, nb, strict=True):
+        step = (ax[-1] - ax[0]) / (k - 1) if k > 1 else 0.0
+        ext.append(np.concatenate([ax, ax[-1] + step * np.arange(1, b * width - k + 1)]).reshape(b, width))
+    lo = [e.min(1) for e in ext]
+    hi = [e.max(1) for e in ext]
+    tree = cKDTree(partners)
+    blocks, firsts, seconds = [], [], []
+    for blk, (b0, b1, b2) in enumerate(np.ndindex(*nb)):  # the pairs within reach of each block's box
+        box_lo = np.array([lo[0][b0], lo[1][b1], lo[2][b2]])
+        box_hi = np.array([hi[0][b0], hi[1][b1], hi[2][b2]])
+        reach = 0.5 * float(np.max(box_hi - box_lo)) + tau_m + _EPS_M
+        pairs = cKDTree(points + 0.5 * (box_lo + box_hi)).sparse_distance_matrix(
+            tree, reach, p=np.inf, output_type="ndarray"
+        )
+        i, j = pairs["i"].astype(np.intp), pairs["j"].astype(np.intp)
+        gap = np.maximum(0.0, np.maximum(box_lo - (partners[j] - points[i]), (partners[j] - points[i]) - box_hi))
+        keep = np.square(gap[:, 0]) + np.square(gap[:, 1]) + np.square(gap[:, 2]) < (tau_m + _EPS_M) ** 2
+        order = np.argsort(i[keep], kind="stable")  # grouped by (block, point)
+        firsts.append(i[keep][order])
+        seconds.append(j[keep][order])
+        blocks.append(np.full(len(order), blk))
+    blk, i, partner = np.concatenate(blocks), np.concatenate(firsts), np.concatenate(seconds)
+    task = blk * P + i
+    n_tasks = int(np.prod(nb)) * P
+    count = np.bincount(task, minlength=n_tasks)
+    start = np.cumsum(count) - count
+    rows = np.nonzero(count)[0]
+    rows = rows[np.argsort(-count[rows], kind="stable")]  # most partners first: each round is a prefix
+    out = np.full((n_tasks, width, width, width), np.inf)
+    if len(rows):
+        p_r, b_r = rows % P, rows // P
+        bk = np.unravel_index(b_r, nb)
+        # Rows last, so that every sum below runs along the (long) list of active (point, block)s.
+        shifted = [ext[k][bk[k]].T + points[p_r, k][None] for k in range(3)]  # (width, R): p + t, rounded
+        cols = [np.ascontiguousarray(partners[:, k]) for k in range(3)]
+        acc = np.full((width, width, width, len(rows)), np.inf)
+        n_active = np.searchsorted(-count[rows], -np.arange(1, int(count[rows[0]]) + 1), "right")  # count > round
+        for k_round, m in enumerate(n_active):
+            q = partner[start[rows[:m]] + k_round]
+            sq = [np.square(shifted[k][:, :m] - cols[k][q][None]) for k in range(3)]
+            np.minimum(
+                acc[..., :m], (sq[0][:, None, None] + sq[1][None, :, None]) + sq[2][None, None], out=acc[..., :m]
+            )
+        out[rows] = np.moveaxis(acc, -1, 0)
+    out = out.reshape(*nb, P, width, width, width).transpose(0, 4, 1, 5, 2, 6, 3)
+    return np.ascontiguousarray(out.reshape(nb[0] * width, nb[1] * width, nb[2] * width, P)[: n[0], : n[1], : n[2]])
+
+
+def _inside(cand: np.ndarray, centre: np.ndarray, radius: float, X: np.ndarray, Y: np.ndarray, Z: np.ndarray):
+    """(G, C) bool: target point j lies within ``radius`` of ``centre`` moved by shift g (the grid of
+    :func:`_grid_costs`), exactly as ``norm(cand - (centre + t)) <= radius``: the squares are summed per
+    axis (separable, no (G, C, 3) array) and only the pairs within rounding of the sphere are redone the
+    reference's way."""
+    e2 = [(cand[:, k][None] - (centre[k] + ax)[:, None]) ** 2 for k, ax in enumerate((X, Y, Z))]  # (n_k, C)
+    sq = (e2[0][:, None, None] + e2[1][None, :, None]) + e2[2][None, None]
+    sq = sq.reshape(-1, len(cand))
+    r2 = radius * radius
+    inside = sq <= r2
+    unsure = np.abs(sq - r2) <= 1e-9 * r2 + 1e-18
+    if unsure.any():
+        g, j = np.nonzero(unsure)
+        nz = len(Y) * len(Z)
+        t = np.column_stack([X[g // nz], Y[(g // len(Z)) % len(Y)], Z[g % len(Z)]])
+        inside[g, j] = np.linalg.norm(cand[j] - (centre + t), axis=1) <= radius
+    return inside
 
 
 def _registration_inputs(
