@@ -80,11 +80,23 @@ def _rows(results_dir: Path) -> list[dict[str, Any]]:
     rows, seen = [], set()
     for f in files:
         for r in read_results(f):
+            r = {**r, "method": method_label(r)}
             key = (r["task"], r["method"], r["seed"], r.get("noise_cm", 0.0))
             if key not in seen:  # the same trial in two files counts once
                 seen.add(key)
                 rows.append({**r, "_file": str(f.relative_to(results_dir))})
     return rows
+
+
+def method_label(r: dict[str, Any]) -> str:
+    """A trial's column: its method, with the execution variants it ran under (``ours replan3`` for
+    ``--replan 3``, ``ours friction`` for ``--grasp friction``), so variants are never pooled."""
+    label = str(r["method"])
+    if int(r.get("replan", 0) or 0) > 0:
+        label += f" replan{int(r['replan'])}"
+    if r.get("grasp_mode", "constraint") not in (None, "constraint"):
+        label += f" {r['grasp_mode']}"
+    return label
 
 
 def _provenance(rows: list[dict[str, Any]]) -> list[str]:
@@ -117,8 +129,9 @@ def _provenance(rows: list[dict[str, Any]]) -> list[str]:
 
 
 def _ordered_methods(methods: set[str]) -> list[str]:
-    """The methods of the tables, in the paper's order (as the main table: other names are left out)."""
-    return [m for m in METHOD_ORDER if m in methods]
+    """The methods of the tables, in the paper's order, each followed by its execution variants
+    (:func:`method_label`); other names are left out."""
+    return [v for m in METHOD_ORDER for v in sorted(methods) if v == m or v.startswith(m + " ")]
 
 
 def _ordered_tasks(tasks: set[str]) -> list[str]:

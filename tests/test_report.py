@@ -202,3 +202,12 @@ def test_layout_rejection_fractions_count_each_scene_once(tmp_path):
     assert "| MugPicking | 1 | 1 | 0.00 | 0.00 | 0.00 | 0.00 |" in md
     assert "| TableClearHard | 2 | 40 | 0.65 | 0.15 | 0.15 | 0.00 |" in md
     assert figs["trials"]["TableClearHard"]["o-sr"] == 1
+
+
+def test_execution_variants_are_their_own_columns():
+    from nodtamp.report import _ordered_methods, method_label
+
+    assert method_label({"method": "ours"}) == "ours"
+    assert method_label({"method": "ours", "replan": 3}) == "ours replan3"
+    assert method_label({"method": "ours", "replan": 0, "grasp_mode": "friction"}) == "ours friction"
+    assert _ordered_methods({"ours replan3", "ours", "ours-paper", "mine"}) == ["ours-paper", "ours", "ours replan3"]
