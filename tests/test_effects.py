@@ -97,6 +97,18 @@ def test_on_needs_contact_and_off_the_table():
     assert not c.seen and "from frame" in c.reason
 
 
+def test_stacked_seen_for_a_bowl_nested_low_in_another():
+    """A bowl nested in a bowl sits one wall (a few mm) above the table: it is supported by its target,
+    not lying on the table, because its base is over the target's footprint and above its bottom."""
+    lower = cylinder((0.5, 0.2, 0.0), 0.08, 0.06)
+    upper = cylinder((0.5, 0.2, 0.006), 0.07, 0.05)
+    c = check_relation("stacked", "bowl_0", "bowl_1", {"bowl_0": upper, "bowl_1": lower}, tcp_at(0.5, 0.2, 0.3))
+    assert c.seen and c.evidence["nested_in_target"], c.reason
+    beside = cylinder((0.5, 0.2 + 0.16, 0.006), 0.06, 0.05)  # on the table next to it, touching
+    c = check_relation("stacked", "bowl_0", "bowl_1", {"bowl_0": beside, "bowl_1": lower}, tcp_at(0.5, 0.2, 0.3))
+    assert not c.seen and "lies on the table" in c.reason
+
+
 def test_relation_kinds_and_floor():
     assert relation_kind("in") is RelationKind.INSIDE
     assert relation_kind("on") is relation_kind("stacked") is RelationKind.SUPPORTED

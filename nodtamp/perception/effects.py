@@ -57,6 +57,9 @@ FOOTPRINT_MARGIN_M = 0.01  # slack around the target's x, y bounds
 ABOVE_TOP_M = 0.02  # an object's base may sit this far above the target's top (a lip, occlusion)
 CONTACT_M = 0.02  # a supported object's cloud comes this close to its support's cloud
 OFF_FLOOR_M = 0.01  # a supported object's lowest point is this far above the table
+# ... or, nested in its support (a bowl in a bowl sits one wall above the table), its base lies over the
+# support's footprint at least this far above the support's lowest point.
+ABOVE_SUPPORT_M = 0.003
 
 
 class RelationKind(enum.Enum):
@@ -199,10 +202,18 @@ def check_relation(
             missing.append(f"the base of {name} is not between the bottom and the top of {target}")
     else:
         contact = _nearest(obj, tgt)
-        lift = float(obj[:, 2].min() - (floor_height(clouds) if floor_z is None else floor_z))
-        ev.update(contact_m=round(contact, 4), above_table_m=round(lift, 4))
+        z0 = float(obj[:, 2].min())
+        lift = z0 - (floor_height(clouds) if floor_z is None else floor_z)
+        bx, by = obj[obj[:, 2] <= z0 + BASE_BAND_M][:, :2].mean(axis=0)
+        lo, hi = tgt.min(axis=0), tgt.max(axis=0)
+        nested = bool(
+            lo[0] - FOOTPRINT_MARGIN_M <= bx <= hi[0] + FOOTPRINT_MARGIN_M
+            and lo[1] - FOOTPRINT_MARGIN_M <= by <= hi[1] + FOOTPRINT_MARGIN_M
+            and z0 >= lo[2] + ABOVE_SUPPORT_M
+        )
+        ev.update(contact_m=round(contact, 4), above_table_m=round(lift, 4), nested_in_target=nested)
         if contact > CONTACT_M:
             missing.append(f"{name} is {contact * 100:.1f} cm from {target} (> {CONTACT_M * 100:.0f} cm)")
-        if lift < OFF_FLOOR_M:
+        if lift < OFF_FLOOR_M and not nested:
             missing.append(f"{name} lies on the table")
     return EffectCheck(effect, not missing, ev, "; ".join(missing))
