@@ -80,6 +80,8 @@ def test_in_bin_needs_the_base_inside_and_the_hand_away():
     still_held = check_relation("in", "mug", "bin", {"mug": inside, "bin": BIN}, tcp_at(0.5, 0.34, 0.08))
     assert not still_held.seen and "still at the hand" in still_held.reason
     assert "bin not visible" in check_relation("in", "mug", "bin", {"mug": inside}, away).reason
+    hidden = check_relation("in", "mug", "bin", {"bin": BIN}, away)  # let go, hidden by its target
+    assert hidden.seen and hidden.evidence["unverified"] and "not visible" in hidden.reason
 
 
 def test_on_needs_contact_and_off_the_table():

@@ -58,7 +58,8 @@ ABOVE_TOP_M = 0.02  # an object's base may sit this far above the target's top (
 CONTACT_M = 0.02  # a supported object's cloud comes this close to its support's cloud
 OFF_FLOOR_M = 0.01  # a supported object's lowest point is this far above the table
 # ... or, nested in its support (a bowl in a bowl sits one wall above the table), its base lies over the
-# support's footprint at least this far above the support's lowest point.
+# support's footprint at least this far above the table (the support's own bottom is seldom seen: its
+# walls hide it).
 ABOVE_SUPPORT_M = 0.003
 
 
@@ -170,6 +171,11 @@ def check_relation(
     kind = relation_kind(predicate)
     effect = f"{predicate} {name} {target}"
     ev: dict[str, Any] = {"kind": kind.value}
+    if target in clouds and name not in clouds:
+        # Let go and out of sight with its target in view: most likely hidden in or behind the target (a
+        # mug inside the cabinet). Nothing contradicts the effect; replanning on it would act blind.
+        ev["unverified"] = True
+        return EffectCheck(effect, True, ev, f"{name} not visible (taken as placed: nothing contradicts it)")
     if name not in clouds or target not in clouds:
         gone = [n for n in (name, target) if n not in clouds]
         return EffectCheck(effect, False, ev, f"{', '.join(gone)} not visible")
@@ -209,7 +215,7 @@ def check_relation(
         nested = bool(
             lo[0] - FOOTPRINT_MARGIN_M <= bx <= hi[0] + FOOTPRINT_MARGIN_M
             and lo[1] - FOOTPRINT_MARGIN_M <= by <= hi[1] + FOOTPRINT_MARGIN_M
-            and z0 >= lo[2] + ABOVE_SUPPORT_M
+            and lift >= ABOVE_SUPPORT_M
         )
         ev.update(contact_m=round(contact, 4), above_table_m=round(lift, 4), nested_in_target=nested)
         if contact > CONTACT_M:
