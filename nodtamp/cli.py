@@ -16,43 +16,17 @@ from nodtamp.errors import NodTampError
 from nodtamp.methods import METHODS
 
 CATEGORIES = ("mug", "bowl", "bin", "cabinet", "stand", "frame", "tool")
-BENCHES = ("ndf", "planning", "sim", "skills", "toolhang")
+BENCHES = ("ndf", "ndf-designs", "planning", "sim", "skills", "toolhang")
 GRASP_HELP = "how the simulator holds grasps: finger friction + a bounded constraint aid, or friction alone"
 METHOD_HELP = "pipeline configuration: " + ", ".join(METHODS) + " (nodtamp.methods.METHODS)"
 
 
-def train_ndf(category: str, steps: int, *, seed: int = 0, run_dir: str | None = None, threads: int = 0,
-              frame: str = "latent", export: bool = True) -> None:
-    """Train the descriptor field of ``category`` (resuming from ``run_dir``), calibrate its iso level,
-    report occupancy IoU and (``export``) ship the weights with their provenance JSON."""
-    import dataclasses
-
-    import torch
-
-    from nodtamp.ndf.inspect import calibrate_iso_level, occupancy_iou_report
-    from nodtamp.ndf.model import NDFConfig
-    from nodtamp.ndf.training import TrainConfig, train
-    from nodtamp.ndf.weights import export_weights
-    from nodtamp.shapes import get_family
-
-    if threads:
-        torch.set_num_threads(threads)
-    cfg = TrainConfig(category=category, steps=steps, seed=seed, model=NDFConfig(frame=frame))
-    run_path = Path(run_dir or f"runs/ndf-{category}")
-    model = train(cfg, run_path)
-    level, scores = calibrate_iso_level(model, get_family(category).train_instances()[:6])
-    model.cfg = dataclasses.replace(model.cfg, iso_level_m=level)
-    iou = occupancy_iou_report(model, category)
-    print(json.dumps({"iso_level_m": level, "train_iou_by_level": scores, **iou}, indent=2))
-    if export:
-        path = export_weights(model, cfg, run_path, extra={"iou": iou, "iso_level_m": level,
-                                                           "train_iou_by_level": scores})
-        print(f"wrote {path}")
-
-
 def _cmd_train_ndf(args: argparse.Namespace) -> int:
+    from nodtamp.ndf.training_run import train_ndf
+
     train_ndf(args.category, args.steps, seed=args.seed, run_dir=args.run_dir, threads=args.threads,
-              frame=args.frame, export=not args.no_export)
+              frame=args.frame, export=not args.no_export, design=args.design, device=args.device,
+              out_dir=args.out_dir)
     return 0
 
 
@@ -61,6 +35,11 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         from nodtamp.bench.ndf import run_ndf_benchmark
 
         run_ndf_benchmark(json_path=args.json, seed=args.seed, quick=args.quick)
+    elif args.what == "ndf-designs":
+        from nodtamp.bench.ndf_designs import parse_design_args, run_design_comparison
+
+        designs = parse_design_args(args.weights or [])
+        run_design_comparison(designs, json_path=args.json, seed=args.seed, quick=args.quick)
     elif args.what == "skills":
         from nodtamp.bench.skills import run_skills_benchmark
 
@@ -109,6 +88,8 @@ def _cmd_add_demo(args: argparse.Namespace) -> int:
                            f"--steps {args.steps}` now (tens of minutes on a CPU)? [y/N] ")
             if answer.strip().lower() not in ("y", "yes"):
                 raise _Declined(category)
+        from nodtamp.ndf.training_run import train_ndf
+
         train_ndf(category, args.steps, threads=args.threads)
 
     try:
@@ -288,6 +269,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-export", action="store_true", help="do not overwrite the shipped weights")
     p.add_argument("--frame", default="latent", choices=("latent", "pca"),
                    help="the decoder's equivariant frame (nodtamp.ndf.model.NDFConfig.frame)")
+    p.add_argument("--design", default="global", choices=("global", "local"),
+                   help="global: one latent per cloud; local: per-point features read at each query "
+                        "(nodtamp.ndf.local_features)")
+    p.add_argument("--device", default="cpu", choices=("cpu", "cuda"),
+                   help="where to train; the weights load and run on the CPU either way")
+    p.add_argument("--out-dir", default=None, help="write the weights here (default: the shipped weights folder)")
     p.set_defaults(func=_cmd_train_ndf)
 
     p = sub.add_parser("bench", help="run a benchmark and print its figures")
@@ -295,6 +282,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", default=None, help="also write the figures to this JSON file")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--quick", action="store_true", help="fewer trials (smoke test), not for reported figures")
+    p.add_argument("--weights", action="append", metavar="LABEL=FOLDER",
+                   help="ndf-designs: a design's weights folder (repeat; at least two)")
     p.add_argument("--seeds", type=int, default=20, help="sim: replay seeds per demo")
     p.add_argument("--problem", default=None,
                    help="planning: a task name or a .pddl file (default TableClearHard, from this checkout)")

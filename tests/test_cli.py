@@ -64,3 +64,21 @@ def test_the_real_build_report_takes_readme():
     import nodtamp.report
 
     assert "readme" in inspect.signature(nodtamp.report.build_report).parameters
+
+
+def test_train_ndf_without_cuda_names_the_device(tmp_path, capsys):
+    import torch
+
+    if torch.cuda.is_available():
+        pytest.skip("this machine has CUDA")
+    rc = cli.main(["train-ndf", "--category", "mug", "--steps", "1", "--device", "cuda", "--design", "local",
+                   "--run-dir", str(tmp_path / "run"), "--no-export"])
+    assert rc == 2
+    assert "no CUDA" in capsys.readouterr().err
+    assert not (tmp_path / "run").exists()  # refused before anything was written
+
+
+def test_bench_ndf_designs_needs_two_weight_folders(tmp_path, capsys):
+    rc = cli.main(["bench", "ndf-designs", "--weights", f"a={tmp_path}"])
+    assert rc == 2
+    assert "weight files" in capsys.readouterr().err  # an empty folder is not a design

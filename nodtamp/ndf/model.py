@@ -17,7 +17,9 @@ import torch
 from torch import nn
 
 from nodtamp.errors import InvalidInputError
+from nodtamp.ndf.encoding import DecoderContext, EncodedCloud, LocalContext, linear_per_cloud
 from nodtamp.ndf.layers import VNLinear, VNLinearLeakyReLU, edge_features
+from nodtamp.ndf.local_features import gather_points, interpolation_weights
 
 FRAMES = ("latent", "pca")
 
@@ -61,6 +63,9 @@ class NDFConfig:
         world coordinates fit it to 0.86). The principal axes are set by the whole cloud's
         spread; their signs are not (a symmetric shape's third moments are zero), so the decoder
         reads the query's unsigned coordinates along them. See ``nodtamp.bench.ndf_diagnostics``.
+    local_channels: C_l, vector channels kept per cloud point and read at each query from its
+        ``local_k`` nearest points (the "local" design, :mod:`nodtamp.ndf.local_features`); 0: the
+        global design (one latent per cloud, the first shipped weights).
     """
 
     latent_channels: int = 64
@@ -75,17 +80,28 @@ class NDFConfig:
     occupancy_temperature_m: float = 0.002
     iso_level_m: float = 0.0
     frame: str = "latent"
+    local_channels: int = 0
+    local_k: int = 8
 
     def __post_init__(self):
         if self.frame not in FRAMES:
             raise InvalidInputError("NDFConfig.frame", self.frame, f"one of {FRAMES}")
+        if self.local_channels < 0 or self.local_k < 1:
+            raise InvalidInputError("NDFConfig.local_channels / local_k", (self.local_channels, self.local_k),
+                                    "local_channels >= 0 (0: global design) and local_k >= 1")
+
+    @property
+    def design(self) -> str:
+        """``"local"`` (per-point features read at the query) or ``"global"`` (one latent per cloud)."""
+        return "local" if self.local_channels > 0 else "global"
 
     def to_dict(self) -> dict:
         return asdict(self)
 
 
 class VNPointNetEncoder(nn.Module):
-    """Point cloud (B, N, 3), centred -> equivariant latent (B, C, 3)."""
+    """Point cloud (B, N, 3), centred -> equivariant latent (B, C, 3) and, for the local design, per-point
+    equivariant features (B, N, C_l, 3) (else None)."""
 
     def __init__(self, cfg: NDFConfig):
         super().__init__()
@@ -97,8 +113,9 @@ class VNPointNetEncoder(nn.Module):
         # Residual PointNet blocks: each point's features concatenated with the cloud's mean feature.
         self.blocks = nn.ModuleList([VNLinearLeakyReLU(2 * c, c) for _ in range(cfg.encoder_layers)])
         self.out = VNLinear(2 * c, cfg.latent_channels)
+        self.local = VNLinear(c, cfg.local_channels) if cfg.local_channels > 0 else None
 
-    def forward(self, points: torch.Tensor) -> torch.Tensor:
+    def forward(self, points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
         k = min(self.k, points.shape[1])
         x = self.lift(self.edge(edge_features(points, k)).mean(2))  # (B, N, c, 3)
         for block in self.blocks:
@@ -107,7 +124,8 @@ class VNPointNetEncoder(nn.Module):
         # Mean pooling plus a norm-weighted pooling: the weights depend only on vector norms
         # (rotation invariant), so the weighted sum stays equivariant.
         weights = torch.sqrt((x * x).sum(-1, keepdim=True) + 1e-6).softmax(1)
-        return self.out(torch.cat([x.mean(1), (weights * x).sum(1)], -2))  # (B, C, 3)
+        latent = self.out(torch.cat([x.mean(1), (weights * x).sum(1)], -2))  # (B, C, 3)
+        return latent, (None if self.local is None else self.local(x))
 
 
 class ResnetBlockFC(nn.Module):
@@ -152,6 +170,30 @@ class InvariantDecoder(nn.Module):
         self.fc_in = nn.Linear(H + 1 + 2 * C, H)
         self.blocks = nn.ModuleList([ResnetBlockFC(H) for _ in range(cfg.n_blocks)])
         self.fc_out = nn.Linear(H, 1)
+        # Local design: the interpolated per-point features in the decoder frame (3 C_l), the offset from
+        # the local patch in that frame (3) and its squared length (1), added to the first layer.
+        self.local_k = cfg.local_k
+        self.fc_local = nn.Linear(3 * cfg.local_channels + 4, H, bias=False) if cfg.local_channels > 0 else None
+
+    def _point_invariants(self, point_feats: torch.Tensor, F: torch.Tensor, signless: bool) -> torch.Tensor:
+        """(B, N, 3 C_l) coordinates of per-point features (B, N, C_l, 3) in frames F (B, 3, 3)."""
+        g = point_feats @ F[:, None]
+        return (g.abs() if signless else g).flatten(2)
+
+    def _local_offset(self, query: torch.Tensor, points: torch.Tensor, idx: torch.Tensor,
+                      w: torch.Tensor) -> torch.Tensor:
+        """(B, Q, 3) offset of each query from the weighted mean of its neighbours."""
+        return query - (w[..., None] * gather_points(points, idx)).sum(2)
+
+    def local_term(self, query: torch.Tensor, F: torch.Tensor, signless: bool, points: torch.Tensor,
+                   point_feats: torch.Tensor) -> torch.Tensor:
+        """Reference path of the local design's first-layer term (B, Q, H)."""
+        idx, w = interpolation_weights(query, points, self.local_k)
+        g = (w[..., None] * gather_points(self._point_invariants(point_feats, F, signless), idx)).sum(2)
+        d = self._local_offset(query, points, idx, w)
+        dF = d @ F
+        dF = dF.abs() if signless else dF
+        return self.fc_local(torch.cat([g, dF, (d * d).sum(-1, keepdim=True)], -1))
 
     def canonical_frame(self, latent: torch.Tensor) -> torch.Tensor:
         """(B, 3, 3) rotation whose columns rotate with the latent (B, C, 3)."""
@@ -161,7 +203,8 @@ class InvariantDecoder(nn.Module):
         b2 = u2 / u2.norm(dim=-1, keepdim=True).clamp_min(1e-6)
         return torch.stack([b1, b2, torch.cross(b1, b2, dim=-1)], dim=-1)
 
-    def context(self, latent: torch.Tensor, frame: torch.Tensor | None, centre: torch.Tensor) -> DecoderContext:
+    def context(self, latent: torch.Tensor, frame: torch.Tensor | None, centre: torch.Tensor,
+                points: torch.Tensor | None = None, point_feats: torch.Tensor | None = None) -> DecoderContext:
         """The cloud-only terms of the first layer for latent (B, C, 3) (see :class:`DecoderContext`)."""
         H, C, B = self.embed.out_features, latent.shape[1], latent.shape[0]
         w = self.fc_in.weight  # (H, H + 1 + 2C): [embedding | |x|^2 | <x, z_c> | <z_c, W z>]
@@ -172,33 +215,54 @@ class InvariantDecoder(nn.Module):
         in_b = z_inv @ w_inv.T + self.fc_in.bias
         # embed(F^T x) = (E F^T) x + e: F's columns fold into the embedding's weight (latent frame only; the
         # principal frame's coordinates are taken unsigned first, which does not fold).
+        F = self.canonical_frame(latent) if frame is None else frame
         if frame is None:
-            embed_w = (self.embed.weight @ self.canonical_frame(latent).transpose(1, 2)).contiguous()
+            embed_w = (self.embed.weight @ F.transpose(1, 2)).contiguous()
         else:
             embed_w = self.embed.weight.expand(B, H, 3).contiguous()
-        return DecoderContext(centre=centre, embed_w=embed_w, frame=frame, in_w=in_w, in_b=in_b)
+        local = None
+        if self.fc_local is not None:
+            n_g = self.fc_local.in_features - 4
+            w_loc = self.fc_local.weight
+            w_g, w_d, w_n = w_loc[:, :n_g], w_loc[:, n_g : n_g + 3], w_loc[:, -1]
+            point_h = self._point_invariants(point_feats, F, frame is not None) @ w_g.T  # (B, N, H)
+            # (W_d F^T) d for the latent frame; the principal frame's |F^T d| does not fold.
+            off_w = (w_d @ F.transpose(1, 2)).contiguous() if frame is None else w_d.expand(B, H, 3).contiguous()
+            local = LocalContext(points=points, point_h=point_h, offset_w=off_w, norm_w=w_n)
+        return DecoderContext(centre=centre, embed_w=embed_w, frame=frame, in_w=in_w, in_b=in_b, local=local)
 
     def activations(self, query: torch.Tensor, ctx: DecoderContext) -> torch.Tensor:
         """Hidden activations (B, Q, n_blocks*H) at query points (B, Q, 3), network units, cloud-centred:
         what :meth:`forward` returns second, computed from a :class:`DecoderContext`."""
         x = query if ctx.frame is None else (query @ ctx.frame).abs()
-        emb = torch.sin(_linear(x, ctx.embed_w, self.embed.bias[None]))
-        h = _linear(torch.cat([emb, query, (query * query).sum(-1, keepdim=True)], -1), ctx.in_w, ctx.in_b)
+        emb = torch.sin(linear_per_cloud(x, ctx.embed_w, self.embed.bias[None]))
+        h = linear_per_cloud(torch.cat([emb, query, (query * query).sum(-1, keepdim=True)], -1), ctx.in_w, ctx.in_b)
+        if ctx.local is not None:
+            loc = ctx.local
+            idx, w = interpolation_weights(query, loc.points, self.local_k)
+            d = self._local_offset(query, loc.points, idx, w)
+            dF = d if ctx.frame is None else (d @ ctx.frame).abs()
+            h = h + (w[..., None] * gather_points(loc.point_h, idx)).sum(2) + linear_per_cloud(dF, loc.offset_w, None)
+            h = h + (d * d).sum(-1, keepdim=True) * loc.norm_w
         acts = []
         for block in self.blocks:
             h = block(h)
             acts.append(h)
         return torch.cat(acts, -1)
 
-    def forward(self, query: torch.Tensor, latent: torch.Tensor,
-                frame: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
-        """frame: (B, 3, 3) the cloud's own frame (config ``frame="pca"``); None: from the latent."""
+    def forward(self, query: torch.Tensor, latent: torch.Tensor, frame: torch.Tensor | None = None,
+                points: torch.Tensor | None = None,
+                point_feats: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """frame: (B, 3, 3) the cloud's own frame (config ``frame="pca"``); None: from the latent.
+        points (B, N, 3) / point_feats (B, N, C_l, 3): the centred cloud and its per-point features (local
+        design only)."""
         Q = query.shape[-2]
         net_p = (query * query).sum(-1, keepdim=True)
         net_z = torch.einsum("bqi,bci->bqc", query, latent)
         z_inv = (latent * self.z_dir(latent)).sum(-1)  # (B, C)
+        F = self.canonical_frame(latent) if frame is None else frame
         if frame is None:
-            x_canonical = query @ self.canonical_frame(latent)  # (B, Q, 3) = (F^T x)^T
+            x_canonical = query @ F  # (B, Q, 3) = (F^T x)^T
         else:
             # Unsigned coordinates along the principal axes: an axis's sign is set by the cloud's
             # third moment, which a symmetric shape leaves at zero, so the sign is noise there (a
@@ -208,55 +272,13 @@ class InvariantDecoder(nn.Module):
             x_canonical = (query @ frame).abs()
         emb = torch.sin(self.embed(x_canonical))
         h = self.fc_in(torch.cat([emb, net_p, net_z, z_inv.unsqueeze(1).expand(-1, Q, -1)], -1))
+        if self.fc_local is not None:
+            h = h + self.local_term(query, F, frame is not None, points, point_feats)
         acts = []
         for block in self.blocks:
             h = block(h)
             acts.append(h)
         return self.fc_out(torch.relu(h)), torch.cat(acts, -1)
-
-
-@dataclass(frozen=True)
-class DecoderContext:
-    """The decoder's first layer with every term that depends only on the cloud folded in (inference).
-
-    The first layer is linear in the latent-dependent inputs ``<x, z_c>`` and ``<z_c, W z>``, so for a
-    fixed cloud they fold into a (H, 4) weight on (x, |x|^2) and a bias: per query point the layer costs
-    a (H + 4) x H product instead of (H + 1 + 2C) x H, and nothing is repeated per pose of a batch. The
-    same numbers as :meth:`InvariantDecoder.forward` up to float32 round-off.
-
-    Weights are in ``nn.Linear`` layout (out, in), one per encoded cloud (Bc of them; 1 for one cloud,
-    shared by any pose batch as one matrix product over all its points). centre: (Bc, 3) cloud mean,
-    metres; embed_w: (Bc, H, 3) the Fourier embedding's weight with the latent frame folded in (F^T x),
-    or for the principal frame (``frame`` not None) the plain weight, applied to |F^T x|; frame: (Bc, 3,
-    3) or None; in_w: (Bc, H, H + 4) the first layer's weight on (embedding, x, |x|^2); in_b: (Bc, H).
-    """
-
-    centre: torch.Tensor
-    embed_w: torch.Tensor
-    frame: torch.Tensor | None
-    in_w: torch.Tensor
-    in_b: torch.Tensor
-
-
-def _linear(x: torch.Tensor, w: torch.Tensor, b: torch.Tensor | None) -> torch.Tensor:
-    """x (B, Q, in) by per-cloud weights w (Bc, out, in), bias b (Bc, out) or None; Bc is 1 or B."""
-    if w.shape[0] == 1:
-        return torch.nn.functional.linear(x, w[0], None if b is None else b[0])
-    y = x @ w.transpose(1, 2)
-    return y if b is None else y + b[:, None]
-
-
-@dataclass(frozen=True)
-class EncodedCloud:
-    """A cloud encoded once, reused for many descriptor queries.
-
-    latent: (B, C, 3) equivariant latent; centre: (B, 3) cloud mean in metres (world frame);
-    frame: (B, 3, 3) the cloud's principal frame for models with ``frame="pca"``, else None.
-    """
-
-    latent: torch.Tensor
-    centre: torch.Tensor
-    frame: torch.Tensor | None = None
 
 
 class NDFModel(nn.Module):
@@ -282,7 +304,10 @@ class NDFModel(nn.Module):
         centre = cloud.mean(1)
         points = (cloud - centre[:, None]) * self.cfg.coord_scale
         frame = principal_frame(points) if self.cfg.frame == "pca" else None
-        return EncodedCloud(latent=self.encoder(points), centre=centre, frame=frame)
+        latent, point_feats = self.encoder(points)
+        local = point_feats is not None
+        return EncodedCloud(latent=latent, centre=centre, frame=frame, points=points if local else None,
+                            point_feats=point_feats)
 
     def decoder_frame(self, enc: EncodedCloud) -> torch.Tensor:
         """(B, 3, 3) the frame the decoder reads queries in (columns: world directions)."""
@@ -292,15 +317,18 @@ class NDFModel(nn.Module):
         if query.ndim == 2:
             query = query.unsqueeze(0)
         q = (query - enc.centre[:, None]) * self.cfg.coord_scale
-        latent, frame = enc.latent, enc.frame
+        latent, frame, points, feats = enc.latent, enc.frame, enc.points, enc.point_feats
         if latent.shape[0] == 1 and q.shape[0] > 1:
-            latent = latent.expand(q.shape[0], -1, -1)
-            frame = None if frame is None else frame.expand(q.shape[0], -1, -1)
-        return self.decoder(q, latent, frame)
+            B = q.shape[0]
+            latent = latent.expand(B, -1, -1)
+            frame = None if frame is None else frame.expand(B, -1, -1)
+            points = None if points is None else points.expand(B, -1, -1)
+            feats = None if feats is None else feats.expand(B, -1, -1, -1)
+        return self.decoder(q, latent, frame, points, feats)
 
     def decoder_context(self, enc: EncodedCloud) -> DecoderContext:
         """The decoder's cloud-only terms, computed once per encoded cloud (see :class:`DecoderContext`)."""
-        return self.decoder.context(enc.latent, enc.frame, enc.centre)
+        return self.decoder.context(enc.latent, enc.frame, enc.centre, enc.points, enc.point_feats)
 
     def context_descriptors(self, ctx: DecoderContext, query: torch.Tensor) -> torch.Tensor:
         """:meth:`point_descriptors` from a :class:`DecoderContext`: (B, Q, D), each L2-normalised; query

@@ -157,12 +157,24 @@ def _lr_at(step: int, cfg: TrainConfig) -> float:
     return cfg.lr_final + 0.5 * (cfg.lr - cfg.lr_final) * (1 + np.cos(np.pi * frac))
 
 
-def train(cfg: TrainConfig, run_dir: Path, instances: list | None = None, progress: bool = True) -> NDFModel:
+def check_device(device: str) -> torch.device:
+    """``device`` ("cpu" or "cuda[:i]") as a torch device; InvalidInputError when CUDA is asked for and absent."""
+    if not isinstance(device, str) or device.split(":")[0] not in ("cpu", "cuda"):
+        raise InvalidInputError("device", repr(device), "'cpu' or 'cuda'")
+    if device.startswith("cuda") and not torch.cuda.is_available():
+        raise InvalidInputError("device", repr(device), f"'cpu' (this torch {torch.__version__} sees no CUDA device)")
+    return torch.device(device)
+
+
+def train(cfg: TrainConfig, run_dir: Path, instances: list | None = None, progress: bool = True,
+          device: str = "cpu") -> NDFModel:
     """Train (or resume) an NDF for ``cfg.category``; checkpoints go to ``run_dir/checkpoint.pt``.
 
     Resuming restores model, optimiser, step and random state, so an interrupted run continues
     where it stopped on the same sample bank (surfaces and partial views have their own seed).
+    ``device``: where the steps run ("cpu" or "cuda"); checkpoints and the returned model are on the CPU.
     """
+    dev = check_device(device)
     for name in ("steps", "batch_size", "cloud_points", "query_points"):
         if getattr(cfg, name) < 1:
             raise InvalidInputError(f"TrainConfig.{name}", getattr(cfg, name), "an integer >= 1")
@@ -176,7 +188,8 @@ def train(cfg: TrainConfig, run_dir: Path, instances: list | None = None, progre
     ckpt_path = run_dir / "checkpoint.pt"
     if ckpt_path.exists():
         ckpt = load_checkpoint(ckpt_path)
-        saved = {"frame": "latent", **ckpt.get("train_config", {}).get("model", {})}
+        # Fields a checkpoint predates take their defaults (the design they were added beside).
+        saved = {**NDFConfig().to_dict(), **ckpt.get("train_config", {}).get("model", {})}
         wanted = cfg.model.to_dict()
         if saved != wanted:
             changed = sorted(k for k in saved if saved[k] != wanted.get(k))
@@ -198,13 +211,18 @@ def train(cfg: TrainConfig, run_dir: Path, instances: list | None = None, progre
         instances = get_family(cfg.category).train_instances()
     # The sample bank has its own seed so a resumed run sees the same surfaces and views.
     data = OccupancyDataset(instances, cfg, np.random.default_rng([cfg.seed, 1]))
+    model.to(dev)
+    for state in opt.state.values():  # a resumed optimiser's moments follow the model
+        for k, v in state.items():
+            if isinstance(v, torch.Tensor) and v.ndim > 0:
+                state[k] = v.to(dev)
     log = (run_dir / "log.jsonl").open("a")
     model.train()
     bar = tqdm(total=cfg.steps, initial=step, desc=f"train-ndf {cfg.category}", disable=not progress)
     t_start = time.time() - elapsed
     loss_avg, acc_avg, bce_avg = None, None, None
     while step < cfg.steps:
-        clouds, queries, labels, sdf = data.sample_batch(rng)
+        clouds, queries, labels, sdf = (x.to(dev) for x in data.sample_batch(rng))
         for group in opt.param_groups:
             group["lr"] = float(_lr_at(step, cfg))  # a Python float: checkpoints hold plain values only
         logits, sdf_pred = model(clouds, queries)
@@ -226,8 +244,8 @@ def train(cfg: TrainConfig, run_dir: Path, instances: list | None = None, progre
             elapsed = time.time() - t_start
             torch.save(
                 {
-                    "model": model.state_dict(),
-                    "optimizer": opt.state_dict(),
+                    "model": {k: v.cpu() for k, v in model.state_dict().items()},
+                    "optimizer": _cpu_state(opt.state_dict()),
                     "step": step,
                     "elapsed_s": elapsed,
                     "rng": rng.bit_generator.state,
@@ -241,5 +259,17 @@ def train(cfg: TrainConfig, run_dir: Path, instances: list | None = None, progre
             log.flush()
     bar.close()
     log.close()
+    model.cpu()
     model.eval()
     return model
+
+
+def _cpu_state(state: object) -> object:
+    """An optimiser state dict with every tensor on the CPU (checkpoints load anywhere)."""
+    if isinstance(state, torch.Tensor):
+        return state.cpu()
+    if isinstance(state, dict):
+        return {k: _cpu_state(v) for k, v in state.items()}
+    if isinstance(state, list):
+        return [_cpu_state(v) for v in state]
+    return state

@@ -53,7 +53,8 @@ def export_weights(model: NDFModel, cfg: Any, run_dir: Path, out_dir: Path = WEI
         "threads": torch.get_num_threads(),
         "sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
         "command": f"nodtamp train-ndf --category {cfg.category} --steps {cfg.steps}"
-                   + (f" --frame {cfg.model.frame}" if cfg.model.frame != "latent" else ""),
+                   + (f" --frame {cfg.model.frame}" if cfg.model.frame != "latent" else "")
+                   + (f" --design {cfg.model.design}" if cfg.model.design != "global" else ""),
     }
     meta.update(extra or {})
     (out_dir / f"{cfg.category}.json").write_text(json.dumps(meta, indent=2) + "\n")

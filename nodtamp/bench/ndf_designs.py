@@ -1,0 +1,121 @@
+"""``nodtamp bench ndf-designs``: two or more descriptor-field designs side by side on one bench.
+
+Each design is a folder of weights (``label=DIR``; a category missing there falls back to the shipped
+file, so a folder may hold only the retrained mug). Every design sees the same random draws. Figures
+per design (JSON ``designs.<label>``):
+
+* ``iou_full`` / ``iou_partial``: occupancy IoU of the mug field on the held-out mugs (no target: thin
+  walls make volumetric IoU a poor judge of a descriptor field);
+* ``invariance_error``: max relative change of psi under a random SE(3) move of cloud and pose;
+* ``transfer.handle`` / ``transfer.rim``: the demo mug's grasp frame transferred by ``ndf_optimize`` to
+  each of the 9 held-out mugs from a full surface cloud (median / max mm and deg);
+* ``perceived.handle`` / ``perceived.rim``: the demo's pick skill adapted by the paper's method (every
+  correction off) from the MugPicking test scenes' own perceived partial clouds (4 cameras, 2000 points),
+  final TCP error against the true grasp frame, and whether the executed pick lifted the mug;
+* ``seconds``: wall time of that design's figures.
+
+Ground truth only scores; the optimiser sees clouds alone.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Mapping
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from nodtamp.errors import InvalidInputError
+from nodtamp.ndf.inspect import occupancy_iou_report
+from nodtamp.ndf.weights import WEIGHTS_DIR, load_model
+
+__all__ = ["parse_design_args", "run_design_comparison"]
+
+
+def parse_design_args(specs: list[str]) -> dict[str, Path]:
+    """``["label=DIR", ...]`` -> {label: folder}; each folder must hold at least one ``<category>.pt``."""
+    out: dict[str, Path] = {}
+    for spec in specs:
+        label, sep, folder = spec.partition("=")
+        if not sep or not label or not folder:
+            raise InvalidInputError("--weights", repr(spec), "LABEL=FOLDER (e.g. local=runs/weights-local)")
+        path = Path(folder)
+        if not path.is_dir() or not any(path.glob("*.pt")):
+            raise InvalidInputError(f"--weights {label}", str(path), "a folder holding <category>.pt weight files")
+        out[label] = path
+    if len(out) < 2:
+        raise InvalidInputError("--weights", f"{len(out)} design(s)", "at least two LABEL=FOLDER designs to compare")
+    return out
+
+
+def _provider(folder: Path):
+    def provide(category: str):
+        own = folder / f"{category}.pt"
+        return load_model(category, weights_dir=folder if own.exists() else WEIGHTS_DIR)
+
+    return provide
+
+
+def _perceived(provider, grasp: str, seeds: range) -> dict:
+    from nodtamp.bench.skills import _pick
+    from nodtamp.skills import AdaptSettings, Corrections
+    from nodtamp.solve import FAST_ADAPT
+
+    settings = AdaptSettings(n_starts=FAST_ADAPT.n_starts, iters=FAST_ADAPT.iters, corrections=Corrections.off())
+    res = _pick(provider, settings, seeds, grasp=grasp)
+    mm = np.array([t["end_error_mm"] for t in res["per_trial"]])
+    deg = np.array([t["end_error_deg"] for t in res["per_trial"]])
+    return {
+        "median_mm": float(np.median(mm)), "max_mm": float(mm.max()),
+        "median_deg": float(np.median(deg)), "max_deg": float(deg.max()),
+        "lifted": res["lifted"], "trials": res["trials"],
+        "per_trial_mm": [round(float(x), 2) for x in mm], "per_trial_deg": [round(float(x), 2) for x in deg],
+    }
+
+
+def run_design_comparison(designs: Mapping[str, Path], json_path: str | Path | None = None, seed: int = 0,
+                          quick: bool = False, progress: bool = True) -> dict:
+    """The figures of the module docstring for every design; prints a table, optionally writes JSON."""
+    from nodtamp.bench.ndf import grasp_transfer, invariance_error
+
+    n_starts, iters = (8, 150) if quick else (16, 300)
+    seeds = range(3) if quick else range(9)
+    figures: dict = {"quick": quick, "seed": seed, "threads": torch.get_num_threads(), "designs": {}}
+    for label, folder in designs.items():
+        t0 = time.time()
+        provider = _provider(Path(folder))
+        mug = provider("mug")
+        rng = np.random.default_rng(seed)  # the same draws for every design
+        iou = occupancy_iou_report(mug, "mug", seed=seed)
+        f = {
+            "folder": str(folder),
+            "design": mug.cfg.design,
+            "iou_full": iou["iou_full"],
+            "iou_partial": iou["iou_partial"],
+            "invariance_error": invariance_error(mug, rng, trials=3 if quick else 10),
+            "transfer": {name: grasp_transfer(mug, frame, rng, n_starts, iters, progress)
+                         for name, frame in (("handle", "handle_grasp"), ("rim", "rim_grasp"))},
+            "perceived": {g: _perceived(provider, g, seeds) for g in ("handle", "rim")},
+        }
+        f["seconds"] = time.time() - t0
+        figures["designs"][label] = f
+        if json_path:  # written as each design finishes
+            Path(json_path).parent.mkdir(parents=True, exist_ok=True)
+            Path(json_path).write_text(json.dumps(figures, indent=2) + "\n")
+    print(format_design_table(figures))
+    return figures
+
+
+def format_design_table(figures: dict) -> str:
+    rows = ["| design | IoU full / partial | transfer handle mm / deg | transfer rim mm / deg | "
+            "perceived handle mm / deg, lifted | perceived rim mm / deg, lifted |", "|---" * 6 + "|"]
+    for label, f in figures["designs"].items():
+        t, p = f["transfer"], f["perceived"]
+        cells = [f"{label} ({f['design']})", f"{f['iou_full']:.2f} / {f['iou_partial']:.2f}"]
+        cells += [f"{t[g]['median_mm']:.1f} / {t[g]['median_deg']:.1f}" for g in ("handle", "rim")]
+        cells += [f"{p[g]['median_mm']:.1f} / {p[g]['median_deg']:.1f}, {p[g]['lifted']}/{p[g]['trials']}"
+                  for g in ("handle", "rim")]
+        rows.append("| " + " | ".join(cells) + " |")
+    return "\n".join(rows)

@@ -1,0 +1,49 @@
+"""One ``nodtamp train-ndf`` run: train (or resume), calibrate the iso level, report IoU, export the weights."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from nodtamp.errors import InvalidInputError
+
+__all__ = ["DESIGNS", "DESIGN_LOCAL_CHANNELS", "train_ndf"]
+
+# --design of train-ndf -> NDFConfig.local_channels (0: the global design).
+DESIGN_LOCAL_CHANNELS = {"global": 0, "local": 32}
+DESIGNS = tuple(DESIGN_LOCAL_CHANNELS)
+
+
+def train_ndf(category: str, steps: int, *, seed: int = 0, run_dir: str | None = None, threads: int = 0,
+              frame: str = "latent", export: bool = True, design: str = "global", device: str = "cpu",
+              out_dir: str | None = None) -> None:
+    """Train the descriptor field of ``category`` (resuming from ``run_dir``), calibrate its iso level,
+    report occupancy IoU and (``export``) write the weights with their provenance JSON (to ``out_dir``,
+    default the shipped weights folder)."""
+    import dataclasses
+
+    import torch
+
+    from nodtamp.ndf.inspect import calibrate_iso_level, occupancy_iou_report
+    from nodtamp.ndf.model import NDFConfig
+    from nodtamp.ndf.training import TrainConfig, train
+    from nodtamp.ndf.weights import WEIGHTS_DIR, export_weights
+    from nodtamp.shapes import get_family
+
+    if threads:
+        torch.set_num_threads(threads)
+    if design not in DESIGN_LOCAL_CHANNELS:
+        raise InvalidInputError("--design", design, f"one of {DESIGNS}")
+    model_cfg = NDFConfig(frame=frame, local_channels=DESIGN_LOCAL_CHANNELS[design])
+    cfg = TrainConfig(category=category, steps=steps, seed=seed, model=model_cfg)
+    run_path = Path(run_dir or f"runs/ndf-{category}" + ("" if design == "global" else f"-{design}"))
+    model = train(cfg, run_path, device=device)
+    level, scores = calibrate_iso_level(model, get_family(category).train_instances()[:6])
+    model.cfg = dataclasses.replace(model.cfg, iso_level_m=level)
+    iou = occupancy_iou_report(model, category)
+    print(json.dumps({"iso_level_m": level, "train_iou_by_level": scores, **iou}, indent=2))
+    if export:
+        path = export_weights(model, cfg, run_path, out_dir=Path(out_dir) if out_dir else WEIGHTS_DIR,
+                              extra={"iou": iou, "iso_level_m": level, "train_iou_by_level": scores,
+                                     "device": device, "design": design})
+        print(f"wrote {path}")
