@@ -232,6 +232,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     rows = run_trials(
         args.task, args.method, args.trials, out, seed=args.seed, split=args.split, workers=args.workers,
         noise_cm=args.noise_cm, ray=args.ray, replan=args.replan, grasp_mode=args.grasp,
+        ndf_weights=args.ndf_weights,
     )
     ok = sum(r["success"] for r in rows)
     print(f"{args.task} {args.method}: {ok}/{len(rows)} successful ({args.split} seeds) -> {out}")
@@ -358,6 +359,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--replan", type=int, default=0,
                    help="closed loop: replan up to N times where a skill's effect is not seen (0: open loop)")
     p.add_argument("--grasp", default="constraint", choices=("constraint", "friction"), help=GRASP_HELP)
+    p.add_argument("--ndf-weights", default=None, metavar="FOLDER",
+                   help="plan with the descriptor-field weights in FOLDER (categories it lacks: the shipped ones)")
     p.add_argument("--out", default=None, help="JSONL file (default results/TASK_METHOD.jsonl)")
     p.set_defaults(func=_cmd_eval)
 

@@ -125,7 +125,7 @@ def problem_path(task: str, problems_dir: str | os.PathLike[str] = "problems") -
 
 def run_trial(
     task: str, method: str, seed: int, noise_cm: float = 0.0, gif: str | None = None, problem: str | None = None,
-    replan: int = 0, grasp_mode: str = "constraint",
+    replan: int = 0, grasp_mode: str = "constraint", ndf_weights: str | None = None,
 ) -> dict[str, Any]:
     """Plan and execute one trial; never raises for what happens in the trial: planning and execution
     failures are recorded, and so is an exception (``status`` ``ERROR``, ``failure_stage`` ``error``, the
@@ -133,7 +133,8 @@ def run_trial(
     A problem file that does not load still raises. ``problem``: the problem file (default:
     ``problem_path(task)``, relative to the working directory). ``replan``: closed-loop replans allowed
     (``Solution.execute(replan=...)``; 0 = open loop). ``grasp_mode``: how the simulator holds grasps
-    (``constraint`` or ``friction``, see ``nodtamp.sim.grasp``)."""
+    (``constraint`` or ``friction``, see ``nodtamp.sim.grasp``). ``ndf_weights``: a folder of descriptor-field
+    weights to plan with instead of the shipped ones (categories it lacks use the shipped files)."""
     import torch
 
     from nodtamp.planning.problem import load_problem
@@ -151,9 +152,10 @@ def run_trial(
         "noise_cm": float(noise_cm),
         "replan": int(replan),
         "grasp_mode": str(grasp_mode),
+        "ndf_weights": None if ndf_weights is None else str(ndf_weights),
     }
     try:
-        rec.update(_plan_and_execute(problem, method, seed, noise_cm, gif, replan, grasp_mode))
+        rec.update(_plan_and_execute(problem, method, seed, noise_cm, gif, replan, grasp_mode, ndf_weights))
     except Exception as e:  # noqa: BLE001 -- any crash is this trial's result, the sweep goes on
         import traceback
 
@@ -185,9 +187,10 @@ def _make_backend(problem: Any, seed: int, scene: Any = None, grasp_mode: str = 
 
 def _plan_and_execute(
     problem: Any, method: str, seed: int, noise_cm: float, gif: str | None, replan: int = 0,
-    grasp_mode: str = "constraint",
+    grasp_mode: str = "constraint", ndf_weights: str | None = None,
 ) -> dict[str, Any]:
     """The outcome fields of a trial line (everything but its identity)."""
+    from nodtamp.ndf.weights import folder_provider
     from nodtamp.solve import SolveSettings, solve
 
     settings = SolveSettings(noise_sigma_m=noise_cm / 100.0)
@@ -196,7 +199,8 @@ def _plan_and_execute(
     try:
         # The ground truth of the trial (which held-out instance each object is), for the trial line.
         objects = {name: o.instance.name for name, o in backend.world.objects.items()}
-        sol = solve(problem, seed=seed, method=method, settings=settings, backend=backend)
+        provider = None if ndf_weights is None else folder_provider(ndf_weights)
+        sol = solve(problem, seed=seed, method=method, settings=settings, backend=backend, model_provider=provider)
     except BaseException:
         backend.close()  # the Solution that would own it was never made: close its PyBullet client here
         raise
@@ -255,9 +259,10 @@ def read_results(path: str | os.PathLike[str]) -> list[dict[str, Any]]:
     return out
 
 
-def _run(args: tuple[str, str, int, float, str, int, str]) -> dict[str, Any]:
-    task, method, seed, noise_cm, problem, replan, grasp_mode = args
-    return run_trial(task, method, seed, noise_cm, problem=problem, replan=replan, grasp_mode=grasp_mode)
+def _run(args: tuple[str, str, int, float, str, int, str, str | None]) -> dict[str, Any]:
+    task, method, seed, noise_cm, problem, replan, grasp_mode, ndf_weights = args
+    return run_trial(task, method, seed, noise_cm, problem=problem, replan=replan, grasp_mode=grasp_mode,
+                     ndf_weights=ndf_weights)
 
 
 def _check_reachable(address: str, timeout_s: float = 3.0) -> None:
@@ -315,6 +320,7 @@ def run_trials(
     ray: str | None = None,
     replan: int = 0,
     grasp_mode: str = "constraint",
+    ndf_weights: str | None = None,
 ) -> list[dict[str, Any]]:
     """Run the trials not yet in ``out`` (JSONL, appended as they finish); returns all of this cell's lines.
 
@@ -337,7 +343,7 @@ def run_trials(
     def key(r: dict[str, Any]) -> tuple:
         return (
             r["task"], r["method"], int(r["seed"]), float(r.get("noise_cm", 0.0)), int(r.get("replan", 0)),
-            str(r.get("grasp_mode", "constraint")),
+            str(r.get("grasp_mode", "constraint")), r.get("ndf_weights"),
         )
 
     from nodtamp.sim.grasp import GraspMode
@@ -346,9 +352,14 @@ def run_trials(
         grasp_mode = GraspMode(grasp_mode).value
     except ValueError:
         raise InvalidInputError("grasp mode", grasp_mode, [m.value for m in GraspMode]) from None
-    variant = (float(noise_cm), int(replan), grasp_mode)
+    if ndf_weights is not None:
+        from nodtamp.ndf.weights import folder_provider
+
+        folder_provider(ndf_weights)  # a bad folder fails here, not in every trial
+        ndf_weights = str(ndf_weights)
+    variant = (float(noise_cm), int(replan), grasp_mode, ndf_weights)
     done = {key(r) for r in read_results(out)}
-    todo = [(task, method, s, float(noise_cm), problem, int(replan), grasp_mode)
+    todo = [(task, method, s, float(noise_cm), problem, int(replan), grasp_mode, ndf_weights)
             for s in seeds if (task, method, s, *variant) not in done]
     bar = tqdm(total=trials, initial=trials - len(todo), desc=f"{task} {method}", disable=not progress)
     results: Iterable[dict[str, Any]]

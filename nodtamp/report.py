@@ -96,6 +96,8 @@ def method_label(r: dict[str, Any]) -> str:
         label += f" replan{int(r['replan'])}"
     if r.get("grasp_mode", "constraint") not in (None, "constraint"):
         label += f" {r['grasp_mode']}"
+    if r.get("ndf_weights"):
+        label += f" ndf={Path(str(r['ndf_weights'])).name}"
     return label
 
 

@@ -212,3 +212,14 @@ def test_run_trials_and_eval_refuse_dev_seeds_in_the_report_block(tmp_path, caps
     assert cli.main(args) == 2 and "report seeds" in capsys.readouterr().err
     assert cli.main(["eval", "--task", "MugPicking", "--split", "report", "--seed", "0", "--out", str(out)]) == 2
     assert "no seed with split 'report'" in capsys.readouterr().err and not out.exists()
+
+
+def test_ndf_weights_folder_is_checked_and_labels_its_own_column(tmp_path):
+    from nodtamp.report import method_label
+
+    with pytest.raises(InvalidInputError, match="weight files"):
+        run_trials("MugPicking", "ours", 1, tmp_path / "r.jsonl", ndf_weights=str(tmp_path), progress=False)
+    assert not (tmp_path / "r.jsonl").exists() or read_results(tmp_path / "r.jsonl") == []
+    row = {"method": "ours-paper", "ndf_weights": "runs/weights-local"}
+    assert method_label(row) == "ours-paper ndf=weights-local"
+    assert method_label({"method": "ours-paper"}) == "ours-paper"

@@ -97,3 +97,15 @@ def test_checkpoints_with_a_numpy_learning_rate_still_load(tmp_path):
     torch.save({"optimizer": {"param_groups": [{"lr": np.float64(1e-3)}]}, "step": 3}, tmp_path / "checkpoint.pt")
     ckpt = load_checkpoint(tmp_path / "checkpoint.pt")
     assert ckpt["step"] == 3 and float(ckpt["optimizer"]["param_groups"][0]["lr"]) == 1e-3
+
+
+def test_folder_provider_takes_its_own_files_and_falls_back_to_the_shipped_ones(tmp_path):
+    from nodtamp.ndf.weights import WEIGHTS_DIR, folder_provider, load_model
+
+    with pytest.raises(NodTampError, match="weight files"):
+        folder_provider(tmp_path)
+    shutil.copy(WEIGHTS_DIR / "mug.pt", tmp_path / "mug.pt")
+    provide = folder_provider(tmp_path)
+    own, shipped = provide("mug"), load_model("mug")
+    assert own is not shipped  # loaded from the folder, its own cache entry
+    assert provide("bin") is load_model("bin")  # not in the folder: the shipped file

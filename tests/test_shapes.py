@@ -345,3 +345,22 @@ def test_collision_obj_is_cached(tmp_path) -> None:
     for hull in hulls:
         covered |= hull.contains(points - 0.001 * normals)
     assert covered.mean() > 0.95
+
+
+def test_ood_mugs_lie_outside_the_training_ranges():
+    from nodtamp.shapes.mug import OOD_VARIANTS
+
+    fam = get_family("mug")
+    train = fam.train_instances()
+    ood = fam.ood_instances()
+    assert len(ood) == len(OOD_VARIANTS) >= 9
+    for mug, (kind, changes) in zip(ood, OOD_VARIANTS, strict=True):
+        assert kind in mug.name
+        p = mug.params()
+        for key, (lo, hi) in changes.items():
+            assert lo <= p[key] <= hi
+        # the replaced parameter is outside every training mug's value range for at least one key
+        outside = [k for k in changes
+                   if p[k] > max(t.params()[k] for t in train) or p[k] < min(t.params()[k] for t in train)]
+        assert outside, kind
+    assert [m.name for m in ood] == [m.name for m in fam.ood_instances()]  # fixed, not redrawn

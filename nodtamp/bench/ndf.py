@@ -80,8 +80,9 @@ def invariance_error(model, rng: np.random.Generator, trials: int = 10) -> float
 
 
 def grasp_transfer(model, frame_name: str, rng: np.random.Generator, n_starts: int, iters: int,
-                   progress: bool = True) -> dict:
-    """Transfer a grasp frame of the demo mug to each held-out mug in a random pose."""
+                   progress: bool = True, instances: list | None = None) -> dict:
+    """Transfer a grasp frame of the demo mug to each held-out mug (or each of ``instances``) in a random
+    pose."""
     fam = get_family("mug")
     demo = fam.demo_instance()
     qp = gripper_query_points()
@@ -89,7 +90,8 @@ def grasp_transfer(model, frame_name: str, rng: np.random.Generator, n_starts: i
     P_demo = surface_cloud(demo, T_world_demo, 1024, rng)
     z = descriptor(model, P_demo, T_world_demo @ demo.frame(frame_name), qp)
     errors = []
-    for mug in tqdm(fam.test_instances(), desc=f"transfer {frame_name}", disable=not progress, leave=False):
+    mugs = fam.test_instances() if instances is None else instances
+    for mug in tqdm(mugs, desc=f"transfer {frame_name}", disable=not progress, leave=False):
         T_world_mug = random_pose(rng, 0.3)
         P = surface_cloud(mug, T_world_mug, 1024, rng)
         res = ndf_optimize(model, P, z, qp, n_starts=n_starts, iters=iters, rng=rng)
@@ -310,6 +312,11 @@ def run_ndf_benchmark(json_path: str | Path | None = None, seed: int = 0, quick:
     transfer: dict = {}
     for name, frame in (("handle", "handle_grasp"), ("rim", "rim_grasp")):
         transfer[name] = grasp_transfer(mug_model, frame, rng, n_starts, iters, progress)
+    ood = get_family("mug").ood_instances()
+    figures["transfer_ood"] = {
+        name: grasp_transfer(mug_model, frame, np.random.default_rng([seed, 2]), n_starts, iters, progress, ood)
+        for name, frame in (("handle", "handle_grasp"), ("rim", "rim_grasp"))
+    }
     cats = available_categories()
     mugs = get_family("mug")
     if "cabinet" in cats:
@@ -348,7 +355,8 @@ def format_table(f: dict) -> str:
         f"invariance error (max relative): {f['invariance_error']:.2e}",
         "transfer                 median mm  max mm  median deg  max deg",
     ]
-    for k, v in f["transfer"].items():
+    rows = list(f["transfer"].items()) + [(f"ood {k}", v) for k, v in f.get("transfer_ood", {}).items()]
+    for k, v in rows:
         if v is None:
             lines.append(f"  {k:<22} (no trained weights for this category)")
         else:

@@ -9,6 +9,8 @@ per design (JSON ``designs.<label>``):
 * ``invariance_error``: max relative change of psi under a random SE(3) move of cloud and pose;
 * ``transfer.handle`` / ``transfer.rim``: the demo mug's grasp frame transferred by ``ndf_optimize`` to
   each of the 9 held-out mugs from a full surface cloud (median / max mm and deg);
+* ``transfer_ood.handle`` / ``transfer_ood.rim``: the same on the 9 out-of-range mugs
+  (``MugFamily.ood_instances``: taller, wider, thicker or thinner handles and walls);
 * ``perceived.handle`` / ``perceived.rim``: the demo's pick skill adapted by the paper's method (every
   correction off) from the MugPicking test scenes' own perceived partial clouds (4 cameras, 2000 points),
   final TCP error against the true grasp frame, and whether the executed pick lifted the mug;
@@ -29,7 +31,8 @@ import torch
 
 from nodtamp.errors import InvalidInputError
 from nodtamp.ndf.inspect import occupancy_iou_report
-from nodtamp.ndf.weights import WEIGHTS_DIR, load_model
+from nodtamp.ndf.weights import folder_provider
+from nodtamp.shapes import get_family
 
 __all__ = ["parse_design_args", "run_design_comparison"]
 
@@ -41,21 +44,11 @@ def parse_design_args(specs: list[str]) -> dict[str, Path]:
         label, sep, folder = spec.partition("=")
         if not sep or not label or not folder:
             raise InvalidInputError("--weights", repr(spec), "LABEL=FOLDER (e.g. local=runs/weights-local)")
-        path = Path(folder)
-        if not path.is_dir() or not any(path.glob("*.pt")):
-            raise InvalidInputError(f"--weights {label}", str(path), "a folder holding <category>.pt weight files")
-        out[label] = path
+        folder_provider(folder)  # checks the folder holds weights
+        out[label] = Path(folder)
     if len(out) < 2:
         raise InvalidInputError("--weights", f"{len(out)} design(s)", "at least two LABEL=FOLDER designs to compare")
     return out
-
-
-def _provider(folder: Path):
-    def provide(category: str):
-        own = folder / f"{category}.pt"
-        return load_model(category, weights_dir=folder if own.exists() else WEIGHTS_DIR)
-
-    return provide
 
 
 def _perceived(provider, grasp: str, seeds: range) -> dict:
@@ -85,7 +78,7 @@ def run_design_comparison(designs: Mapping[str, Path], json_path: str | Path | N
     figures: dict = {"quick": quick, "seed": seed, "threads": torch.get_num_threads(), "designs": {}}
     for label, folder in designs.items():
         t0 = time.time()
-        provider = _provider(Path(folder))
+        provider = folder_provider(folder)
         mug = provider("mug")
         rng = np.random.default_rng(seed)  # the same draws for every design
         iou = occupancy_iou_report(mug, "mug", seed=seed)
@@ -97,6 +90,9 @@ def run_design_comparison(designs: Mapping[str, Path], json_path: str | Path | N
             "invariance_error": invariance_error(mug, rng, trials=3 if quick else 10),
             "transfer": {name: grasp_transfer(mug, frame, rng, n_starts, iters, progress)
                          for name, frame in (("handle", "handle_grasp"), ("rim", "rim_grasp"))},
+            "transfer_ood": {name: grasp_transfer(mug, frame, np.random.default_rng([seed, 2]), n_starts, iters,
+                                                  progress, get_family("mug").ood_instances())
+                             for name, frame in (("handle", "handle_grasp"), ("rim", "rim_grasp"))},
             "perceived": {g: _perceived(provider, g, seeds) for g in ("handle", "rim")},
         }
         f["seconds"] = time.time() - t0
@@ -110,11 +106,14 @@ def run_design_comparison(designs: Mapping[str, Path], json_path: str | Path | N
 
 def format_design_table(figures: dict) -> str:
     rows = ["| design | IoU full / partial | transfer handle mm / deg | transfer rim mm / deg | "
-            "perceived handle mm / deg, lifted | perceived rim mm / deg, lifted |", "|---" * 6 + "|"]
+            "OOD handle mm / deg | OOD rim mm / deg | "
+            "perceived handle mm / deg, lifted | perceived rim mm / deg, lifted |", "|---" * 8 + "|"]
     for label, f in figures["designs"].items():
         t, p = f["transfer"], f["perceived"]
         cells = [f"{label} ({f['design']})", f"{f['iou_full']:.2f} / {f['iou_partial']:.2f}"]
         cells += [f"{t[g]['median_mm']:.1f} / {t[g]['median_deg']:.1f}" for g in ("handle", "rim")]
+        cells += [f"{f['transfer_ood'][g]['median_mm']:.1f} / {f['transfer_ood'][g]['median_deg']:.1f}"
+                  for g in ("handle", "rim")]
         cells += [f"{p[g]['median_mm']:.1f} / {p[g]['median_deg']:.1f}, {p[g]['lifted']}/{p[g]['trials']}"
                   for g in ("handle", "rim")]
         rows.append("| " + " | ".join(cells) + " |")

@@ -130,6 +130,20 @@ def read_weights(path: Path, category: str) -> NDFModel:
     return model
 
 
+def folder_provider(folder: str | Path):
+    """A model provider (category -> NDFModel) that loads ``folder/<category>.pt`` where that file exists
+    and the shipped weights otherwise; InvalidInputError when ``folder`` holds no weight file."""
+    folder = Path(folder)
+    if not folder.is_dir() or not any(folder.glob("*.pt")):
+        raise InvalidInputError("NDF weights folder", str(folder), "a folder holding <category>.pt weight files")
+
+    def provide(category: str) -> NDFModel:
+        own = folder / f"{category}.pt"
+        return load_model(category, weights_dir=folder if own.exists() else WEIGHTS_DIR)
+
+    return provide
+
+
 def load_model(category: str, weights_dir: Path = WEIGHTS_DIR) -> NDFModel:
     """The shipped (or given) trained NDF for a category, in eval mode; cached per process."""
     path = Path(weights_dir) / f"{category}.pt"

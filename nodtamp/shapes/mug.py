@@ -8,6 +8,7 @@ import math
 import manifold3d
 import numpy as np
 
+from nodtamp.errors import InvalidInputError
 from nodtamp.shapes.base import ShapeInstance
 from nodtamp.shapes.family import Family, relative_difference
 from nodtamp.shapes.frames import grasp_pose, pose
@@ -215,6 +216,21 @@ def visibly_different(a: Mug, b: Mug) -> bool:
     return abs(ha - hb) / max(ha, hb) >= 0.20
 
 
+# Out-of-distribution mugs (MugFamily.ood_instances): a name and the parameters drawn outside the training
+# ranges above (metres; handle_scale unitless).
+OOD_VARIANTS: tuple[tuple[str, dict[str, tuple[float, float]]], ...] = (
+    ("taller", {"height": (0.12, 0.14)}),
+    ("taller_wide_handle", {"height": (0.12, 0.14), "handle_radius": (0.036, 0.040)}),
+    ("wider", {"bottom_radius": (0.047, 0.052), "top_radius": (0.053, 0.058)}),
+    ("wider_short", {"bottom_radius": (0.047, 0.052), "top_radius": (0.053, 0.058), "height": (0.07, 0.08)}),
+    ("thick_handle", {"handle_bar_radius": (0.008, 0.0095)}),
+    ("thin_handle", {"handle_bar_radius": (0.0028, 0.0035)}),
+    ("thin_wall", {"wall": (0.0022, 0.0027)}),
+    ("thick_wall", {"wall": (0.0065, 0.0075)}),
+    ("tall_handle", {"handle_scale": (1.3, 1.4), "height": (0.1, 0.11)}),
+)
+
+
 class MugFamily(Family):
     """Mugs: height 0.06-0.11 m, bottom radius 0.03-0.045 m, taper 0-25 %, wall 3-6 mm, handle radius
     0.02-0.035 m (shrunk to fit short mugs), bar radius 4-7 mm.
@@ -244,6 +260,24 @@ class MugFamily(Family):
             handle_offset_frac=0.6,
             name="mug_demo",
         )
+
+    def ood_instances(self) -> list[Mug]:
+        """9 fixed mugs with a parameter outside the training ranges (the generalisation the ranges do not
+        cover): ``OOD_VARIANTS`` in order, each a mug drawn from the family with that parameter replaced."""
+        rng = np.random.default_rng(self.test_seed + 1)
+        out: list[Mug] = []
+        for i, (kind, changes) in enumerate(OOD_VARIANTS):
+            for _ in range(10_000):
+                base = sample_mug(rng, f"mug_ood_{i:02d}_{kind}")
+                params = {**base.params(), **{k: float(rng.uniform(*v)) for k, v in changes.items()}}
+                try:
+                    out.append(Mug(**params, name=base.name))
+                    break
+                except InvalidInputError:  # the replaced parameter does not fit this body: draw another
+                    continue
+            else:  # pragma: no cover - only if OOD_VARIANTS is edited inconsistently
+                raise RuntimeError(f"no valid {kind} mug")
+        return out
 
     def _build_test(self) -> list[ShapeInstance]:
         rng = np.random.default_rng(self.test_seed)
