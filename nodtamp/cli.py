@@ -270,9 +270,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-export", action="store_true", help="do not overwrite the shipped weights")
     p.add_argument("--frame", default="latent", choices=("latent", "pca"),
                    help="the decoder's equivariant frame (nodtamp.ndf.model.NDFConfig.frame)")
-    p.add_argument("--design", default="global", choices=("global", "local"),
+    p.add_argument("--design", default="global", choices=("global", "local", "local-free"),
                    help="global: one latent per cloud; local: per-point features read at each query "
-                        "(nodtamp.ndf.local_features)")
+                        "(nodtamp.ndf.local_features) in the decoder frame; local-free: without a global frame")
     p.add_argument("--device", default="cpu", choices=("cpu", "cuda"),
                    help="where to train; the weights load and run on the CPU either way")
     p.add_argument("--out-dir", default=None, help="write the weights here (default: the shipped weights folder)")

@@ -63,11 +63,11 @@ def test_gather_points_with_one_cloud_or_one_per_batch():
     assert torch.equal(gather_points(vals[:1], idx)[1, 0, 1], vals[0, 2])
 
 
-@pytest.mark.parametrize("frame", ["latent", "pca"])
-def test_local_design_descriptor_is_se3_invariant_and_the_folded_path_matches(frame):
+@pytest.mark.parametrize("frame,invariants", [("latent", "frame"), ("pca", "frame"), ("latent", "free")])
+def test_local_design_descriptor_is_se3_invariant_and_the_folded_path_matches(frame, invariants):
     torch.manual_seed(0)
-    model = NDFModel(NDFConfig(frame=frame, **SMALL)).eval()
-    assert model.cfg.design == "local"
+    model = NDFModel(NDFConfig(frame=frame, local_invariants=invariants, **SMALL)).eval()
+    assert model.cfg.design == ("local" if invariants == "frame" else "local-free")
     cloud, q = _cloud(4), _cloud(5, 80) * 1.5
     R, t = _rot(6), torch.tensor([0.3, -0.1, 0.2])
     with torch.no_grad():
@@ -111,6 +111,8 @@ def test_local_training_resumes_and_exported_weights_reload(tmp_path):
 def test_bad_design_and_device_settings_are_named():
     with pytest.raises(InvalidInputError, match="local_channels"):
         NDFConfig(local_channels=-1)
+    with pytest.raises(InvalidInputError, match="local_invariants"):
+        NDFConfig(local_channels=4, local_invariants="frames")
     with pytest.raises(InvalidInputError, match="device"):
         check_device("tpu")
     if not torch.cuda.is_available():

@@ -14,12 +14,14 @@ __all__ = ["DecoderContext", "EncodedCloud", "LocalContext", "linear_per_cloud"]
 class LocalContext:
     """The local design's cloud-only terms: points (Bc, N, 3) centred, network units; point_h (Bc, N, H)
     each point's features through the first layer; offset_w (Bc, H, 3) the layer's weight on the offset
-    from the local patch (frame folded in for the latent frame); norm_w (H,) its weight on |offset|^2."""
+    from the local patch (frame folded in for the latent frame); norm_w (H,) its weight on |offset|^2. With
+    frame-free local invariants nothing folds: point_feats (Bc, N, C_l, 3), and the other three are None."""
 
     points: torch.Tensor
-    point_h: torch.Tensor
-    offset_w: torch.Tensor
-    norm_w: torch.Tensor
+    point_h: torch.Tensor | None
+    offset_w: torch.Tensor | None
+    norm_w: torch.Tensor | None
+    point_feats: torch.Tensor | None = None
 
 
 @dataclass(frozen=True)

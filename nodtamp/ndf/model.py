@@ -22,6 +22,7 @@ from nodtamp.ndf.layers import VNLinear, VNLinearLeakyReLU, edge_features
 from nodtamp.ndf.local_features import gather_points, interpolation_weights
 
 FRAMES = ("latent", "pca")
+LOCAL_INVARIANTS = ("frame", "free")
 
 
 def principal_frame(points: torch.Tensor) -> torch.Tensor:
@@ -66,6 +67,10 @@ class NDFConfig:
     local_channels: C_l, vector channels kept per cloud point and read at each query from its
         ``local_k`` nearest points (the "local" design, :mod:`nodtamp.ndf.local_features`); 0: the
         global design (one latent per cloud, the first shipped weights).
+    local_invariants: how the decoder reads the local features: "frame", their coordinates (and the
+        query's offset from its patch) in the decoder frame F; "free", without any global frame: the
+        offset's products with each feature vector, their squared norms and the products of consecutive
+        channels (a frame that turns between views of one object does not reach these).
     """
 
     latent_channels: int = 64
@@ -82,6 +87,7 @@ class NDFConfig:
     frame: str = "latent"
     local_channels: int = 0
     local_k: int = 8
+    local_invariants: str = "frame"
 
     def __post_init__(self):
         if self.frame not in FRAMES:
@@ -89,11 +95,16 @@ class NDFConfig:
         if self.local_channels < 0 or self.local_k < 1:
             raise InvalidInputError("NDFConfig.local_channels / local_k", (self.local_channels, self.local_k),
                                     "local_channels >= 0 (0: global design) and local_k >= 1")
+        if self.local_invariants not in LOCAL_INVARIANTS:
+            raise InvalidInputError("NDFConfig.local_invariants", self.local_invariants, f"one of {LOCAL_INVARIANTS}")
 
     @property
     def design(self) -> str:
-        """``"local"`` (per-point features read at the query) or ``"global"`` (one latent per cloud)."""
-        return "local" if self.local_channels > 0 else "global"
+        """``"global"`` (one latent per cloud), ``"local"`` or ``"local-free"`` (per-point features read at
+        the query, in the decoder frame or frame-free)."""
+        if self.local_channels == 0:
+            return "global"
+        return "local-free" if self.local_invariants == "free" else "local"
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -173,7 +184,9 @@ class InvariantDecoder(nn.Module):
         # Local design: the interpolated per-point features in the decoder frame (3 C_l), the offset from
         # the local patch in that frame (3) and its squared length (1), added to the first layer.
         self.local_k = cfg.local_k
-        self.fc_local = nn.Linear(3 * cfg.local_channels + 4, H, bias=False) if cfg.local_channels > 0 else None
+        self.local_free = cfg.local_invariants == "free"
+        n_local = 3 * cfg.local_channels + (1 if self.local_free else 4)
+        self.fc_local = nn.Linear(n_local, H, bias=False) if cfg.local_channels > 0 else None
 
     def _point_invariants(self, point_feats: torch.Tensor, F: torch.Tensor, signless: bool) -> torch.Tensor:
         """(B, N, 3 C_l) coordinates of per-point features (B, N, C_l, 3) in frames F (B, 3, 3)."""
@@ -189,6 +202,11 @@ class InvariantDecoder(nn.Module):
                    point_feats: torch.Tensor) -> torch.Tensor:
         """Reference path of the local design's first-layer term (B, Q, H)."""
         idx, w = interpolation_weights(query, points, self.local_k)
+        if self.local_free:
+            f = (w[..., None, None] * gather_points(point_feats, idx)).sum(2)  # (B, Q, C_l, 3)
+            d = self._local_offset(query, points, idx, w)
+            inv = [(f * d[:, :, None]).sum(-1), (f * f).sum(-1), (f * f.roll(1, dims=2)).sum(-1)]
+            return self.fc_local(torch.cat([*inv, (d * d).sum(-1, keepdim=True)], -1))
         g = (w[..., None] * gather_points(self._point_invariants(point_feats, F, signless), idx)).sum(2)
         d = self._local_offset(query, points, idx, w)
         dF = d @ F
@@ -221,7 +239,9 @@ class InvariantDecoder(nn.Module):
         else:
             embed_w = self.embed.weight.expand(B, H, 3).contiguous()
         local = None
-        if self.fc_local is not None:
+        if self.fc_local is not None and self.local_free:  # nothing folds: the reference path at each query
+            local = LocalContext(points=points, point_h=None, offset_w=None, norm_w=None, point_feats=point_feats)
+        elif self.fc_local is not None:
             n_g = self.fc_local.in_features - 4
             w_loc = self.fc_local.weight
             w_g, w_d, w_n = w_loc[:, :n_g], w_loc[:, n_g : n_g + 3], w_loc[:, -1]
@@ -237,7 +257,9 @@ class InvariantDecoder(nn.Module):
         x = query if ctx.frame is None else (query @ ctx.frame).abs()
         emb = torch.sin(linear_per_cloud(x, ctx.embed_w, self.embed.bias[None]))
         h = linear_per_cloud(torch.cat([emb, query, (query * query).sum(-1, keepdim=True)], -1), ctx.in_w, ctx.in_b)
-        if ctx.local is not None:
+        if ctx.local is not None and self.local_free:
+            h = h + self.local_term(query, None, False, ctx.local.points, ctx.local.point_feats)
+        elif ctx.local is not None:
             loc = ctx.local
             idx, w = interpolation_weights(query, loc.points, self.local_k)
             d = self._local_offset(query, loc.points, idx, w)

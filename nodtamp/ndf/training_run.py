@@ -10,7 +10,7 @@ from nodtamp.errors import InvalidInputError
 __all__ = ["DESIGNS", "DESIGN_LOCAL_CHANNELS", "train_ndf"]
 
 # --design of train-ndf -> NDFConfig.local_channels (0: the global design).
-DESIGN_LOCAL_CHANNELS = {"global": 0, "local": 32}
+DESIGN_LOCAL_CHANNELS = {"global": 0, "local": 32, "local-free": 32}
 DESIGNS = tuple(DESIGN_LOCAL_CHANNELS)
 
 
@@ -34,7 +34,8 @@ def train_ndf(category: str, steps: int, *, seed: int = 0, run_dir: str | None =
         torch.set_num_threads(threads)
     if design not in DESIGN_LOCAL_CHANNELS:
         raise InvalidInputError("--design", design, f"one of {DESIGNS}")
-    model_cfg = NDFConfig(frame=frame, local_channels=DESIGN_LOCAL_CHANNELS[design])
+    model_cfg = NDFConfig(frame=frame, local_channels=DESIGN_LOCAL_CHANNELS[design],
+                          local_invariants="free" if design == "local-free" else "frame")
     cfg = TrainConfig(category=category, steps=steps, seed=seed, model=model_cfg)
     run_path = Path(run_dir or f"runs/ndf-{category}" + ("" if design == "global" else f"-{design}"))
     model = train(cfg, run_path, device=device)
