@@ -163,35 +163,6 @@ def _perceive(obs: Any, settings: SolveSettings, seed: int, prior_clouds: Any) -
     return clouds
 
 
-def _refine_holding(
-    held: str,
-    skeleton: Any,
-    binding: Any,
-    clouds: Any,
-    obs: Any,
-    adapt: Any,
-    refine_settings: Any,
-    timer: StageTimer,
-    messages: list[str],
-    seed: int,
-) -> Any:
-    """``refine_plan`` from a hand that holds ``held`` as observed: it rides in the hand of the planning
-    scene from the joints now, with its grasp the TCP pose now in its observed cloud's frame."""
-    from nodtamp.planning.refine import HELD_GRIPPER_WIDTH_M, _Refiner
-    from nodtamp.skills import GRIPPER, grasp_relation
-
-    q = np.asarray(obs.joint_positions, dtype=float)
-    refiner = _Refiner(clouds, q, adapt, refine_settings, timer, messages, seed)
-    try:
-        refiner.scene.attach(held, q_grasp=q)
-        refiner.scene.gripper_width = HELD_GRIPPER_WIDTH_M
-        refiner.T_world_ee_grasp = np.asarray(obs.T_world_ee, dtype=float)
-        refiner.state = {(held, GRIPPER): grasp_relation(obs.T_world_ee, np.asarray(clouds[held].points))}
-        return refiner.run(skeleton, binding)
-    finally:
-        refiner.scene.close()
-
-
 def solve(
     problem: Any,
     *,
@@ -298,12 +269,8 @@ def solve(
     held = _held_object(problem)
 
     def refine(skeleton: Any, binding: Any, refine_settings: Any = refine_settings) -> tuple[Status, Plan, Any]:
-        if held is None:
-            refinement = refine_plan(skeleton, binding, clouds, q_start, adapt, refine_settings, timer, messages, seed)
-        else:
-            refinement = _refine_holding(
-                held, skeleton, binding, clouds, obs, adapt, refine_settings, timer, messages, seed
-            )
+        refinement = refine_plan(skeleton, binding, clouds, q_start, adapt, refine_settings, timer, messages, seed,
+                                 held=held, T_world_ee=obs.T_world_ee)
         return _status(refinement), Plan(skeleton, binding, refinement.steps), refinement.failure
 
     rng = np.random.default_rng(seed)

@@ -377,12 +377,25 @@ def refine_plan(
     timer: StageTimer,
     messages: list[str],
     seed: int,
+    held: str | None = None,
+    T_world_ee: np.ndarray | None = None,
 ) -> Refinement:
     """Adapt every chosen skill of ``binding`` (one candidate per action of ``skeleton``) with ``adapt`` and
     join them with motion from joints ``q_start`` (7,), in a planning scene built from ``clouds`` (name ->
-    PointCloud). Seconds go to ``timer`` (``adaptation``, ``motion``), what happened to ``messages``."""
+    PointCloud). Seconds go to ``timer`` (``adaptation``, ``motion``), what happened to ``messages``.
+
+    ``held``: an object the hand holds at the start (a replan after a pick); it rides in the hand of the
+    planning scene from ``q_start``, with its grasp the TCP pose ``T_world_ee`` (4, 4) in its cloud's frame.
+    """
     refiner = _Refiner(clouds, q_start, adapt, settings, timer, messages, seed)
     try:
+        if held is not None:
+            if T_world_ee is None:
+                raise ValueError("refine_plan(held=...) needs T_world_ee, the TCP pose of the grasp")
+            refiner.scene.attach(held, q_grasp=q_start)
+            refiner.scene.gripper_width = HELD_GRIPPER_WIDTH_M
+            refiner.T_world_ee_grasp = np.asarray(T_world_ee, dtype=float)
+            refiner.state = {(held, GRIPPER): grasp_relation(T_world_ee, np.asarray(clouds[held].points))}
         return refiner.run(skeleton, binding)
     finally:
         refiner.scene.close()
