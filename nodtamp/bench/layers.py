@@ -56,6 +56,7 @@ BENCH_USERS: tuple[str, ...] = ("cli", "__main__")
 #: The robot's own model (kinematics, the PyBullet body for collision checks) is not ground truth.
 ALLOWED: tuple[tuple[str, str], ...] = (
     ("ndf.training", "shapes"),
+    ("ndf.training_run", "shapes"),
     ("ndf.inspect", "shapes"),
     ("", "sim.kinematics"),
     ("", "sim.client"),
