@@ -14,6 +14,8 @@ per design (JSON ``designs.<label>``):
 * ``perceived.handle`` / ``perceived.rim``: the demo's pick skill adapted by the paper's method (every
   correction off) from the MugPicking test scenes' own perceived partial clouds (4 cameras, 2000 points),
   final TCP error against the true grasp frame, and whether the executed pick lifted the mug;
+* ``placement.mug_in_cabinet_upright`` / ``placement.mug_in_cabinet``: where the folder holds a cabinet
+  field, the mug-in-cabinet placement transfer of ``bench ndf`` with it (:func:`cabinet_placement`);
 * ``seconds``: wall time of that design's figures.
 
 Ground truth only scores; the optimiser sees clouds alone.
@@ -68,6 +70,25 @@ def _perceived(provider, grasp: str, seeds: range) -> dict:
     }
 
 
+def cabinet_placement(provider, seed: int = 0, quick: bool = False, progress: bool = True) -> dict:
+    """The mug-in-cabinet placement transfer of ``bench ndf`` with ``provider``'s cabinet field:
+    ``mug_in_cabinet_upright`` (yaw-only search) and ``mug_in_cabinet`` (SE(3) search), the same draws for
+    every provider (``seed``)."""
+    from nodtamp.bench.ndf import mug_in_cabinet, placement_transfer
+    from nodtamp.shapes.cabinet import Cabinet
+
+    n_starts, iters = (8, 150) if quick else (16, 300)
+    mugs = get_family("mug")
+    demo_pair = (mugs.demo_instance(), Cabinet.for_mug(mugs.demo_instance()))
+    pairs = [(m, Cabinet.for_mug(m)) for m in mugs.test_instances()]
+    out = {}
+    for key, upright in (("mug_in_cabinet_upright", True), ("mug_in_cabinet", False)):
+        rng = np.random.default_rng([seed, 3])
+        out[key] = placement_transfer(provider("cabinet"), demo_pair, pairs, mug_in_cabinet, rng, n_starts, iters,
+                                      key, progress, upright=upright)
+    return out
+
+
 def run_design_comparison(designs: Mapping[str, Path], json_path: str | Path | None = None, seed: int = 0,
                           quick: bool = False, progress: bool = True) -> dict:
     """The figures of the module docstring for every design; prints a table, optionally writes JSON."""
@@ -95,6 +116,8 @@ def run_design_comparison(designs: Mapping[str, Path], json_path: str | Path | N
                              for name, frame in (("handle", "handle_grasp"), ("rim", "rim_grasp"))},
             "perceived": {g: _perceived(provider, g, seeds) for g in ("handle", "rim")},
         }
+        if (Path(folder) / "cabinet.pt").exists():
+            f["placement"] = cabinet_placement(provider, seed, quick, progress)
         f["seconds"] = time.time() - t0
         figures["designs"][label] = f
         if json_path:  # written as each design finishes
