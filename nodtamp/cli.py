@@ -270,6 +270,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-export", action="store_true", help="do not overwrite the shipped weights")
     p.add_argument("--frame", default="latent", choices=("latent", "pca"),
                    help="the decoder's equivariant frame (nodtamp.ndf.model.NDFConfig.frame)")
+    # nodtamp.ndf.training_run.DESIGNS, spelled out: importing nodtamp.ndf loads torch (tests keep them equal).
     p.add_argument("--design", default="global", choices=("global", "local", "local-free"),
                    help="global: one latent per cloud; local: per-point features read at each query "
                         "(nodtamp.ndf.local_features) in the decoder frame; local-free: without a global frame")

@@ -82,3 +82,11 @@ def test_bench_ndf_designs_needs_two_weight_folders(tmp_path, capsys):
     rc = cli.main(["bench", "ndf-designs", "--weights", f"a={tmp_path}"])
     assert rc == 2
     assert "weight files" in capsys.readouterr().err  # an empty folder is not a design
+
+
+def test_train_ndf_design_choices_are_the_training_designs():
+    from nodtamp.ndf.training_run import DESIGNS
+
+    action = next(a for a in cli.build_parser()._subparsers._group_actions[0].choices["train-ndf"]._actions
+                  if a.dest == "design")
+    assert tuple(action.choices) == DESIGNS

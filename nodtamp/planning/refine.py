@@ -389,9 +389,7 @@ def refine_plan(
     """
     refiner = _Refiner(clouds, q_start, adapt, settings, timer, messages, seed)
     try:
-        if held is not None:
-            if T_world_ee is None:
-                raise ValueError("refine_plan(held=...) needs T_world_ee, the TCP pose of the grasp")
+        if held is not None:  # T_world_ee is then required: the grasp is where the hand is now
             refiner.scene.attach(held, q_grasp=q_start)
             refiner.scene.gripper_width = HELD_GRIPPER_WIDTH_M
             refiner.T_world_ee_grasp = np.asarray(T_world_ee, dtype=float)
