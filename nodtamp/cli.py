@@ -13,12 +13,21 @@ import sys
 from pathlib import Path
 
 from nodtamp.errors import NodTampError
-from nodtamp.methods import METHODS
+from nodtamp.methods import METHODS, get_method
 
 CATEGORIES = ("mug", "bowl", "bin", "cabinet", "stand", "frame", "tool")
 BENCHES = ("ndf", "ndf-designs", "planning", "sim", "skills", "toolhang")
 GRASP_HELP = "how the simulator holds grasps: finger friction + a bounded constraint aid, or friction alone"
-METHOD_HELP = "pipeline configuration: " + ", ".join(METHODS) + " (nodtamp.methods.METHODS)"
+METHOD_HELP = ("pipeline configuration: " + ", ".join(METHODS) + " (nodtamp.methods.METHODS); or a method "
+               "without corrections plus some of them, e.g. ours-paper+next_minimum")
+
+
+def _method_name(name: str) -> str:
+    """``--method``: a method name (``nodtamp.methods.get_method`` takes it), else argparse's error."""
+    try:
+        return get_method(name).name
+    except NodTampError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
 
 
 def _cmd_train_ndf(args: argparse.Namespace) -> int:
@@ -330,7 +339,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("solve", help="plan a PDDL problem in its simulated scene, execute it, report success")
     p.add_argument("problem", help="a problems/*.pddl file (its .scene.json beside it)")
     p.add_argument("--seed", type=int, default=0, help="scene layout and held-out instances")
-    p.add_argument("--method", default="ours", choices=tuple(METHODS), help=METHOD_HELP)
+    p.add_argument("--method", default="ours", type=_method_name, help=METHOD_HELP)
     p.add_argument("--planner", default="fast-downward", help="skeleton planner: fast-downward or symk")
     p.add_argument("--noise-cm", type=float, default=0.0, help="camera depth noise sigma (cm)")
     p.add_argument("--gif", default=None, help="write an animation of the execution here")
@@ -346,7 +355,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("eval", help="run seeded trials of one method on one task, one JSON line per trial (resumes)")
     p.add_argument("--task", required=True,
                    help="MugPicking, MugInsertion, TableClear, TableClearHard, ToolHang or a problems/*.pddl")
-    p.add_argument("--method", default="ours", choices=tuple(METHODS), help=METHOD_HELP)
+    p.add_argument("--method", default="ours", type=_method_name, help=METHOD_HELP)
     p.add_argument("--trials", type=int, default=20, help="trials (with --split report: the first N report seeds)")
     p.add_argument("--split", default="dev", choices=("dev", "report"),
                    help="seed block (nodtamp.evaluate): dev = development seeds 0-999 from --seed; report = the "

@@ -15,6 +15,9 @@ baselines:
   (``ours-paper``: the paper's method alone, everything else as ``ours``). ``ndf+`` runs with them off
   too: the paper's NDF+ is the field's key pose alone, and with the corrections on it inherited ours'
   registration steps.
+* ``with_corrections``: for a method with the corrections off, the ones turned back on, to measure what
+  one correction adds to the paper's method. By name: ``get_method("ours-paper+next_minimum")`` is
+  ``ours-paper`` with the ``next_minimum`` correction (``METHOD+CORRECTION[+CORRECTION...]``).
 
 The modes are string enums, so ``Method("x", motion="linear")`` and ``Method("x", motion=Motion.LINEAR)``
 are the same method.
@@ -22,6 +25,7 @@ are the same method.
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 from dataclasses import dataclass
 
@@ -72,8 +76,10 @@ class Method:
     motion: Motion = Motion.RRT
     adaptation: Adaptation = Adaptation.TRAJECTORY
     corrections: bool = True
+    with_corrections: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "with_corrections", tuple(str(c) for c in self.with_corrections))
         for key, kind in (("reasoning", Reasoning), ("motion", Motion), ("adaptation", Adaptation)):
             value = getattr(self, key)
             try:
@@ -94,9 +100,22 @@ METHODS: dict[str, Method] = {
 
 
 def get_method(name: str | Method) -> Method:
-    """A method by name (a ``Method`` is returned as is); raises UnknownNameError listing ``METHODS``."""
+    """A method by name (a ``Method`` is returned as is), or ``METHOD+CORRECTION[+...]``: a method whose
+    corrections are off with those turned on (see the module docstring). Raises UnknownNameError listing
+    ``METHODS``, or the corrections' names."""
     if isinstance(name, Method):
         return name
-    if name not in METHODS:
-        raise UnknownNameError("method", name, METHODS)
-    return METHODS[name]
+    if name in METHODS:
+        return METHODS[name]
+    bases = [k for k in METHODS if name.startswith(k + "+") and not METHODS[k].corrections]
+    if not bases:
+        raise UnknownNameError("method", name, [*METHODS, "ours-paper+CORRECTION"])
+    base = max(bases, key=len)
+    extra = tuple(name[len(base) + 1 :].split("+"))
+    from nodtamp.skills.corrections import Correction
+
+    valid = [c.value for c in Correction]
+    for c in extra:
+        if c not in valid:
+            raise UnknownNameError(f"correction added to method {base!r}", c, valid)
+    return dataclasses.replace(METHODS[base], name=name, with_corrections=extra)

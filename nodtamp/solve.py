@@ -94,11 +94,16 @@ def _adapt_settings(method: Method, settings: SolveSettings, seed: int) -> Any:
     adapt = settings.adapt or AdaptSettings(
         n_starts=FAST_ADAPT.n_starts, iters=FAST_ADAPT.iters, refine_iters=FAST_ADAPT.refine_iters, seed=seed
     )
-    return adapt if method.corrections else dataclasses.replace(adapt, corrections=Corrections.off())
+    if method.corrections:
+        return adapt
+    on = {c: True for c in method.with_corrections}
+    return dataclasses.replace(adapt, corrections=dataclasses.replace(Corrections.off(), **on))
 
 
-def _refine_settings(method: Method, settings: SolveSettings) -> Any:
+def _refine_settings(method: Method, settings: SolveSettings, adapt_settings: Any) -> Any:
     from nodtamp.planning.refine import RefineSettings
+
+    c = adapt_settings.corrections
 
     return RefineSettings(
         approach_m=settings.approach_m,
@@ -107,6 +112,7 @@ def _refine_settings(method: Method, settings: SolveSettings) -> Any:
         motion_timeout_s=settings.motion_timeout_s,
         joint_speed_rad_s=settings.joint_speed_rad_s,
         plan_motion=method.motion is Motion.RRT,
+        next_minimum_tries=int(c.next_minimum_tries) if c.next_minimum else 0,
     )
 
 
@@ -264,7 +270,7 @@ def solve(
     adapt = functools.partial(
         adapt_with, method.adaptation.value, model_provider=model_provider, settings=adapt_settings
     )
-    refine_settings = _refine_settings(method, settings)
+    refine_settings = _refine_settings(method, settings, adapt_settings)
 
     held = _held_object(problem)
 

@@ -31,3 +31,6 @@ def test_table_has_one_row_per_design():
     text = format_design_table({"designs": {"a": row, "b": {**row, "design": "local"}}})
     lines = text.splitlines()
     assert len(lines) == 4 and "b (local)" in lines[3] and "5/9" in lines[2]
+    # Figures written before the field-or-search count was added still print.
+    picks["below_truth"] = 7
+    assert "5/9, 7/9" in format_design_table({"designs": {"a": row}}).splitlines()[2]

@@ -20,13 +20,13 @@ def _subparser(name: str):
 @pytest.mark.parametrize("command", ["solve", "eval"])
 def test_method_choices_and_help_come_from_the_registry(command):
     sub = _subparser(command)
-    method = next(a for a in sub._actions if a.dest == "method")
-    assert tuple(method.choices) == tuple(METHODS) and "ours-paper" in method.choices
     assert all(name in sub.format_help() for name in METHODS)
     args = ["problems/tool_hang.pddl"] if command == "solve" else ["--task", "ToolHang"]
-    assert sub.parse_args([*args, "--method", "ours-paper"]).method == "ours-paper"
-    with pytest.raises(SystemExit):
-        sub.parse_args([*args, "--method", "bogus"])
+    for name in (*METHODS, "ours-paper+next_minimum"):
+        assert sub.parse_args([*args, "--method", name]).method == name
+    for bad in ("bogus", "ours-paper+bogus", "ours+next_minimum"):
+        with pytest.raises(SystemExit):
+            sub.parse_args([*args, "--method", bad])
 
 
 def test_bench_and_demo_run_the_bench_package(monkeypatch, tmp_path):

@@ -46,3 +46,28 @@ def test_get_method():
     assert get_method(custom) is custom
     with pytest.raises(UnknownNameError, match="ours-paper"):
         get_method("paper")
+
+
+def test_a_method_without_corrections_takes_some_back_by_name():
+    m = get_method("ours-paper+next_minimum+upright_prior")
+    assert m.name == "ours-paper+next_minimum+upright_prior" and not m.corrections
+    assert m.with_corrections == ("next_minimum", "upright_prior")
+    assert get_method("ndf++next_minimum").adaptation == "key_pose"
+    with pytest.raises(UnknownNameError, match="next_minimum"):
+        get_method("ours-paper+next_min")
+    with pytest.raises(UnknownNameError, match="ours-paper"):  # ours has every correction already
+        get_method("ours+next_minimum")
+
+
+def test_the_added_corrections_are_the_only_ones_on():
+    from nodtamp.solve import SolveSettings, _adapt_settings, _refine_settings
+    from nodtamp.skills import Correction
+
+    for name, on in (("ours-paper", set()), ("ours-paper+next_minimum", {"next_minimum"})):
+        method = get_method(name)
+        adapt = _adapt_settings(method, SolveSettings(), 0)
+        assert {c.value for c in Correction if adapt.corrections.enabled(c)} == on
+        tries = _refine_settings(method, SolveSettings(), adapt).next_minimum_tries
+        assert tries == (adapt.corrections.next_minimum_tries if on else 0)
+    ours = _adapt_settings(METHODS["ours"], SolveSettings(), 0)
+    assert _refine_settings(METHODS["ours"], SolveSettings(), ours).next_minimum_tries == 3

@@ -17,6 +17,8 @@ from nodtamp.ndf import (
     DescriptorField,
     NDFConfig,
     NDFModel,
+    NoMinimumError,
+    OptimizeResult,
     adapt_trajectory,
     descriptor,
     gripper_query_points,
@@ -284,3 +286,34 @@ def test_yaw_window_bounds_the_answer_not_only_the_starts(mug_model, demo_mug):
     assert bounded.admissible is not None and bounded.admissible.all()
     # unbounded, the search leaves the reference's heading for the true one (so the bound did something)
     assert abs(yaw_offsets(free.best_pose[None], ref)[0]) > 2 * win
+
+
+def test_minima_are_the_distinct_solutions_best_first():
+    poses = np.tile(np.eye(4), (5, 1, 1))
+    poses[1, :3, 3] = [0.005, 0, 0]  # the best one's minimum again
+    poses[2, :3, 3] = [0.05, 0, 0]  # another place
+    poses[3, :3, :3] = axis_angle_to_matrix(np.array([0.0, 0.0, np.pi]))  # the best one turned half a turn
+    poses[4, :3, :3] = axis_angle_to_matrix(np.array([0.0, 0.0, 0.2]))  # 11 degrees from the best one
+    res = OptimizeResult(poses=poses, losses=np.array([0.1, 0.12, 0.3, 0.2, 0.15]))
+    assert res.minima().tolist() == [0, 3, 2]
+    assert res.minima(min_turn_deg=5.0).tolist() == [0, 4, 3, 2]
+    bounded = OptimizeResult(poses=poses, losses=res.losses, admissible=np.array([False, True, True, False, True]))
+    assert bounded.minima().tolist() == [bounded.best_index, 2] == [1, 2]
+
+
+def test_a_trajectory_can_be_built_on_the_next_minimum(mug_model, demo_mug):
+    rng = np.random.default_rng(4)
+    qp = gripper_query_points()
+    P = surface_cloud(demo_mug, np.eye(4), 1024, rng)
+    traj = approach_trajectory(demo_mug.frame("handle_grasp"), n=3, back_off=0.04)
+    Z = descriptor(mug_model, P, traj, qp)
+    kw = dict(demo_poses=traj, dof="se3", n_starts=6, iters=60)
+    best = adapt_trajectory(mug_model, P, Z, qp, rng=np.random.default_rng(5), **kw)
+    second = adapt_trajectory(mug_model, P, Z, qp, rng=np.random.default_rng(5), rank=1, **kw)
+    dt, da = pose_distance(best.poses[-1], second.poses[-1])
+    assert dt > 0.02 or np.degrees(da) > 30.0, (dt, da)  # another minimum, not the best one again
+    assert best.losses[-1] <= second.losses[-1] + 1e-3
+    with pytest.raises(NoMinimumError, match="rank 6"):
+        adapt_trajectory(mug_model, P, Z, qp, rng=np.random.default_rng(5), rank=6, **kw)
+    with pytest.raises(InvalidInputError, match="rank"):
+        adapt_trajectory(mug_model, P, Z, qp, rank=-1, **kw)

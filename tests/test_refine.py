@@ -89,3 +89,43 @@ def test_set_points_ik_loses_are_out_of_reach(plan_motion):
     assert out.failure is not None and out.failure.reason is RefineFailure.OUT_OF_REACH
     assert out.failure.message == OUT_OF_REACH_MESSAGE
     assert messages[-1] == f"motion to pick box (box_pick) failed: {OUT_OF_REACH_MESSAGE}"
+
+
+def _adapt_by_rank(poses_of_rank):
+    """An adapt whose answer depends on the rank asked for; records the ranks asked."""
+    asked = []
+
+    def adapt(skill, clouds, bindings, constraints, rank=0):
+        asked.append(rank)
+        if rank >= len(poses_of_rank):
+            raise AdaptationError(f"no minimum of rank {rank}")
+        return SimpleNamespace(skill=skill, bindings=dict(bindings), T_world_ee=poses_of_rank[rank], constraints={})
+
+    return adapt, asked
+
+
+def _top_down_pick(x):
+    return np.stack([make_pose(TOP_DOWN, [x, 0.0, 0.12 - 0.01 * i]) for i in range(5)])
+
+
+def test_a_step_out_of_reach_is_adapted_again_from_the_next_minimum():
+    adapt, asked = _adapt_by_rank([_top_down_pick(2.5), _top_down_pick(2.6), _top_down_pick(0.5)])
+    out, messages, _ = _refine(adapt, plan_motion=False, next_minimum_tries=3)
+    assert out.failure is None and len(out.steps) == 1
+    assert asked == [0, 1, 2]
+    assert np.allclose(out.steps[0].adapted.T_world_ee[:, 0, 3], 0.5)
+    assert messages[-1] == "pick box: carried out from the key pose's minimum of rank 2"
+
+
+def test_without_next_minimum_tries_the_best_minimum_alone_is_tried():
+    adapt, asked = _adapt_by_rank([_top_down_pick(2.5), _top_down_pick(0.5)])
+    out, _, _ = _refine(adapt, plan_motion=False)
+    assert asked == [0] and out.failure.reason is RefineFailure.NO_IK_PRE_POSE
+
+
+def test_when_the_minima_run_out_the_first_failure_is_reported():
+    adapt, asked = _adapt_by_rank([_top_down_pick(2.5), _top_down_pick(2.6)])
+    out, messages, _ = _refine(adapt, plan_motion=False, next_minimum_tries=3)
+    assert asked == [0, 1, 2]
+    assert out.failure.reason is RefineFailure.NO_IK_PRE_POSE and out.steps == ()
+    assert messages[-1] == "pick box: no further minimum to try (no minimum of rank 2)"

@@ -14,6 +14,9 @@ per design (JSON ``designs.<label>``):
 * ``perceived.handle`` / ``perceived.rim``: the demo's pick skill adapted by the paper's method (every
   correction off) from the MugPicking test scenes' own perceived partial clouds (4 cameras, 2000 points),
   final TCP error against the true grasp frame, and whether the executed pick lifted the mug;
+  ``median_loss`` / ``median_truth_loss``: descriptor distances of the found grasp and of the true one,
+  ``below_truth``: the trials whose found grasp scores below the true one (the field's error, not the
+  search's);
 * ``placement.mug_in_cabinet_upright`` / ``placement.mug_in_cabinet``: where the folder holds a cabinet
   field, the mug-in-cabinet placement transfer of ``bench ndf`` with it (:func:`cabinet_placement`);
 * ``seconds``: wall time of that design's figures.
@@ -62,10 +65,16 @@ def _perceived(provider, grasp: str, seeds: range) -> dict:
     res = _pick(provider, settings, seeds, grasp=grasp)
     mm = np.array([t["end_error_mm"] for t in res["per_trial"]])
     deg = np.array([t["end_error_deg"] for t in res["per_trial"]])
+    found = np.array([t["loss"] for t in res["per_trial"]])
+    truth = np.array([t["truth_loss"] for t in res["per_trial"]])
     return {
         "median_mm": float(np.median(mm)), "max_mm": float(mm.max()),
         "median_deg": float(np.median(deg)), "max_deg": float(deg.max()),
         "lifted": res["lifted"], "trials": res["trials"],
+        # Field or search: the found grasp's descriptor distance against the true grasp's; a wrong grasp that
+        # scores below the truth is the field's error (more starts would not find the truth).
+        "median_loss": float(np.median(found)), "median_truth_loss": float(np.median(truth)),
+        "below_truth": int(np.sum(found < truth)),
         "per_trial_mm": [round(float(x), 2) for x in mm], "per_trial_deg": [round(float(x), 2) for x in deg],
     }
 
@@ -130,7 +139,8 @@ def run_design_comparison(designs: Mapping[str, Path], json_path: str | Path | N
 def format_design_table(figures: dict) -> str:
     rows = ["| design | IoU full / partial | transfer handle mm / deg | transfer rim mm / deg | "
             "OOD handle mm / deg | OOD rim mm / deg | "
-            "perceived handle mm / deg, lifted | perceived rim mm / deg, lifted |", "|---" * 8 + "|"]
+            "perceived handle mm / deg, lifted, below truth | perceived rim mm / deg, lifted, below truth |",
+            "|---" * 8 + "|"]
     for label, f in figures["designs"].items():
         t, p = f["transfer"], f["perceived"]
         cells = [f"{label} ({f['design']})", f"{f['iou_full']:.2f} / {f['iou_partial']:.2f}"]
@@ -138,6 +148,7 @@ def format_design_table(figures: dict) -> str:
         cells += [f"{f['transfer_ood'][g]['median_mm']:.1f} / {f['transfer_ood'][g]['median_deg']:.1f}"
                   for g in ("handle", "rim")]
         cells += [f"{p[g]['median_mm']:.1f} / {p[g]['median_deg']:.1f}, {p[g]['lifted']}/{p[g]['trials']}"
+                  + (f", {p[g]['below_truth']}/{p[g]['trials']}" if "below_truth" in p[g] else "")
                   for g in ("handle", "rim")]
         rows.append("| " + " | ".join(cells) + " |")
     return "\n".join(rows)

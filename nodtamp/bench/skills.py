@@ -133,6 +133,14 @@ def _rigid_copy(provider: Any, settings: Any) -> dict[str, Any]:
     return {"max_mm": worst_mm, "max_deg": worst_deg, "skills": measured}
 
 
+def _truth_loss(provider: Any, skill: Any, cloud: np.ndarray, T_world_ee: np.ndarray) -> float:
+    """||z_key - psi(T_world_ee | cloud)||: the skill's key-pose descriptor distance at a TCP pose (4, 4)."""
+    from nodtamp.ndf import descriptor
+
+    z = descriptor(provider(skill.feature_category), cloud, np.asarray(T_world_ee)[None], skill.query_points)
+    return float(np.linalg.norm(np.asarray(z).reshape(-1) - np.asarray(skill.features[-1]).reshape(-1)))
+
+
 def _pick(provider: Any, settings: Any, seeds: range, grasp: str = "handle") -> dict[str, Any]:
     demo = read_demo(DEMO_DIR / "mug_handle_cabinet.npz")
     if grasp == "rim":
@@ -161,6 +169,9 @@ def _pick(provider: Any, settings: Any, seeds: range, grasp: str = "handle") -> 
                     "messages": list(out.messages) if out is not None else ["grasp approach unreachable"],
                     "adapt_seconds": a.seconds,
                     "loss": float(a.losses[-1]),
+                    # The descriptor distance of the true grasp (scoring only): a found grasp that scores
+                    # lower is the field's error, one that scores higher the search's.
+                    "truth_loss": _truth_loss(provider, pick, np.asarray(clouds["mug"].points, dtype=float), G),
                     # Which candidate of the grasp check won, and both mismatches (metres).
                     "grasp": "registration" if "grasp_registration" in a.meta else "field",
                     "grasp_mismatch_m": a.meta.get("grasp_mismatch_m"),

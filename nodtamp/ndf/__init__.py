@@ -5,7 +5,7 @@ from nodtamp.ndf.model import NDFConfig, NDFModel
 from nodtamp.ndf.optimize import REFINERS, OptimizeResult, ndf_optimize
 from nodtamp.ndf.poses import DOFS
 from nodtamp.ndf.training import TrainConfig, train
-from nodtamp.ndf.trajectory import TRAJECTORY_MODES, TrajectoryResult, adapt_trajectory
+from nodtamp.ndf.trajectory import TRAJECTORY_MODES, NoMinimumError, TrajectoryResult, adapt_trajectory
 from nodtamp.ndf.weights import WEIGHTS_DIR, available_categories, load_model
 
 __all__ = [
@@ -16,6 +16,7 @@ __all__ = [
     "DescriptorField",
     "NDFConfig",
     "NDFModel",
+    "NoMinimumError",
     "OptimizeResult",
     "TrainConfig",
     "TrajectoryResult",

@@ -37,6 +37,10 @@ from nodtamp.ndf.poses import (
 )
 
 REFINERS = ("gauss_newton", "adam")
+# Two solutions of one ndf-optimize call closer than this (query frame origins, and relative rotation) are
+# one minimum: a grasp 2 cm or 30 degrees away from another is another grasp.
+MINIMA_DISTANCE_M = 0.02
+MINIMA_TURN_DEG = 30.0
 
 
 @dataclass(frozen=True)
@@ -61,6 +65,33 @@ class OptimizeResult:
     @property
     def best_pose(self) -> np.ndarray:
         return self.poses[self.best_index]
+
+    def minima(self, min_distance_m: float = MINIMA_DISTANCE_M, min_turn_deg: float = MINIMA_TURN_DEG
+               ) -> np.ndarray:
+        """Indices of the distinct minima, best (lowest loss) first, starting with :attr:`best_index`.
+
+        Starts that ended within ``min_distance_m`` (metres, of the query frame origin) and
+        ``min_turn_deg`` (degrees of relative rotation) of a better one found the same minimum and are
+        left out. Only admissible results count when any is admissible (as for :attr:`best_index`).
+        """
+        idx = np.arange(len(self.losses))
+        if self.admissible is not None and np.any(self.admissible):
+            idx = np.flatnonzero(self.admissible)
+        idx = idx[np.argsort(self.losses[idx], kind="stable")]
+        cos_max = np.cos(np.radians(min_turn_deg))
+        kept: list[int] = []
+        for i in idx:
+            T = self.poses[i]
+            same = False
+            for j in kept:
+                U = self.poses[j]
+                cos_turn = (np.trace(T[:3, :3].T @ U[:3, :3]) - 1.0) / 2.0
+                if np.linalg.norm(T[:3, 3] - U[:3, 3]) < min_distance_m and cos_turn > cos_max:
+                    same = True
+                    break
+            if not same:
+                kept.append(int(i))
+        return np.asarray(kept, dtype=int)
 
     @property
     def best_loss(self) -> float:

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from nodtamp.errors import InvalidInputError, UnknownNameError
+from nodtamp.errors import InvalidInputError, NodTampError, UnknownNameError
 from nodtamp.geometry import compose, invert_pose
 from nodtamp.ndf.descriptor import DescriptorField
 from nodtamp.ndf.gauss_newton import GAUSS_NEWTON_ITERS, gauss_newton_poses
@@ -22,6 +22,14 @@ from nodtamp.ndf.optimize import check_refiner, check_targets, optimize_poses, s
 from nodtamp.ndf.poses import WORLD_UP, check_dof, random_start_poses, yaw_start_poses
 
 TRAJECTORY_MODES = ("batched", "sequential")
+
+
+class NoMinimumError(NodTampError):
+    """The random-start solve found fewer distinct minima than the rank asked for."""
+
+    def __init__(self, rank: int, found: int):
+        self.rank, self.found = int(rank), int(found)
+        super().__init__(f"no minimum of rank {rank}: the starts found {found} distinct minima (ranks 0-{found - 1})")
 # Adam steps of a trajectory refinement (the paper's gradient-descent reference).
 ADAM_REFINE_ITERS = 150
 # Largest turn (rad) of a trajectory refinement about the key pose it starts from, with a yaw window.
@@ -49,7 +57,7 @@ def adapt_trajectory(model: NDFModel, cloud: np.ndarray, target_zs: np.ndarray, 
                      rng: np.random.Generator | None = None, rotation: str = "axis_angle",
                      dof: str = "se3", tilt_weight: float | None = None, axis=WORLD_UP,
                      yaw_window: float | None = None, refiner: str | None = None,
-                     localize_refiner: str = "adam", cached: bool = True) -> TrajectoryResult:
+                     localize_refiner: str = "adam", cached: bool = True, rank: int = 0) -> TrajectoryResult:
     """Adapt a feature trajectory Z (K, Q*D) to a new cloud: poses (K, 4, 4) T_world_query.
 
     ``batched`` (default): solve the key pose (where contact happens, ``key_index``) from random
@@ -77,6 +85,10 @@ def adapt_trajectory(model: NDFModel, cloud: np.ndarray, target_zs: np.ndarray, 
     ``cached`` (default): the cloud's encoding from the per-process cache and the folded decoder path
     (:meth:`DescriptorField.build`); False encodes afresh by the reference path (the same poses up to
     float32 round-off; for checks).
+
+    ``rank``: which distinct minimum of the random-start solve the trajectory is built on (0: the best;
+    1: the next distinct one, ...; :meth:`OptimizeResult.minima`), for a planner that found the best one
+    infeasible. Raises :class:`NoMinimumError` when the starts found no more distinct minima than ``rank``.
     """
     if mode not in TRAJECTORY_MODES:
         raise UnknownNameError("trajectory mode", mode, TRAJECTORY_MODES)
@@ -86,6 +98,8 @@ def adapt_trajectory(model: NDFModel, cloud: np.ndarray, target_zs: np.ndarray, 
     check_refiner(localize_refiner)
     if refine_iters is None:
         refine_iters = GAUSS_NEWTON_ITERS if refiner == "gauss_newton" else ADAM_REFINE_ITERS
+    if not isinstance(rank, (int, np.integer)) or rank < 0:
+        raise InvalidInputError("rank", rank, "an integer >= 0 (0: the best minimum)")
     rng = rng or np.random.default_rng(0)
     t_start = time.perf_counter()
     field = DescriptorField.build(model, cloud, query_points, cached=cached)
@@ -124,7 +138,12 @@ def adapt_trajectory(model: NDFModel, cloud: np.ndarray, target_zs: np.ndarray, 
                           fine_refiner=localize_refiner)
         if restricted:
             res = within_yaw_window(res, demo_poses[k], yaw_window, axis)
-        return res.best_pose
+        if rank == 0:
+            return res.best_pose
+        order = res.minima()
+        if rank >= len(order):
+            raise NoMinimumError(rank, len(order))
+        return res.poses[order[rank]]
 
     if mode == "batched":
         key = key_index % K

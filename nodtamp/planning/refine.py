@@ -28,6 +28,7 @@ from nodtamp.perception import PointCloud
 from nodtamp.plan import PlanStep, StageTimer
 from nodtamp.planning.motion import PlanningScene, to_joint_path
 from nodtamp.planning.pre_pose import after_skill, approach_pose, demo_direction, line, pre_poses
+from nodtamp.planning.grasp_variants import HALF_TURN_Z, order_by_next_reach
 from nodtamp.planning.sweep import follow_ik, ik_or_none, sweep_collisions, sweep_message
 from nodtamp.sim.kinematics import PandaKinematics
 from nodtamp.skills import GRIPPER, HAND_OBJECT, AdaptationError, grasp_relation
@@ -47,13 +48,12 @@ __all__ = [
 # width is only known when executing) and when the hand is empty.
 HELD_GRIPPER_WIDTH_M = 0.02
 OPEN_GRIPPER_WIDTH_M = 0.08
-HALF_TURN_Z = np.diag([-1.0, -1.0, 1.0, 1.0])  # a TCP frame turned by pi about its approach (z) axis
 
 OUT_OF_REACH_MESSAGE = "the adapted set-points are out of reach"
 NO_IK_PRE_POSE_MESSAGE = "no IK for the pre-pose"
 
 Adapt = Callable[[Any, Mapping[str, Any], Mapping[str, str], Mapping], Any]
-"""(skill, clouds, bindings, accumulated constraints) -> ``AdaptedSkill``; raises ``AdaptationError``."""
+"""(skill, clouds, bindings, accumulated constraints, [rank=]) -> ``AdaptedSkill``; raises ``AdaptationError``."""
 
 
 class RefineFailure(enum.Enum):
@@ -89,7 +89,9 @@ class RefineSettings:
     release; motion_timeout_s: per motion query; joint_speed_rad_s: of planned transit/transfer;
     plan_motion: RRT-Connect with collision checks (else joint-space straight lines, unchecked);
     sweep_check: a step whose tracked set-points sweep the arm into another object fails (with
-    ``plan_motion`` only)."""
+    ``plan_motion`` only); next_minimum_tries: a step the arm cannot carry out is adapted again from the
+    next distinct minima of its key pose, up to this many times (``adapt`` is then called with ``rank=``;
+    the ``next_minimum`` correction, 0 for the paper's method)."""
 
     approach_m: float = 0.08
     lift_m: float = 0.12
@@ -98,6 +100,7 @@ class RefineSettings:
     joint_speed_rad_s: float = 0.8
     plan_motion: bool = True
     sweep_check: bool = True
+    next_minimum_tries: int = 0
 
 
 @dataclass(frozen=True, eq=False)
@@ -125,45 +128,6 @@ def _moved_cloud(cloud: Any, T: np.ndarray) -> Any:
     """A PointCloud moved rigidly by T (4, 4) (the plan carried its object from grasp to release)."""
     pts = np.asarray(cloud.points, dtype=float) @ T[:3, :3].T + T[:3, 3]
     return PointCloud(cloud.name, cloud.category, pts.astype(np.float32))
-
-
-def _order_by_next_reach(
-    variants: list[np.ndarray], next_cand: Any, target: str, clouds: Mapping[str, Any], state: Mapping,
-    adapt: Adapt, kin: Any, q: np.ndarray, seed: int,
-) -> tuple[list[np.ndarray], Any]:
-    """The grasp variants of a pick (as is, turned half a turn) with those first whose next skill -- an
-    object-object skill on the picked object -- the arm can track: its key pose in reach, and its
-    set-points followed from the first one's IK.
-
-    A bar or a rim grasped from above closes on the same contacts either way round, but the next skill
-    carries the object in the hand: with the grasp turned, its TCP poses turn by the same half turn about
-    their approach axis (``T_obj_ee`` is post-multiplied by it), which may leave the wrist's range (a
-    tool hung on a hook from the far side). Looked ahead by adapting the next skill once (its object
-    poses do not depend on the grasp); the order is kept when every variant or none reaches. Returns the
-    ordered variants and that adaptation (None when there was none): with ``state`` holding the first
-    variant's grasp it is the next step's own, which then need not adapt again."""
-    skill = next_cand.skill
-    if skill.mode == HAND_OBJECT or next_cand.bindings.get(skill.params[0], skill.params[0]) != target:
-        return variants, None
-    look = dict(state)
-    look[(target, GRIPPER)] = grasp_relation(variants[0][-1], np.asarray(clouds[target].points))
-    try:
-        a = adapt(skill, clouds, next_cand.bindings, look)
-    except AdaptationError:
-        return variants, None
-
-    def reaches(poses: np.ndarray) -> bool:
-        # The key pose, then the skill's set-points tracked up to it from their first pose's IK: a key pose
-        # in reach may still leave the way in beyond the joint limits (a frame carried into its stand).
-        if ik_or_none(kin, poses[-1], q, seed) is None:
-            return False
-        q_first = ik_or_none(kin, poses[0], q, seed)
-        return q_first is not None and follow_ik(kin, q_first, poses) is not None
-
-    reach = [reaches(a.T_world_ee @ (HALF_TURN_Z if k else np.eye(4))) for k in range(2)]
-    if reach[0] or not reach[1]:
-        return variants, a
-    return [variants[1], variants[0]], a
 
 
 class _Refiner:
@@ -205,14 +169,37 @@ class _Refiner:
         return self.adapt(cand.skill, self.clouds, cand.bindings, self.state)
 
     def _step(self, i_step: int, action: Any, cand: Any, next_cand: Any) -> StepFailure | None:
-        t0 = time.perf_counter()
-        try:
-            a = self._adapted(i_step, cand)
-        except AdaptationError as e:
+        """Adapt and connect one step; when the arm cannot carry out the adapted skill, adapt it again from
+        the next distinct minima of its key pose (``next_minimum_tries``), the first failure reported."""
+        state0 = self.state
+        first: StepFailure | None = None
+        for rank in range(self.settings.next_minimum_tries + 1):
+            self.state = state0
+            t0 = time.perf_counter()
+            try:
+                if rank == 0:
+                    a = self._adapted(i_step, cand)
+                else:
+                    a = self.adapt(cand.skill, self.clouds, cand.bindings, state0, rank=rank)
+            except AdaptationError as e:
+                self.timer.add("adaptation", time.perf_counter() - t0)
+                if rank == 0:
+                    self.messages.append(f"adaptation of {action} ({cand.label}) failed: {e}")
+                    return StepFailure(RefineFailure.ADAPTATION, str(e), action, cand.label)
+                self.messages.append(f"{action}: no further minimum to try ({e})")
+                break
             self.timer.add("adaptation", time.perf_counter() - t0)
-            self.messages.append(f"adaptation of {action} ({cand.label}) failed: {e}")
-            return StepFailure(RefineFailure.ADAPTATION, str(e), action, cand.label)
-        self.timer.add("adaptation", time.perf_counter() - t0)
+            failure = self._connect_adapted(i_step, action, cand, next_cand, a)
+            if failure is None:
+                if rank:
+                    self.messages.append(f"{action}: carried out from the key pose's minimum of rank {rank}")
+                return None
+            first = first or failure
+        return first
+
+    def _connect_adapted(self, i_step: int, action: Any, cand: Any, next_cand: Any, a: Any) -> StepFailure | None:
+        """Motion into and out of the adapted skill ``a`` (a pick as adapted or turned half a turn), committed
+        to the plan; or why the arm cannot carry it out."""
         self.state = a.constraints
         poses = a.T_world_ee
         pick = cand.skill.mode == HAND_OBJECT
@@ -230,7 +217,7 @@ class _Refiner:
         self.lookahead = None
         if pick and next_cand is not None:
             t_look = time.perf_counter()
-            variants, look = _order_by_next_reach(
+            variants, look = order_by_next_reach(
                 variants, next_cand, target, self.clouds, self.state, self.adapt, self.kin, self.q, self.seed
             )
             self.lookahead = None if look is None else (i_step + 1, self.state, look)

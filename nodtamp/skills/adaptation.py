@@ -35,7 +35,7 @@ import numpy as np
 
 from nodtamp.errors import InvalidInputError, NodTampError, UnknownNameError
 from nodtamp.geometry import invert_pose
-from nodtamp.ndf import REFINERS, TRAJECTORY_MODES, adapt_trajectory, ndf_optimize
+from nodtamp.ndf import REFINERS, TRAJECTORY_MODES, NoMinimumError, adapt_trajectory, ndf_optimize
 from nodtamp.ndf.descriptor import centroid_frame
 from nodtamp.perception import PointCloud, register_clouds
 from nodtamp.skills.corrections import Correction, CorrectionLog, Corrections, CorrectionUse
@@ -211,24 +211,19 @@ def _solve_trajectory(
     demo_poses: np.ndarray,
     settings: AdaptSettings,
     rng: np.random.Generator,
+    rank: int = 0,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Feature trajectory Z (K, Q*D) -> poses (K, 4, 4), losses (K,) on ``cloud``."""
-    res = adapt_trajectory(
-        model,
-        cloud,
-        Z,
-        query_points,
-        demo_poses=demo_poses,
-        mode=settings.mode,
-        n_starts=settings.n_starts,
-        iters=settings.iters,
-        refine_iters=settings.refine_iters,
-        refiner=settings.refiner,
-        rng=rng,
-        dof=settings.corrections.dof,
-        tilt_weight=settings.tilt_weight,
-        yaw_window=_yaw_window(settings),
-    )
+    """Feature trajectory Z (K, Q*D) -> poses (K, 4, 4), losses (K,) on ``cloud``, built on the ``rank``-th
+    distinct minimum of the key pose (AdaptationError when there is none)."""
+    try:
+        res = adapt_trajectory(
+            model, cloud, Z, query_points, demo_poses=demo_poses, mode=settings.mode, n_starts=settings.n_starts,
+            iters=settings.iters, refine_iters=settings.refine_iters, refiner=settings.refiner, rng=rng,
+            dof=settings.corrections.dof, tilt_weight=settings.tilt_weight, yaw_window=_yaw_window(settings),
+            rank=rank,
+        )
+    except NoMinimumError as e:
+        raise AdaptationError(str(e)) from None
     return res.poses, res.losses
 
 
@@ -250,6 +245,7 @@ def adapt_skill(
     model_provider: ModelProvider | None = None,
     settings: AdaptSettings | None = None,
     rng: np.random.Generator | None = None,
+    rank: int = 0,
 ) -> AdaptedSkill:
     """Algorithm 1 for one skill (see the module docstring).
 
@@ -261,6 +257,9 @@ def adapt_skill(
             state is ``AdaptedSkill.constraints``). An object-object skill needs ``(held, "gripper")``.
         model_provider: category -> NDFModel (default ``nodtamp.ndf.load_model``).
         settings: ``AdaptSettings``; rng: random starts (default from ``settings.seed``).
+        rank: the distinct minimum of the key pose's random-start solve the trajectory is built on (0: the
+            best, Algorithm 1; 1, 2, ...: the next ones, recorded as the ``next_minimum`` correction);
+            AdaptationError when the starts found no such minimum.
     """
     t0 = time.perf_counter()
     settings = settings or AdaptSettings()
@@ -271,8 +270,10 @@ def adapt_skill(
     log = CorrectionLog(settings.corrections)
     if settings.corrections.upright_prior:
         log.taken(Correction.UPRIGHT_PRIOR)
+    if rank:
+        log.taken(Correction.NEXT_MINIMUM, rank=rank)
     adapt = _adapt_hand_object if skill.mode == HAND_OBJECT else _adapt_object_object
-    return adapt(skill, clouds, b, c_acc, provider, settings, rng, log, t0)
+    return adapt(skill, clouds, b, c_acc, provider, settings, rng, log, t0, rank)
 
 
 def _adapt_hand_object(
@@ -285,13 +286,14 @@ def _adapt_hand_object(
     rng: np.random.Generator,
     log: CorrectionLog,
     t0: float,
+    rank: int = 0,
 ) -> AdaptedSkill:
     """Algorithm 1, hand-object: ``T_world_ee[i] = ndf-optimize(P_o, z_i)``, then ``c_acc[(o, gripper)]``."""
     obj = b[skill.params[0]]
     P = observed_points(clouds, obj)
     model = resolve_model(provider, skill.feature_category, skill.label)
     demo_traj = _recentred(skill.traj, skill.clouds[skill.params[0]], P, settings.reference)
-    poses, losses = _solve_trajectory(model, P, skill.features, skill.query_points, demo_traj, settings, rng)
+    poses, losses = _solve_trajectory(model, P, skill.features, skill.query_points, demo_traj, settings, rng, rank)
     poses = _clean(poses)
     demo_o = np.asarray(skill.clouds[skill.params[0]].points, dtype=float)
     poses, meta = correct_grasp(skill.traj, demo_o, poses, P, settings.corrections, log)
@@ -310,6 +312,7 @@ def _adapt_object_object(
     rng: np.random.Generator,
     log: CorrectionLog,
     t0: float,
+    rank: int = 0,
 ) -> AdaptedSkill:
     """Algorithm 1, object-object: ``T_world_q0 = ndf-optimize(P_o', z_q)`` on the held object, the query
     trajectory ``T_world_q[i] = ndf-optimize(P_o, z_i)`` on the target, ``T_world_ee[i] = T_world_q[i] @
@@ -343,7 +346,7 @@ def _adapt_object_object(
     T_obj_q = invert_pose(centroid_frame(P_h)) @ T_world_q0
     T_ee_q = invert_pose(T_obj_ee) @ T_obj_q
     demo_q = _recentred(skill.T_world_query, skill.clouds[skill.params[1]], P_t, settings.reference)
-    poses, losses = _solve_trajectory(model_t, P_t, skill.features, skill.query_points, demo_q, settings, rng)
+    poses, losses = _solve_trajectory(model_t, P_t, skill.features, skill.query_points, demo_q, settings, rng, rank)
     T_world_query = correct_placement(skill, meeting, _clean(poses), losses, T_world_q0, P_h, P_t, c, log, meta)
     T_world_ee = T_world_query @ invert_pose(T_ee_q)
     return AdaptedSkill(

@@ -20,7 +20,14 @@ import numpy as np
 
 from nodtamp.errors import UnknownNameError
 from nodtamp.perception import register_clouds
-from nodtamp.skills.adaptation import AdaptedSkill, adapt_skill, bind_parameters, grasp_relation, observed_points
+from nodtamp.skills.adaptation import (
+    AdaptationError,
+    AdaptedSkill,
+    adapt_skill,
+    bind_parameters,
+    grasp_relation,
+    observed_points,
+)
 from nodtamp.skills.modes import GRIPPER, HAND_OBJECT
 from nodtamp.skills.skill import Skill
 
@@ -42,8 +49,12 @@ def adapt_key_pose(skill: Skill, clouds: Mapping, bindings=None, constraints=Non
     return dataclasses.replace(a, skill=skill)
 
 
-def adapt_replay(skill: Skill, clouds: Mapping, bindings=None, constraints=None, **_: object) -> AdaptedSkill:
-    """Demo TCP poses moved by the registration of the demo cloud onto the observed one (MimicGen+)."""
+def adapt_replay(skill: Skill, clouds: Mapping, bindings=None, constraints=None, rank: int = 0,
+                 **_: object) -> AdaptedSkill:
+    """Demo TCP poses moved by the registration of the demo cloud onto the observed one (MimicGen+).
+    There is one answer: a ``rank`` above 0 raises AdaptationError."""
+    if rank:
+        raise AdaptationError(f"the replay of {skill.label!r} has one answer, no minimum of rank {rank}")
     t0 = time.perf_counter()
     b = bind_parameters(skill, bindings)
     ref = skill.target

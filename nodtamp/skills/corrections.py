@@ -48,6 +48,8 @@ class Correction(str, enum.Enum):
     * ``TARGET_REGISTRATION``: fired on a key pose the field failed on where the objects touch over many
       points; taken when the whole-target registration replaced it.
     * ``SUPPORT_CORRECTION``: fired where the objects touch in few points; taken when the height moved.
+    * ``NEXT_MINIMUM``: fired and taken on a skill adapted from a minimum other than ndf-optimize's best
+      (the planner found the arm could not carry out the best one).
     """
 
     UPRIGHT_PRIOR = "upright_prior"
@@ -59,6 +61,7 @@ class Correction(str, enum.Enum):
     TARGET_HEADING = "target_heading"
     TARGET_REGISTRATION = "target_registration"
     SUPPORT_CORRECTION = "support_correction"
+    NEXT_MINIMUM = "next_minimum"
 
     def __str__(self) -> str:
         return str(self.value)
@@ -119,6 +122,12 @@ class Corrections:
       skills touching over many points.
     * ``support_correction``: where the objects touch in few points (a mug set on a cabinet's floor), the held
       object ends as high above the target's surface under it as the demo's did (``support_correction``).
+    * ``next_minimum``: when the arm cannot carry out an adapted skill (no IK for its key pose, its set-points
+      out of reach or sweeping the arm into another object, no motion to it), the planner adapts it again
+      from the next distinct minimum of ndf-optimize's random starts, up to ``next_minimum_tries`` times
+      (a stream's next sample, as in PDDLStream; Algorithm 1 takes the best minimum only). A blurry field's
+      best minimum of a grasp is often its upside-down or turned twin, which the table or the wrist's range
+      rules out. Every skill whose best minimum the arm cannot carry out.
 
     The constants are in SI units as their names say (``_m`` metres, ``_deg`` degrees).
     """
@@ -132,6 +141,7 @@ class Corrections:
     target_heading: bool = True
     target_registration: bool = True
     support_correction: bool = True
+    next_minimum: bool = True
 
     # The region between the Panda's finger pads in the TCP frame: pad half-width (x), half the maximum
     # opening (y, the closing axis), pad half-length (z, the approach axis).
@@ -231,6 +241,10 @@ class Corrections:
     support_max_shift_m: float = 0.03
     # The held object's bottom: this percentile of its points' heights (robust to a stray low point).
     bottom_percentile: float = 0.5
+
+    # The next minima tried for a skill the arm cannot carry out (each costs one adaptation and one motion
+    # query): of solve's 8 starts, 4 are refined to the end, and further ones are coarse.
+    next_minimum_tries: int = 3
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
