@@ -60,8 +60,8 @@ def test_a_method_without_corrections_takes_some_back_by_name():
 
 
 def test_the_added_corrections_are_the_only_ones_on():
-    from nodtamp.solve import SolveSettings, _adapt_settings, _refine_settings
     from nodtamp.skills import Correction
+    from nodtamp.solve import SolveSettings, _adapt_settings, _refine_settings
 
     for name, on in (("ours-paper", set()), ("ours-paper+next_minimum", {"next_minimum"})):
         method = get_method(name)

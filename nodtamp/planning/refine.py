@@ -26,9 +26,9 @@ from nodtamp.backend import EESetpoints, GripperCommand
 from nodtamp.geometry import invert_pose
 from nodtamp.perception import PointCloud
 from nodtamp.plan import PlanStep, StageTimer
+from nodtamp.planning.grasp_variants import HALF_TURN_Z, order_by_next_reach
 from nodtamp.planning.motion import PlanningScene, to_joint_path
 from nodtamp.planning.pre_pose import after_skill, approach_pose, demo_direction, line, pre_poses
-from nodtamp.planning.grasp_variants import HALF_TURN_Z, order_by_next_reach
 from nodtamp.planning.sweep import follow_ik, ik_or_none, sweep_collisions, sweep_message
 from nodtamp.sim.kinematics import PandaKinematics
 from nodtamp.skills import GRIPPER, HAND_OBJECT, AdaptationError, grasp_relation
