@@ -35,7 +35,8 @@ def _cmd_train_ndf(args: argparse.Namespace) -> int:
 
     train_ndf(args.category, args.steps, seed=args.seed, run_dir=args.run_dir, threads=args.threads,
               frame=args.frame, export=not args.no_export, design=args.design, device=args.device,
-              out_dir=args.out_dir)
+              out_dir=args.out_dir, init_from=args.init_from, consistency=args.consistency, lr=args.lr,
+              lr_final=args.lr_final)
     return 0
 
 
@@ -286,6 +287,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--device", default="cpu", choices=("cpu", "cuda"),
                    help="where to train; the weights load and run on the CPU either way")
     p.add_argument("--out-dir", default=None, help="write the weights here (default: the shipped weights folder)")
+    p.add_argument("--init-from", default=None, metavar="FILE",
+                   help="start from these weights (<category>.pt) instead of a random initialisation (fine-tuning)")
+    p.add_argument("--consistency", type=float, default=0.0, metavar="W",
+                   help="weight of the descriptor-consistency term: two views of one shape in one pose should "
+                        "give the same descriptors (default 0, as the shipped weights)")
+    p.add_argument("--lr", type=float, default=None, help="initial step size (default 1e-3)")
+    p.add_argument("--lr-final", type=float, default=None, help="final step size of the cosine decay (default 1e-4)")
     p.set_defaults(func=_cmd_train_ndf)
 
     p = sub.add_parser("bench", help="run a benchmark and print its figures")

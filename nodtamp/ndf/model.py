@@ -374,9 +374,13 @@ class NDFModel(nn.Module):
         acts = self._decode(enc, query)[1]
         return acts / acts.norm(dim=-1, keepdim=True).clamp_min(1e-8)
 
-    def forward(self, cloud: torch.Tensor, query: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """(occupancy logits (B, Q), signed distance (B, Q) metres) for training."""
-        sdf = self._decode(self.encode(cloud), query)[0][..., 0] / self.cfg.coord_scale
+    def forward(self, cloud: torch.Tensor, query: torch.Tensor, descriptors: bool = False) -> tuple[torch.Tensor, ...]:
+        """(occupancy logits (B, Q), signed distance (B, Q) metres) for training; ``descriptors``: and the
+        unit per-point descriptors (B, Q, D) of :meth:`point_descriptors`."""
+        heads, acts = self._decode(self.encode(cloud), query)
+        sdf = heads[..., 0] / self.cfg.coord_scale
+        if descriptors:
+            return -sdf / self.cfg.occupancy_temperature_m, sdf, acts / acts.norm(dim=-1, keepdim=True).clamp_min(1e-8)
         return -sdf / self.cfg.occupancy_temperature_m, sdf
 
 

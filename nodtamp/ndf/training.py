@@ -45,6 +45,19 @@ class TrainConfig:
     sdf_weight: float = 1.0
     seed: int = 0
     model: NDFConfig = field(default_factory=NDFConfig)
+    # Descriptor consistency: each cloud of a batch gets a second, independent view of the same shape in
+    # the same pose (another subsample, partial view and noise); at consistency_queries of the batch's
+    # queries, a contrastive (InfoNCE) loss with temperature consistency_temperature asks each query's
+    # descriptor from one view to be nearer the same query's from the other view than any other query's,
+    # added with consistency_weight. Measured on the shipped mug field: two surface samples of one mug,
+    # same pose, moved the grasp's descriptor by 0.14-0.45 -- as much as another mug does. A plain squared
+    # distance between the views instead shrank every distance alike (1 cm and 30 degrees away from the
+    # grasp 0.3 -> 0.05 within 250 steps): the field turned blind, not consistent.
+    consistency_weight: float = 0.0
+    consistency_queries: int = 256
+    consistency_temperature: float = 0.1
+    # A weights file (<category>.pt) the run starts from instead of a random initialisation (fine-tuning).
+    init_from: str | None = None
 
     def to_dict(self) -> dict:
         """Plain containers only (as stored in checkpoints and the weights' JSON)."""
@@ -110,20 +123,26 @@ class OccupancyDataset:
             lo, hi = mesh.bounds
             self.bounds.append((lo - 0.03, hi + 0.03))
 
-    def sample_batch(self, rng: np.random.Generator
-                     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-        """clouds (B, N, 3), queries (B, Q, 3), occupancy (B, Q) in {0, 1}, truncated signed distance
-        (B, Q); metres, randomly posed."""
+    def _view(self, i: int, rng: np.random.Generator) -> np.ndarray:
+        """One training cloud (N, 3) of instance i: a partial view or the whole surface, subsampled, noisy."""
         cfg = self.cfg
-        clouds, queries, labels, sdfs = [], [], [], []
+        if rng.random() < cfg.partial_fraction:
+            src = self.views[i][int(rng.integers(len(self.views[i])))]
+        else:
+            src = self.surfaces[i]
+        cloud = src[rng.integers(len(src), size=cfg.cloud_points)]
+        return cloud + rng.normal(scale=rng.uniform(0, cfg.cloud_noise_m), size=cloud.shape)
+
+    def sample_batch(self, rng: np.random.Generator, pairs: bool = False) -> tuple[torch.Tensor, ...]:
+        """clouds (B, N, 3), queries (B, Q, 3), occupancy (B, Q) in {0, 1}, truncated signed distance
+        (B, Q); metres, randomly posed. ``pairs``: also second clouds (B, N, 3), another view of each
+        shape in the same pose (for the consistency term)."""
+        cfg = self.cfg
+        clouds, queries, labels, sdfs, seconds = [], [], [], [], []
         for _ in range(cfg.batch_size):
             i = int(rng.integers(len(self.instances)))
-            if rng.random() < cfg.partial_fraction:
-                src = self.views[i][int(rng.integers(len(self.views[i])))]
-            else:
-                src = self.surfaces[i]
-            cloud = src[rng.integers(len(src), size=cfg.cloud_points)]
-            cloud = cloud + rng.normal(scale=rng.uniform(0, cfg.cloud_noise_m), size=cloud.shape)
+            cloud = self._view(i, rng)
+            second = self._view(i, rng) if pairs else None
             n_uniform = cfg.query_points * 2 // 5
             lo, hi = self.bounds[i]
             uniform = rng.uniform(lo, hi, size=(n_uniform, 3))
@@ -142,13 +161,11 @@ class OccupancyDataset:
             queries.append(s * q @ R.T + t)
             labels.append(occ)
             sdfs.append(s * sdf)
+            if pairs:
+                seconds.append(s * second @ R.T + t)
         f32 = torch.float32
-        return (
-            torch.tensor(np.stack(clouds), dtype=f32),
-            torch.tensor(np.stack(queries), dtype=f32),
-            torch.tensor(np.stack(labels), dtype=f32),
-            torch.tensor(np.stack(sdfs), dtype=f32),
-        )
+        out = tuple(torch.tensor(np.stack(x), dtype=f32) for x in (clouds, queries, labels, sdfs))
+        return (*out, torch.tensor(np.stack(seconds), dtype=f32)) if pairs else out
 
 
 def _lr_at(step: int, cfg: TrainConfig) -> float:
@@ -200,6 +217,8 @@ def train(cfg: TrainConfig, run_dir: Path, instances: list | None = None, progre
         step, elapsed = ckpt["step"], ckpt["elapsed_s"]
         rng.bit_generator.state = ckpt["rng"]
         torch.set_rng_state(ckpt["torch_rng"])
+    elif cfg.init_from:
+        model.load_state_dict(_initial_state(cfg))
     if step >= cfg.steps:  # finished run: nothing to sample or train
         model.eval()
         return model
@@ -221,15 +240,27 @@ def train(cfg: TrainConfig, run_dir: Path, instances: list | None = None, progre
     bar = tqdm(total=cfg.steps, initial=step, desc=f"train-ndf {cfg.category}", disable=not progress)
     t_start = time.time() - elapsed
     loss_avg, acc_avg, bce_avg = None, None, None
+    pairs = cfg.consistency_weight > 0
+    cons_avg = None
     while step < cfg.steps:
-        clouds, queries, labels, sdf = (x.to(dev) for x in data.sample_batch(rng))
+        batch = [x.to(dev) for x in data.sample_batch(rng, pairs=pairs)]
+        clouds, queries, labels, sdf = batch[:4]
         for group in opt.param_groups:
             group["lr"] = float(_lr_at(step, cfg))  # a Python float: checkpoints hold plain values only
-        logits, sdf_pred = model(clouds, queries)
+        if pairs:
+            idx = torch.randperm(queries.shape[1], device=dev)[: cfg.consistency_queries]
+            logits, sdf_pred, desc = model(clouds, queries, descriptors=True)
+            cons = contrastive_consistency(desc[:, idx], model.point_descriptors(model.encode(batch[4]), queries[:, idx]),
+                                           cfg.consistency_temperature)
+            cons_avg = cons.item() if cons_avg is None else 0.98 * cons_avg + 0.02 * cons.item()
+        else:
+            logits, sdf_pred = model(clouds, queries)
         bce = torch.nn.functional.binary_cross_entropy_with_logits(logits, labels)
         loss = bce
         # L1 on the truncated signed distance, in units of the truncation so both terms are O(1).
         loss = loss + cfg.sdf_weight * (sdf_pred - sdf).abs().mean() / cfg.sdf_truncation_m
+        if pairs:
+            loss = loss + cfg.consistency_weight * cons
         opt.zero_grad()
         loss.backward()
         opt.step()
@@ -255,13 +286,33 @@ def train(cfg: TrainConfig, run_dir: Path, instances: list | None = None, progre
                 ckpt_path,
             )
             log.write(json.dumps({"step": step, "loss": loss_avg, "bce": bce_avg, "acc": acc_avg,
-                                  "elapsed_s": elapsed}) + "\n")
+                                  "consistency": cons_avg, "elapsed_s": elapsed}) + "\n")
             log.flush()
     bar.close()
     log.close()
     model.cpu()
     model.eval()
     return model
+
+
+def contrastive_consistency(d_a: torch.Tensor, d_b: torch.Tensor, temperature: float) -> torch.Tensor:
+    """InfoNCE between two views' unit descriptors (B, Q, D) at the same Q queries: query q of view a
+    should be most similar to query q of view b (both directions averaged). 0 is unreachable; log(Q) is
+    chance."""
+    sim = d_a @ d_b.transpose(1, 2) / temperature  # (B, Q, Q)
+    target = torch.arange(sim.shape[1], device=sim.device).expand(sim.shape[0], -1)
+    ce = torch.nn.functional.cross_entropy
+    return 0.5 * (ce(sim.transpose(1, 2).flatten(0, 1), target.flatten()) + ce(sim.flatten(0, 1), target.flatten()))
+
+
+def _initial_state(cfg: TrainConfig) -> dict:
+    """The state dict of ``cfg.init_from``, a weights file of this category and architecture."""
+    from nodtamp.ndf.weights import read_weights
+
+    model = read_weights(Path(cfg.init_from), cfg.category)
+    if model.cfg.to_dict() | {"iso_level_m": 0.0} != cfg.model.to_dict() | {"iso_level_m": 0.0}:
+        raise InvalidInputError("init_from", cfg.init_from, f"weights of the model config {cfg.model}")
+    return model.state_dict()
 
 
 def _cpu_state(state: object) -> object:

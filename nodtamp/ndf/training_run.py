@@ -16,10 +16,16 @@ DESIGNS = tuple(DESIGN_LOCAL_CHANNELS)
 
 def train_ndf(category: str, steps: int, *, seed: int = 0, run_dir: str | None = None, threads: int = 0,
               frame: str = "latent", export: bool = True, design: str = "global", device: str = "cpu",
-              out_dir: str | None = None) -> None:
+              out_dir: str | None = None, init_from: str | None = None, consistency: float = 0.0,
+              lr: float | None = None, lr_final: float | None = None) -> None:
     """Train the descriptor field of ``category`` (resuming from ``run_dir``), calibrate its iso level,
     report occupancy IoU and (``export``) write the weights with their provenance JSON (to ``out_dir``,
-    default the shipped weights folder)."""
+    default the shipped weights folder).
+
+    ``init_from``: a weights file to start from (fine-tuning; its architecture is kept, ``design`` and
+    ``frame`` are then unused); ``consistency``: the weight of the descriptor-consistency term
+    (:class:`~nodtamp.ndf.training.TrainConfig`); ``lr`` / ``lr_final``: the step sizes' cosine schedule
+    (default: TrainConfig's)."""
     import dataclasses
 
     import torch
@@ -36,7 +42,15 @@ def train_ndf(category: str, steps: int, *, seed: int = 0, run_dir: str | None =
         raise InvalidInputError("--design", design, f"one of {DESIGNS}")
     model_cfg = NDFConfig(frame=frame, local_channels=DESIGN_LOCAL_CHANNELS[design],
                           local_invariants="free" if design == "local-free" else "frame")
-    cfg = TrainConfig(category=category, steps=steps, seed=seed, model=model_cfg)
+    if init_from:
+        from nodtamp.ndf.weights import read_weights
+
+        model_cfg = read_weights(Path(init_from), category).cfg
+        design = "local-free" if model_cfg.local_invariants == "free" and model_cfg.local_channels else (
+            "local" if model_cfg.local_channels else "global")
+    schedule = {k: float(v) for k, v in (("lr", lr), ("lr_final", lr_final)) if v is not None}
+    cfg = TrainConfig(category=category, steps=steps, seed=seed, model=model_cfg, consistency_weight=float(consistency),
+                      init_from=None if init_from is None else str(init_from), **schedule)
     run_path = Path(run_dir or f"runs/ndf-{category}" + ("" if design == "global" else f"-{design}"))
     model = train(cfg, run_path, device=device)
     level, scores = calibrate_iso_level(model, get_family(category).train_instances()[:6])

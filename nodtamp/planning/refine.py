@@ -14,7 +14,6 @@ object) is one another order of the actions may avoid, since that neighbour may 
 
 from __future__ import annotations
 
-import enum
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -29,6 +28,7 @@ from nodtamp.plan import PlanStep, StageTimer
 from nodtamp.planning.grasp_variants import HALF_TURN_Z, order_by_next_reach
 from nodtamp.planning.motion import PlanningScene, to_joint_path
 from nodtamp.planning.pre_pose import after_skill, approach_pose, demo_direction, line, pre_poses
+from nodtamp.planning.step_failure import RefineFailure, StepFailure
 from nodtamp.planning.sweep import follow_ik, ik_or_none, sweep_collisions, sweep_message
 from nodtamp.sim.kinematics import PandaKinematics
 from nodtamp.skills import GRIPPER, HAND_OBJECT, AdaptationError, grasp_relation
@@ -54,33 +54,6 @@ NO_IK_PRE_POSE_MESSAGE = "no IK for the pre-pose"
 
 Adapt = Callable[[Any, Mapping[str, Any], Mapping[str, str], Mapping], Any]
 """(skill, clouds, bindings, accumulated constraints, [rank=]) -> ``AdaptedSkill``; raises ``AdaptationError``."""
-
-
-class RefineFailure(enum.Enum):
-    """Why a step of a bound skeleton could not be refined."""
-
-    ADAPTATION = "adaptation"  # the adaptation of the chosen demo raised AdaptationError
-    NO_IK_PRE_POSE = "no_ik_pre_pose"  # no joints reach any pre-pose (joint-space straight lines)
-    NO_PATH = "no_path"  # the motion planner found no way to any pre-pose
-    OUT_OF_REACH = "out_of_reach"  # IK loses the approach, the set-points or the retreat
-    SWEEP = "sweep"  # the tracked set-points sweep the arm into another object
-
-
-@dataclass(frozen=True)
-class StepFailure:
-    """The step that failed: ``action`` (a skeleton action), the chosen demo's ``label``, the ``reason``
-    and the ``message`` logged for it."""
-
-    reason: RefineFailure
-    message: str
-    action: Any
-    label: str
-
-    @property
-    def movable(self) -> bool:
-        """The failure may go away in another order of the same actions (a neighbour in the way of the
-        set-points may be moved first): the action need not be blocked."""
-        return self.reason is RefineFailure.SWEEP
 
 
 @dataclass(frozen=True)
@@ -136,9 +109,14 @@ class _Refiner:
 
     def __init__(
         self, clouds: Mapping[str, Any], q_start: np.ndarray, adapt: Adapt, settings: RefineSettings,
-        timer: StageTimer, messages: list[str], seed: int,
+        timer: StageTimer, messages: list[str], seed: int, ranks: Mapping[int, int] | None = None,
     ):
         self.adapt, self.settings, self.timer, self.messages, self.seed = adapt, settings, timer, messages, seed
+        # Step index -> the minimum its adaptation starts from (a replan after a later step failed on the
+        # object this one placed); a step so set gets no further tries of its own, nor do the others.
+        self.ranks = dict(ranks or {})
+        self.tries = 0 if self.ranks else settings.next_minimum_tries
+        self.placed_by: dict[str, int] = {}  # object -> the step index of the plan that released it
         self.kin = PandaKinematics()
         self.steps: list[PlanStep] = []
         self.state: Mapping = {}
@@ -173,7 +151,8 @@ class _Refiner:
         the next distinct minima of its key pose (``next_minimum_tries``), the first failure reported."""
         state0 = self.state
         first: StepFailure | None = None
-        for rank in range(self.settings.next_minimum_tries + 1):
+        base = self.ranks.get(i_step, 0)
+        for rank in range(base, base + self.tries + 1):
             self.state = state0
             t0 = time.perf_counter()
             try:
@@ -183,7 +162,7 @@ class _Refiner:
                     a = self.adapt(cand.skill, self.clouds, cand.bindings, state0, rank=rank)
             except AdaptationError as e:
                 self.timer.add("adaptation", time.perf_counter() - t0)
-                if rank == 0:
+                if rank == base:
                     self.messages.append(f"adaptation of {action} ({cand.label}) failed: {e}")
                     return StepFailure(RefineFailure.ADAPTATION, str(e), action, cand.label)
                 self.messages.append(f"{action}: no further minimum to try ({e})")
@@ -236,7 +215,7 @@ class _Refiner:
         if reach.reason is not None:
             self.timer.add("motion", time.perf_counter() - t0)
             self.messages.append(f"motion to {action} ({cand.label}) failed: {reach.message}")
-            return StepFailure(reach.reason, reach.message, action, cand.label)
+            return StepFailure(reach.reason, reach.message, action, cand.label, target)
         self._commit(action, cand, a, poses, pick, target, reach, t0)
         return None
 
@@ -266,6 +245,7 @@ class _Refiner:
             self.scene.detach(q_release=reach.q_release)
             self.scene.gripper_width = OPEN_GRIPPER_WIDTH_M
             held = a.bindings[cand.skill.params[0]]
+            self.placed_by[held] = len(self.steps)
             if self.T_world_ee_grasp is not None:
                 self.clouds[held] = _moved_cloud(self.clouds[held], poses[-1] @ invert_pose(self.T_world_ee_grasp))
             self.T_world_ee_grasp = None
@@ -374,13 +354,28 @@ def refine_plan(
     ``held``: an object the hand holds at the start (a replan after a pick); it rides in the hand of the
     planning scene from ``q_start``, with its grasp the TCP pose ``T_world_ee`` (4, 4) in its cloud's frame.
     """
-    refiner = _Refiner(clouds, q_start, adapt, settings, timer, messages, seed)
-    try:
-        if held is not None:  # T_world_ee is then required: the grasp is where the hand is now
-            refiner.scene.attach(held, q_grasp=q_start)
-            refiner.scene.gripper_width = HELD_GRIPPER_WIDTH_M
-            refiner.T_world_ee_grasp = np.asarray(T_world_ee, dtype=float)
-            refiner.state = {(held, GRIPPER): grasp_relation(T_world_ee, np.asarray(clouds[held].points))}
-        return refiner.run(skeleton, binding)
-    finally:
-        refiner.scene.close()
+    ranks: dict[int, int] = {}
+    first: Refinement | None = None
+    for _ in range(settings.next_minimum_tries + 1):
+        refiner = _Refiner(clouds, q_start, adapt, settings, timer, messages, seed, ranks)
+        try:
+            if held is not None:  # T_world_ee is then required: the grasp is where the hand is now
+                refiner.scene.attach(held, q_grasp=q_start)
+                refiner.scene.gripper_width = HELD_GRIPPER_WIDTH_M
+                refiner.T_world_ee_grasp = np.asarray(T_world_ee, dtype=float)
+                refiner.state = {(held, GRIPPER): grasp_relation(T_world_ee, np.asarray(clouds[held].points))}
+            out = refiner.run(skeleton, binding)
+        finally:
+            refiner.scene.close()
+        first = first or out
+        f = out.failure
+        # A step the arm cannot carry out on an object an earlier step of this plan put down (a tool hung on
+        # the frame the plan stood in its stand) may be one that earlier step's next minimum allows: the
+        # plan is refined again from the start with it (next_minimum's backtracking).
+        placer = None if f is None or f.reason is RefineFailure.ADAPTATION else refiner.placed_by.get(f.target)
+        if placer is None:
+            return out if f is None else first
+        ranks[placer] = ranks.get(placer, 0) + 1
+        messages.append(f"{f.action} failed on {f.target}, which step {placer + 1} put down: that step again "
+                        f"from its key pose's minimum of rank {ranks[placer]}")
+    return first
