@@ -153,7 +153,8 @@ def test_a_step_that_fails_on_what_an_earlier_step_put_down_backtracks_to_that_s
         x = 2.5 if skill is repick and place_ranks[-1] == 0 else 0.5
         return SimpleNamespace(skill=skill, bindings=dict(bindings), T_world_ee=_top_down_pick(x), constraints={})
 
-    clouds = {**_clouds(), "tray": PointCloud("tray", "bin", np.float32([0.45, 0.2, 0.01]) + np.zeros((50, 3), np.float32))}
+    tray = np.float32([0.45, 0.2, 0.01]) + np.zeros((50, 3), np.float32)
+    clouds = {**_clouds(), "tray": PointCloud("tray", "bin", tray)}
     messages: list[str] = []
     out = refine_plan(SimpleNamespace(actions=("pick box", "place box tray", "pick box")),
                       SimpleNamespace(candidates=tuple(cands)), clouds, HOME_JOINTS, adapt,

@@ -250,8 +250,8 @@ def train(cfg: TrainConfig, run_dir: Path, instances: list | None = None, progre
         if pairs:
             idx = torch.randperm(queries.shape[1], device=dev)[: cfg.consistency_queries]
             logits, sdf_pred, desc = model(clouds, queries, descriptors=True)
-            cons = contrastive_consistency(desc[:, idx], model.point_descriptors(model.encode(batch[4]), queries[:, idx]),
-                                           cfg.consistency_temperature)
+            desc_b = model.point_descriptors(model.encode(batch[4]), queries[:, idx])
+            cons = contrastive_consistency(desc[:, idx], desc_b, cfg.consistency_temperature)
             cons_avg = cons.item() if cons_avg is None else 0.98 * cons_avg + 0.02 * cons.item()
         else:
             logits, sdf_pred = model(clouds, queries)
