@@ -317,3 +317,33 @@ def test_a_trajectory_can_be_built_on_the_next_minimum(mug_model, demo_mug):
         adapt_trajectory(mug_model, P, Z, qp, rng=np.random.default_rng(5), rank=6, **kw)
     with pytest.raises(InvalidInputError, match="rank"):
         adapt_trajectory(mug_model, P, Z, qp, rank=-1, **kw)
+
+
+def test_contrastive_consistency_rewards_matching_views_only():
+    from nodtamp.ndf.training import contrastive_consistency
+
+    d = torch.nn.functional.normalize(torch.randn(2, 16, 8, generator=torch.Generator().manual_seed(0)), dim=-1)
+    same = contrastive_consistency(d, d, 0.1)
+    shuffled = contrastive_consistency(d, d[:, torch.randperm(16, generator=torch.Generator().manual_seed(1))], 0.1)
+    assert float(same) < 0.5 * np.log(16) < float(shuffled)
+
+
+def test_training_with_consistency_starts_from_given_weights(tmp_path):
+    from nodtamp.ndf.weights import export_weights
+
+    mugs = get_family("mug").train_instances()[:2]
+    small = NDFConfig(latent_channels=8, encoder_channels=8, edge_channels=4, hidden=16)
+    cfg = TrainConfig(category="mug", steps=1, batch_size=2, cloud_points=64, query_points=64,
+                      surface_samples=512, views_per_instance=2, checkpoint_every=1, model=small)
+    base = train(cfg, tmp_path / "base", instances=mugs, progress=False)
+    weights = export_weights(base, cfg, tmp_path / "base", out_dir=tmp_path / "w")
+    tuned_cfg = dataclasses.replace(cfg, consistency_weight=0.1, consistency_queries=16, init_from=str(weights))
+    tuned = train(tuned_cfg, tmp_path / "tuned", instances=mugs, progress=False)
+    log = json.loads((tmp_path / "tuned" / "log.jsonl").read_text().splitlines()[-1])
+    assert log["consistency"] is not None and np.isfinite(log["consistency"])
+    # One small step from the given weights, not from a fresh initialisation (batch-norm statistics move more).
+    drift = max(float((a - b).abs().max()) for a, b in zip(base.parameters(), tuned.parameters(), strict=True))
+    assert drift < 0.01
+    other = dataclasses.replace(tuned_cfg, model=dataclasses.replace(small, hidden=24))
+    with pytest.raises(InvalidInputError, match="init_from"):
+        train(other, tmp_path / "other", instances=mugs, progress=False)

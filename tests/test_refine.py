@@ -130,36 +130,3 @@ def test_when_the_minima_run_out_the_first_failure_is_reported():
     assert out.failure.reason is RefineFailure.NO_IK_PRE_POSE and out.steps == ()
     assert messages[-1] == "pick box: no further minimum to try (no minimum of rank 2)"
 
-
-def test_a_step_that_fails_on_what_an_earlier_step_put_down_backtracks_to_that_step():
-    from nodtamp.skills import OBJECT_OBJECT
-
-    q_demo = np.stack([make_pose(np.eye(3), [0.5, 0.1, 0.15 - 0.02 * i]) for i in range(3)])
-    pick = SimpleNamespace(mode=HAND_OBJECT, target="obj", params=("obj",), label="pick")
-    place = SimpleNamespace(mode=OBJECT_OBJECT, target="tgt", params=("obj", "tgt"), T_world_query=q_demo,
-                            label="place")
-    repick = SimpleNamespace(mode=HAND_OBJECT, target="obj", params=("obj",), label="repick")
-    cands = [SimpleNamespace(skill=k, bindings=dict(b), label=k.label)
-             for k, b in ((pick, {"obj": "box"}), (place, {"obj": "box", "tgt": "tray"}), (repick, {"obj": "box"}))]
-    place_ranks = []
-
-    def adapt(skill, clouds, bindings, constraints, rank=0):
-        if skill is place:
-            place_ranks.append(rank)
-            poses = _top_down_pick(0.45)
-            return SimpleNamespace(skill=skill, bindings=dict(bindings), T_world_ee=poses, constraints={},
-                                   T_world_query=q_demo)
-        # The box can be picked again only where the place's next minimum put it.
-        x = 2.5 if skill is repick and place_ranks[-1] == 0 else 0.5
-        return SimpleNamespace(skill=skill, bindings=dict(bindings), T_world_ee=_top_down_pick(x), constraints={})
-
-    tray = np.float32([0.45, 0.2, 0.01]) + np.zeros((50, 3), np.float32)
-    clouds = {**_clouds(), "tray": PointCloud("tray", "bin", tray)}
-    messages: list[str] = []
-    out = refine_plan(SimpleNamespace(actions=("pick box", "place box tray", "pick box")),
-                      SimpleNamespace(candidates=tuple(cands)), clouds, HOME_JOINTS, adapt,
-                      RefineSettings(plan_motion=False, next_minimum_tries=2), StageTimer(), messages, 0)
-    assert out.failure is None and len(out.steps) == 3
-    # The first pick's look-ahead adapts the place too (at the best minimum, each time).
-    assert place_ranks == [0, 0, 1]
-    assert any("failed on box, which step 2 put down" in m for m in messages)

@@ -109,14 +109,9 @@ class _Refiner:
 
     def __init__(
         self, clouds: Mapping[str, Any], q_start: np.ndarray, adapt: Adapt, settings: RefineSettings,
-        timer: StageTimer, messages: list[str], seed: int, ranks: Mapping[int, int] | None = None,
+        timer: StageTimer, messages: list[str], seed: int,
     ):
         self.adapt, self.settings, self.timer, self.messages, self.seed = adapt, settings, timer, messages, seed
-        # Step index -> the minimum its adaptation starts from (a replan after a later step failed on the
-        # object this one placed); a step so set gets no further tries of its own, nor do the others.
-        self.ranks = dict(ranks or {})
-        self.tries = 0 if self.ranks else settings.next_minimum_tries
-        self.placed_by: dict[str, int] = {}  # object -> the step index of the plan that released it
         self.kin = PandaKinematics()
         self.steps: list[PlanStep] = []
         self.state: Mapping = {}
@@ -151,8 +146,7 @@ class _Refiner:
         the next distinct minima of its key pose (``next_minimum_tries``), the first failure reported."""
         state0 = self.state
         first: StepFailure | None = None
-        base = self.ranks.get(i_step, 0)
-        for rank in range(base, base + self.tries + 1):
+        for rank in range(self.settings.next_minimum_tries + 1):
             self.state = state0
             t0 = time.perf_counter()
             try:
@@ -162,7 +156,7 @@ class _Refiner:
                     a = self.adapt(cand.skill, self.clouds, cand.bindings, state0, rank=rank)
             except AdaptationError as e:
                 self.timer.add("adaptation", time.perf_counter() - t0)
-                if rank == base:
+                if rank == 0:
                     self.messages.append(f"adaptation of {action} ({cand.label}) failed: {e}")
                     return StepFailure(RefineFailure.ADAPTATION, str(e), action, cand.label)
                 self.messages.append(f"{action}: no further minimum to try ({e})")
@@ -245,7 +239,6 @@ class _Refiner:
             self.scene.detach(q_release=reach.q_release)
             self.scene.gripper_width = OPEN_GRIPPER_WIDTH_M
             held = a.bindings[cand.skill.params[0]]
-            self.placed_by[held] = len(self.steps)
             if self.T_world_ee_grasp is not None:
                 self.clouds[held] = _moved_cloud(self.clouds[held], poses[-1] @ invert_pose(self.T_world_ee_grasp))
             self.T_world_ee_grasp = None
@@ -354,28 +347,13 @@ def refine_plan(
     ``held``: an object the hand holds at the start (a replan after a pick); it rides in the hand of the
     planning scene from ``q_start``, with its grasp the TCP pose ``T_world_ee`` (4, 4) in its cloud's frame.
     """
-    ranks: dict[int, int] = {}
-    first: Refinement | None = None
-    for _ in range(settings.next_minimum_tries + 1):
-        refiner = _Refiner(clouds, q_start, adapt, settings, timer, messages, seed, ranks)
-        try:
-            if held is not None:  # T_world_ee is then required: the grasp is where the hand is now
-                refiner.scene.attach(held, q_grasp=q_start)
-                refiner.scene.gripper_width = HELD_GRIPPER_WIDTH_M
-                refiner.T_world_ee_grasp = np.asarray(T_world_ee, dtype=float)
-                refiner.state = {(held, GRIPPER): grasp_relation(T_world_ee, np.asarray(clouds[held].points))}
-            out = refiner.run(skeleton, binding)
-        finally:
-            refiner.scene.close()
-        first = first or out
-        f = out.failure
-        # A step the arm cannot carry out on an object an earlier step of this plan put down (a tool hung on
-        # the frame the plan stood in its stand) may be one that earlier step's next minimum allows: the
-        # plan is refined again from the start with it (next_minimum's backtracking).
-        placer = None if f is None or f.reason is RefineFailure.ADAPTATION else refiner.placed_by.get(f.target)
-        if placer is None:
-            return out if f is None else first
-        ranks[placer] = ranks.get(placer, 0) + 1
-        messages.append(f"{f.action} failed on {f.target}, which step {placer + 1} put down: that step again "
-                        f"from its key pose's minimum of rank {ranks[placer]}")
-    return first
+    refiner = _Refiner(clouds, q_start, adapt, settings, timer, messages, seed)
+    try:
+        if held is not None:  # T_world_ee is then required: the grasp is where the hand is now
+            refiner.scene.attach(held, q_grasp=q_start)
+            refiner.scene.gripper_width = HELD_GRIPPER_WIDTH_M
+            refiner.T_world_ee_grasp = np.asarray(T_world_ee, dtype=float)
+            refiner.state = {(held, GRIPPER): grasp_relation(T_world_ee, np.asarray(clouds[held].points))}
+        return refiner.run(skeleton, binding)
+    finally:
+        refiner.scene.close()
