@@ -34,3 +34,15 @@ def test_table_has_one_row_per_design():
     # Figures written before the field-or-search count was added still print.
     picks["below_truth"] = 7
     assert "5/9, 7/9" in format_design_table({"designs": {"a": row}}).splitlines()[2]
+
+
+def test_sampling_noise_compares_resamples_with_moves_of_the_grasp():
+    import numpy as np
+
+    from nodtamp.bench.ndf_designs import sampling_noise
+    from nodtamp.ndf import load_model
+
+    fig = sampling_noise(load_model("mug"), np.random.default_rng(0), samples=3, n_points=500)
+    assert set(fig) == {"noise", "separation", "ratio"}
+    assert 0 < fig["noise"] < 2 and 0 < fig["separation"] < 2
+    assert fig["ratio"] == fig["noise"] / fig["separation"]

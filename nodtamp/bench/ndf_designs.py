@@ -7,6 +7,8 @@ per design (JSON ``designs.<label>``):
 * ``iou_full`` / ``iou_partial``: occupancy IoU of the mug field on the held-out mugs (no target: thin
   walls make volumetric IoU a poor judge of a descriptor field);
 * ``invariance_error``: max relative change of psi under a random SE(3) move of cloud and pose;
+* ``sampling_noise``: the demo grasp's descriptor change between surface samples of one mug in one pose,
+  against its change 1 cm / 30 deg away (:func:`sampling_noise`; ``ratio`` lower is better);
 * ``transfer.handle`` / ``transfer.rim``: the demo mug's grasp frame transferred by ``ndf_optimize`` to
   each of the 9 held-out mugs from a full surface cloud (median / max mm and deg);
 * ``transfer_ood.handle`` / ``transfer_ood.rim``: the same on the 9 out-of-range mugs
@@ -79,6 +81,28 @@ def _perceived(provider, grasp: str, seeds: range) -> dict:
     }
 
 
+def sampling_noise(model, rng: np.random.Generator, samples: int = 5, n_points: int = 2000) -> dict:
+    """How much the demo mug's handle-grasp descriptor moves between surface samples of the same mug in the
+    same pose (``noise``: median over sample pairs), against how much it moves 1 cm along x, 1 cm along z
+    and 30 deg about the approach axis away from the grasp on one sample (``separation``: median), and
+    their ratio (lower is a sharper, steadier field). Descriptor distances of unit descriptors, 0-2."""
+    from nodtamp.bench.metrics import surface_cloud
+    from nodtamp.geometry import axis_angle_to_matrix, make_pose
+    from nodtamp.ndf import descriptor, gripper_query_points
+
+    qp = gripper_query_points()
+    mug = get_family("mug").demo_instance()
+    G = mug.frame("handle_grasp")
+    clouds = [surface_cloud(mug, np.eye(4), n_points, rng) for _ in range(samples)]
+    zs = [descriptor(model, P, G[None], qp).reshape(-1) for P in clouds]
+    noise = [float(np.linalg.norm(zs[i] - zs[j])) for i in range(samples) for j in range(i + 1, samples)]
+    moves = [make_pose(np.eye(3), [0.01, 0.0, 0.0]), make_pose(np.eye(3), [0.0, 0.0, 0.01]),
+             make_pose(axis_angle_to_matrix(np.array([0.0, 0.0, np.radians(30.0)])), [0.0, 0.0, 0.0])]
+    sep = [float(np.linalg.norm(zs[0] - descriptor(model, clouds[0], (G @ M)[None], qp).reshape(-1))) for M in moves]
+    return {"noise": float(np.median(noise)), "separation": float(np.median(sep)),
+            "ratio": float(np.median(noise) / max(np.median(sep), 1e-9))}
+
+
 def cabinet_placement(provider, seed: int = 0, quick: bool = False, progress: bool = True) -> dict:
     """The mug-in-cabinet placement transfer of ``bench ndf`` with ``provider``'s cabinet field:
     ``mug_in_cabinet_upright`` (yaw-only search) and ``mug_in_cabinet`` (SE(3) search), the same draws for
@@ -118,6 +142,7 @@ def run_design_comparison(designs: Mapping[str, Path], json_path: str | Path | N
             "iou_full": iou["iou_full"],
             "iou_partial": iou["iou_partial"],
             "invariance_error": invariance_error(mug, rng, trials=3 if quick else 10),
+            "sampling_noise": sampling_noise(mug, np.random.default_rng([seed, 4]), samples=3 if quick else 5),
             "transfer": {name: grasp_transfer(mug, frame, rng, n_starts, iters, progress)
                          for name, frame in (("handle", "handle_grasp"), ("rim", "rim_grasp"))},
             "transfer_ood": {name: grasp_transfer(mug, frame, np.random.default_rng([seed, 2]), n_starts, iters,
@@ -137,13 +162,16 @@ def run_design_comparison(designs: Mapping[str, Path], json_path: str | Path | N
 
 
 def format_design_table(figures: dict) -> str:
-    rows = ["| design | IoU full / partial | transfer handle mm / deg | transfer rim mm / deg | "
+    rows = ["| design | IoU full / partial | sampling noise / separation | transfer handle mm / deg | "
+            "transfer rim mm / deg | "
             "OOD handle mm / deg | OOD rim mm / deg | "
             "perceived handle mm / deg, lifted, below truth | perceived rim mm / deg, lifted, below truth |",
-            "|---" * 8 + "|"]
+            "|---" * 9 + "|"]
     for label, f in figures["designs"].items():
         t, p = f["transfer"], f["perceived"]
-        cells = [f"{label} ({f['design']})", f"{f['iou_full']:.2f} / {f['iou_partial']:.2f}"]
+        noise = f.get("sampling_noise")
+        cells = [f"{label} ({f['design']})", f"{f['iou_full']:.2f} / {f['iou_partial']:.2f}",
+                 f"{noise['noise']:.2f} / {noise['separation']:.2f}" if noise else "-"]
         cells += [f"{t[g]['median_mm']:.1f} / {t[g]['median_deg']:.1f}" for g in ("handle", "rim")]
         cells += [f"{f['transfer_ood'][g]['median_mm']:.1f} / {f['transfer_ood'][g]['median_deg']:.1f}"
                   for g in ("handle", "rim")]
