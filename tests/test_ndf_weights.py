@@ -109,3 +109,13 @@ def test_folder_provider_takes_its_own_files_and_falls_back_to_the_shipped_ones(
     own, shipped = provide("mug"), load_model("mug")
     assert own is not shipped  # loaded from the folder, its own cache entry
     assert provide("bin") is load_model("bin")  # not in the folder: the shipped file
+
+
+def test_the_provenance_command_remakes_the_run():
+    from nodtamp.ndf.training import TrainConfig
+    from nodtamp.ndf.weights import _command
+
+    assert _command(TrainConfig(category="mug", steps=3000)) == "nodtamp train-ndf --category mug --steps 3000"
+    tuned = TrainConfig(category="mug", steps=2000, init_from="w/mug.pt", consistency_weight=0.1, lr=3e-4)
+    assert _command(tuned) == ("nodtamp train-ndf --category mug --steps 2000 --init-from w/mug.pt "
+                               "--consistency 0.1 --lr 0.0003")

@@ -52,13 +52,27 @@ def export_weights(model: NDFModel, cfg: Any, run_dir: Path, out_dir: Path = WEI
         "torch": torch.__version__,
         "threads": torch.get_num_threads(),
         "sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
-        "command": f"nodtamp train-ndf --category {cfg.category} --steps {cfg.steps}"
-                   + (f" --frame {cfg.model.frame}" if cfg.model.frame != "latent" else "")
-                   + (f" --design {cfg.model.design}" if cfg.model.design != "global" else ""),
+        "command": _command(cfg),
     }
     meta.update(extra or {})
     (out_dir / f"{cfg.category}.json").write_text(json.dumps(meta, indent=2) + "\n")
     return path
+
+
+def _command(cfg: Any) -> str:
+    """The ``nodtamp train-ndf`` command line that makes ``cfg`` (a TrainConfig)."""
+    cmd = f"nodtamp train-ndf --category {cfg.category} --steps {cfg.steps}"
+    if getattr(cfg, "init_from", None):
+        cmd += f" --init-from {cfg.init_from}"
+    else:
+        cmd += f" --frame {cfg.model.frame}" if cfg.model.frame != "latent" else ""
+        cmd += f" --design {cfg.model.design}" if cfg.model.design != "global" else ""
+    if getattr(cfg, "consistency_weight", 0.0):
+        cmd += f" --consistency {cfg.consistency_weight:g}"
+    for flag, name, default in (("--lr", "lr", 1e-3), ("--lr-final", "lr_final", 1e-4)):
+        if getattr(cfg, name, default) != default:
+            cmd += f" {flag} {getattr(cfg, name):g}"
+    return cmd
 
 
 _MODEL_CACHE: dict[tuple[str, str], NDFModel] = {}
