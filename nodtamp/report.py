@@ -132,8 +132,9 @@ def _provenance(rows: list[dict[str, Any]]) -> list[str]:
 
 def _ordered_methods(methods: set[str]) -> list[str]:
     """The methods of the tables, in the paper's order, each followed by its execution variants
-    (:func:`method_label`); other names are left out."""
-    return [v for m in METHOD_ORDER for v in sorted(methods) if v == m or v.startswith(m + " ")]
+    (:func:`method_label`) and its variants with corrections added (``ours-paper+next_minimum``); other
+    names are left out."""
+    return [v for m in METHOD_ORDER for v in sorted(methods) if v == m or v.startswith((m + " ", m + "+"))]
 
 
 def _ordered_tasks(tasks: set[str]) -> list[str]:

@@ -211,3 +211,6 @@ def test_execution_variants_are_their_own_columns():
     assert method_label({"method": "ours", "replan": 3}) == "ours replan3"
     assert method_label({"method": "ours", "replan": 0, "grasp_mode": "friction"}) == "ours friction"
     assert _ordered_methods({"ours replan3", "ours", "ours-paper", "mine"}) == ["ours-paper", "ours", "ours replan3"]
+    # The paper's method with corrections added is a column of its own, beside it.
+    assert _ordered_methods({"ours", "ours-paper+next_minimum", "ours-paper", "ndf++upright_prior"}) == [
+        "ndf++upright_prior", "ours-paper", "ours-paper+next_minimum", "ours"]
