@@ -310,8 +310,15 @@ def run_ndf_benchmark(json_path: str | Path | None = None, seed: int = 0, quick:
     figures["iou_full"], figures["iou_partial"] = iou["iou_full"], iou["iou_partial"]
     figures["invariance_error"] = invariance_error(mug_model, rng, trials=3 if quick else 10)
     transfer: dict = {}
+    figures["transfer_full"] = {}
     for name, frame in (("handle", "handle_grasp"), ("rim", "rim_grasp")):
-        transfer[name] = grasp_transfer(mug_model, frame, rng, n_starts, iters, progress)
+        figures["transfer_full"][name] = grasp_transfer(mug_model, frame, rng, n_starts, iters, progress)
+    # transfer.handle / .rim: the demo's pick adapted by the paper's method from the tasks' own perceived
+    # partial clouds of the 9 held-out mugs (MugPicking test scenes), as a plan would see them.
+    from nodtamp.bench.ndf_designs import perceived_pick
+
+    for name in ("handle", "rim"):
+        transfer[name] = perceived_pick(load_model, name, range(3) if quick else range(9))
     ood = get_family("mug").ood_instances()
     figures["transfer_ood"] = {
         name: grasp_transfer(mug_model, frame, np.random.default_rng([seed, 2]), n_starts, iters, progress, ood)
@@ -355,7 +362,8 @@ def format_table(f: dict) -> str:
         f"invariance error (max relative): {f['invariance_error']:.2e}",
         "transfer                 median mm  max mm  median deg  max deg",
     ]
-    rows = list(f["transfer"].items()) + [(f"ood {k}", v) for k, v in f.get("transfer_ood", {}).items()]
+    rows = list(f["transfer"].items()) + [(f"full-cloud {k}", v) for k, v in f.get("transfer_full", {}).items()]
+    rows += [(f"ood {k}", v) for k, v in f.get("transfer_ood", {}).items()]
     for k, v in rows:
         if v is None:
             lines.append(f"  {k:<22} (no trained weights for this category)")

@@ -41,7 +41,7 @@ from nodtamp.ndf.inspect import occupancy_iou_report
 from nodtamp.ndf.weights import folder_provider
 from nodtamp.shapes import get_family
 
-__all__ = ["parse_design_args", "run_design_comparison"]
+__all__ = ["parse_design_args", "perceived_pick", "run_design_comparison", "sampling_noise"]
 
 
 def parse_design_args(specs: list[str]) -> dict[str, Path]:
@@ -58,7 +58,11 @@ def parse_design_args(specs: list[str]) -> dict[str, Path]:
     return out
 
 
-def _perceived(provider, grasp: str, seeds: range) -> dict:
+def perceived_pick(provider, grasp: str, seeds: range) -> dict:
+    """The demo's ``grasp`` ("handle" or "rim") pick adapted by the paper's method (every correction off,
+    solve's optimiser budget) from the perceived clouds of the MugPicking test scenes ``seeds``, executed:
+    median / max TCP error against the true grasp (mm, deg), how many lifted the mug, and the field-or-
+    search figures (``below_truth``)."""
     from nodtamp.bench.skills import _pick
     from nodtamp.skills import AdaptSettings, Corrections
     from nodtamp.solve import FAST_ADAPT
@@ -148,7 +152,7 @@ def run_design_comparison(designs: Mapping[str, Path], json_path: str | Path | N
             "transfer_ood": {name: grasp_transfer(mug, frame, np.random.default_rng([seed, 2]), n_starts, iters,
                                                   progress, get_family("mug").ood_instances())
                              for name, frame in (("handle", "handle_grasp"), ("rim", "rim_grasp"))},
-            "perceived": {g: _perceived(provider, g, seeds) for g in ("handle", "rim")},
+            "perceived": {g: perceived_pick(provider, g, seeds) for g in ("handle", "rim")},
         }
         if (Path(folder) / "cabinet.pt").exists():
             f["placement"] = cabinet_placement(provider, seed, quick, progress)
