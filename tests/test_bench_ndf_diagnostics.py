@@ -91,3 +91,14 @@ def test_runs_as_a_module():
         out = subprocess.run([sys.executable, "-m", "nodtamp.bench.ndf_diagnostics", cmd, "--help"],
                              capture_output=True, text=True, timeout=120)
         assert out.returncode == 0 and "--category" in out.stdout, out.stderr
+
+
+def test_descriptor_noise_reports_every_figure_on_the_shipped_mug():
+    from nodtamp.bench.ndf_diagnostics import descriptor_noise
+    from nodtamp.ndf import load_model
+
+    fig = descriptor_noise(load_model("mug"), samples=2, n_points=400, subsets=2, subset_points=200)
+    assert len(fig["resample"]) == 1 and len(fig["moves"]) == 3 and len(fig["other_mugs"]) == 9
+    assert all(0 < x < 2 for key in ("resample", "moves", "other_mugs", "subset_mean") for x in fig[key])
+    assert 0 < fig["latent_change"][0] and 0 <= fig["frame_turn_deg"][0] <= 180
+    assert 0 < fig["centre_shift_2mm"] < 2

@@ -145,8 +145,66 @@ def single_shape_fit(category: str, index: int = 1, steps: int = 1500, batch_siz
             "iso_level_m": level, "iou": ious, "iou_mean": float(np.mean(ious))}
 
 
+def descriptor_noise(model: NDFModel, seed: int = 1, samples: int = 4, n_points: int = 2000, subsets: int = 32,
+                     subset_points: int = 512) -> dict:
+    """How steady the demo mug's handle-grasp descriptor (unit descriptors, distances 0-2) is on ``model``:
+
+    * ``resample``: between ``samples`` surface samples of ``n_points`` of the same mug in the same pose
+      (distances to the first sample);
+    * ``moves``: on the first sample, the grasp moved 1 cm along x, 1 cm along z, turned 30 deg about z;
+    * ``other_mugs``: each held-out mug's full cloud at its own handle grasp, against the first sample;
+    * ``latent_change`` (relative) and ``frame_turn_deg`` of the encoding between the samples;
+    * ``subset_mean``: the same as ``resample`` with each sample encoded as the mean latent of ``subsets``
+      random ``subset_points``-point subsets of it (averaging within one sample);
+    * ``centre_shift``: the descriptor moved by shifting the cloud's centre 2 mm, all else equal.
+    """
+    from nodtamp.bench.metrics import surface_cloud
+    from nodtamp.geometry import axis_angle_to_matrix, make_pose
+    from nodtamp.ndf.descriptor import DescriptorField, gripper_query_points
+
+    rng = np.random.default_rng(seed)
+    mugs = get_family("mug")
+    demo = mugs.demo_instance()
+    qp = torch.as_tensor(gripper_query_points(), dtype=torch.float32)
+    G = demo.frame("handle_grasp")
+
+    def encode(P: np.ndarray, k: int = 0):
+        pts = torch.as_tensor(P, dtype=torch.float32)
+        with torch.no_grad():
+            if not k:
+                return model.encode(pts)
+            idx = np.stack([rng.choice(len(P), subset_points, replace=False) for _ in range(k)])
+            enc = model.encode(pts[torch.as_tensor(idx)])
+        return dataclasses.replace(enc, latent=enc.latent.mean(0, keepdim=True), centre=pts.mean(0, keepdim=True))
+
+    def z(enc, T: np.ndarray) -> np.ndarray:
+        with torch.no_grad():
+            field = DescriptorField(model=model, encoded=enc, query_points=qp)
+            return field(torch.as_tensor(T, dtype=torch.float32)).numpy()
+
+    clouds = [surface_cloud(demo, np.eye(4), n_points, rng) for _ in range(samples)]
+    encs = [encode(P) for P in clouds]
+    z0 = z(encs[0], G)
+    moves = [make_pose(np.eye(3), [0.01, 0.0, 0.0]), make_pose(np.eye(3), [0.0, 0.0, 0.01]),
+             make_pose(axis_angle_to_matrix(np.array([0.0, 0.0, np.radians(30.0)])), [0.0, 0.0, 0.0])]
+    F0 = model.decoder_frame(encs[0])[0].detach().numpy()
+    sub = [z(encode(P, subsets), G) for P in clouds]
+    shifted = dataclasses.replace(encs[0], centre=encs[0].centre + torch.tensor([[0.002, 0.0, 0.0]]))
+    r = lambda xs: [round(float(x), 3) for x in xs]  # noqa: E731
+    return {
+        "resample": r(np.linalg.norm(z(e, G) - z0) for e in encs[1:]),
+        "moves": r(np.linalg.norm(z(encs[0], G @ M) - z0) for M in moves),
+        "other_mugs": r(np.linalg.norm(z(encode(surface_cloud(m, np.eye(4), n_points, rng)), m.frame("handle_grasp"))
+                                       - z0) for m in mugs.test_instances()),
+        "latent_change": r(float((e.latent - encs[0].latent).norm() / encs[0].latent.norm()) for e in encs[1:]),
+        "frame_turn_deg": r(rotation_angle_deg(F0, model.decoder_frame(e)[0].detach().numpy()) for e in encs[1:]),
+        "subset_mean": r(np.linalg.norm(x - sub[0]) for x in sub[1:]),
+        "centre_shift_2mm": round(float(np.linalg.norm(z(shifted, G) - z0)), 3),
+    }
+
+
 def main(argv: list[str] | None = None) -> None:
-    """``python -m nodtamp.bench.ndf_diagnostics fit-one|resample-iou ...``."""
+    """``python -m nodtamp.bench.ndf_diagnostics fit-one|resample-iou|descriptor-noise ...``."""
     ap = argparse.ArgumentParser(prog="python -m nodtamp.bench.ndf_diagnostics",
                                  description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -160,9 +218,16 @@ def main(argv: list[str] | None = None) -> None:
     res.add_argument("--category", default="mug")
     res.add_argument("--split", choices=("train", "test"), default="test")
     res.add_argument("--count", type=int, default=3)
+    noise = sub.add_parser("descriptor-noise", help="how steady the demo grasp's descriptor is over resamples")
+    noise.add_argument("--weights", default=None, metavar="FOLDER", help="a weights folder (default: shipped)")
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
-    if args.cmd == "fit-one":
+    if args.cmd == "descriptor-noise":
+        from nodtamp.ndf.weights import folder_provider
+
+        model = folder_provider(args.weights)("mug") if args.weights else load_model("mug")
+        print(json.dumps(descriptor_noise(model), indent=1))
+    elif args.cmd == "fit-one":
         over = {k: v for k, v in (("hidden", args.hidden), ("fourier_scale", args.fourier_scale)) if v is not None}
         print(json.dumps(single_shape_fit(args.category, args.index, args.steps, progress=True, **over), indent=1))
     else:
