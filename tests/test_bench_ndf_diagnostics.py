@@ -102,3 +102,11 @@ def test_descriptor_noise_reports_every_figure_on_the_shipped_mug():
     assert all(0 < x < 2 for key in ("resample", "moves", "other_mugs", "subset_mean") for x in fig[key])
     assert 0 < fig["latent_change"][0] and 0 <= fig["frame_turn_deg"][0] <= 180
     assert 0 < fig["centre_shift_2mm"] < 2
+
+
+def test_search_or_field_scores_the_found_and_the_true_grasp():
+    from nodtamp.bench.ndf_diagnostics import search_or_field
+
+    (row,) = search_or_field(range(1), budgets=((2, 5),))
+    assert row["seed"] == 0 and 0 < row["truth_loss"] < 2
+    assert set(row["2x5"]) == {"loss", "mm", "deg"} and 0 < row["2x5"]["loss"] < 2

@@ -203,8 +203,43 @@ def descriptor_noise(model: NDFModel, seed: int = 1, samples: int = 4, n_points:
     }
 
 
+def search_or_field(seeds: range = range(9), budgets: tuple[tuple[int, int], ...] = ((8, 80), (32, 300)),
+                    grasp: str = "handle") -> list[dict]:
+    """Per MugPicking test scene: the paper's grasp (every correction off, SE(3) search) at each optimiser
+    budget (starts, iterations) -- its descriptor distance, TCP error (mm, deg) -- and the true grasp's
+    descriptor distance. A wrong grasp scoring below the truth at every budget is the field's error; one
+    that a larger budget moves to the truth is the search's."""
+    from nodtamp.bench.metrics import grasp_error
+    from nodtamp.bench.paths import DEMO_DIR
+    from nodtamp.bench.skills import _truth_loss
+    from nodtamp.perception import segment_point_clouds
+    from nodtamp.skills import AdaptSettings, Corrections, adapt_skill, extract_skill, read_demo, segment_demo
+    from nodtamp.tasks import get_task
+
+    demo = read_demo(DEMO_DIR / ("mug_handle_cabinet.npz" if grasp == "handle" else "mug_rim_bin.npz"))
+    pick = extract_skill(demo, segment_demo(demo)[0], load_model)
+    task = get_task("MugPicking")
+    rows = []
+    for seed in seeds:
+        scene = task.make_scene(seed, split="test")
+        with task.make_backend(scene) as b:
+            clouds = segment_point_clouds(b.observe(), 2000, rng=seed)
+            G = b.world.get_pose("mug") @ scene.object("mug").instance.frame(f"{grasp}_grasp")  # scoring only
+        truth = _truth_loss(load_model, pick, np.asarray(clouds["mug"].points), G)
+        row: dict = {"seed": seed, "truth_loss": round(truth, 3)}
+        for n_starts, iters in budgets:
+            s = AdaptSettings(n_starts=n_starts, iters=iters, corrections=Corrections.off())
+            a = adapt_skill(pick, clouds, model_provider=load_model, settings=s)
+            mm, deg = grasp_error(a.T_world_grasp, G)
+            row[f"{n_starts}x{iters}"] = {"loss": round(float(a.losses[-1]), 3), "mm": round(mm, 1),
+                                          "deg": round(deg, 1)}
+        rows.append(row)
+        print(json.dumps(row), flush=True)
+    return rows
+
+
 def main(argv: list[str] | None = None) -> None:
-    """``python -m nodtamp.bench.ndf_diagnostics fit-one|resample-iou|descriptor-noise ...``."""
+    """``python -m nodtamp.bench.ndf_diagnostics fit-one|resample-iou|descriptor-noise|search-or-field ...``."""
     ap = argparse.ArgumentParser(prog="python -m nodtamp.bench.ndf_diagnostics",
                                  description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -220,9 +255,14 @@ def main(argv: list[str] | None = None) -> None:
     res.add_argument("--count", type=int, default=3)
     noise = sub.add_parser("descriptor-noise", help="how steady the demo grasp's descriptor is over resamples")
     noise.add_argument("--weights", default=None, metavar="FOLDER", help="a weights folder (default: shipped)")
+    sof = sub.add_parser("search-or-field", help="the paper's grasp at two optimiser budgets against the truth")
+    sof.add_argument("--seeds", type=int, default=9, help="MugPicking test scenes 0..N-1")
+    sof.add_argument("--grasp", choices=("handle", "rim"), default="handle")
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
-    if args.cmd == "descriptor-noise":
+    if args.cmd == "search-or-field":
+        search_or_field(range(args.seeds), grasp=args.grasp)
+    elif args.cmd == "descriptor-noise":
         from nodtamp.ndf.weights import folder_provider
 
         model = folder_provider(args.weights)("mug") if args.weights else load_model("mug")
