@@ -225,7 +225,7 @@ def search_or_field(seeds: range = range(9), budgets: tuple[tuple[int, int], ...
         with task.make_backend(scene) as b:
             clouds = segment_point_clouds(b.observe(), 2000, rng=seed)
             G = b.world.get_pose("mug") @ scene.object("mug").instance.frame(f"{grasp}_grasp")  # scoring only
-        truth = _truth_loss(load_model, pick, np.asarray(clouds["mug"].points), G)
+        truth = _truth_loss(load_model, pick, np.array(clouds["mug"].points, dtype=float), G)
         row: dict = {"seed": seed, "truth_loss": round(truth, 3)}
         for n_starts, iters in budgets:
             s = AdaptSettings(n_starts=n_starts, iters=iters, corrections=Corrections.off())

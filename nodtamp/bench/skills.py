@@ -171,7 +171,7 @@ def _pick(provider: Any, settings: Any, seeds: range, grasp: str = "handle") -> 
                     "loss": float(a.losses[-1]),
                     # The descriptor distance of the true grasp (scoring only): a found grasp that scores
                     # lower is the field's error, one that scores higher the search's.
-                    "truth_loss": _truth_loss(provider, pick, np.asarray(clouds["mug"].points, dtype=float), G),
+                    "truth_loss": _truth_loss(provider, pick, np.array(clouds["mug"].points, dtype=float), G),
                     # Which candidate of the grasp check won, and both mismatches (metres).
                     "grasp": "registration" if "grasp_registration" in a.meta else "field",
                     "grasp_mismatch_m": a.meta.get("grasp_mismatch_m"),
