@@ -342,7 +342,7 @@ def test_training_with_consistency_starts_from_given_weights(tmp_path):
     log = json.loads((tmp_path / "tuned" / "log.jsonl").read_text().splitlines()[-1])
     assert log["consistency"] is not None and np.isfinite(log["consistency"])
     # One small step from the given weights, not from a fresh initialisation (batch-norm statistics move more).
-    drift = max(float((a - b).abs().max()) for a, b in zip(base.parameters(), tuned.parameters(), strict=True))
+    drift = max(float((a - b).detach().abs().max()) for a, b in zip(base.parameters(), tuned.parameters(), strict=True))
     assert drift < 0.01
     other = dataclasses.replace(tuned_cfg, model=dataclasses.replace(small, hidden=24))
     with pytest.raises(InvalidInputError, match="init_from"):
