@@ -237,12 +237,17 @@ def descriptor_distance(field, z, T) -> float:
         return float((field(torch.as_tensor(T, dtype=torch.float32)) - z).norm(dim=-1)[0])
 
 
+def _handle_approach(model, mug, n: int, rng: np.random.Generator):
+    """Query points, the mug's surface cloud, an n-pose approach to its handle grasp and its features."""
+    qp = gripper_query_points()
+    P = surface_cloud(mug, np.eye(4), 1024, rng)
+    traj = approach_trajectory(mug.frame("handle_grasp"), n=n, back_off=0.04)
+    return qp, P, traj, descriptor(model, P, traj, qp)
+
+
 def test_batched_trajectory_follows_a_moved_cloud(mug_model, demo_mug):
     rng = np.random.default_rng(4)
-    qp = gripper_query_points()
-    P = surface_cloud(demo_mug, np.eye(4), 1024, rng)
-    traj = approach_trajectory(demo_mug.frame("handle_grasp"), n=6, back_off=0.04)
-    Z = descriptor(mug_model, P, traj, qp)
+    qp, P, traj, Z = _handle_approach(mug_model, demo_mug, 6, rng)
     g = random_pose(rng, 0.3)
     moved = P @ g[:3, :3].T + g[:3, 3]
     res = adapt_trajectory(mug_model, moved, Z, qp, demo_poses=traj, rng=np.random.default_rng(5), dof="se3")
@@ -302,11 +307,7 @@ def test_minima_are_the_distinct_solutions_best_first():
 
 
 def test_a_trajectory_can_be_built_on_the_next_minimum(mug_model, demo_mug):
-    rng = np.random.default_rng(4)
-    qp = gripper_query_points()
-    P = surface_cloud(demo_mug, np.eye(4), 1024, rng)
-    traj = approach_trajectory(demo_mug.frame("handle_grasp"), n=3, back_off=0.04)
-    Z = descriptor(mug_model, P, traj, qp)
+    qp, P, traj, Z = _handle_approach(mug_model, demo_mug, 3, np.random.default_rng(4))
     kw = dict(demo_poses=traj, dof="se3", n_starts=6, iters=60)
     best = adapt_trajectory(mug_model, P, Z, qp, rng=np.random.default_rng(5), **kw)
     second = adapt_trajectory(mug_model, P, Z, qp, rng=np.random.default_rng(5), rank=1, **kw)

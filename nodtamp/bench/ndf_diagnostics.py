@@ -210,21 +210,14 @@ def search_or_field(seeds: range = range(9), budgets: tuple[tuple[int, int], ...
     descriptor distance. A wrong grasp scoring below the truth at every budget is the field's error; one
     that a larger budget moves to the truth is the search's."""
     from nodtamp.bench.metrics import grasp_error
-    from nodtamp.bench.paths import DEMO_DIR
-    from nodtamp.bench.skills import _truth_loss
-    from nodtamp.perception import segment_point_clouds
-    from nodtamp.skills import AdaptSettings, Corrections, adapt_skill, extract_skill, read_demo, segment_demo
-    from nodtamp.tasks import get_task
+    from nodtamp.bench.skills import _truth_loss, demo_pick, perceived_mug_scene
+    from nodtamp.skills import AdaptSettings, Corrections, adapt_skill
 
-    demo = read_demo(DEMO_DIR / ("mug_handle_cabinet.npz" if grasp == "handle" else "mug_rim_bin.npz"))
-    pick = extract_skill(demo, segment_demo(demo)[0], load_model)
-    task = get_task("MugPicking")
+    pick = demo_pick(load_model, grasp)
     rows = []
     for seed in seeds:
-        scene = task.make_scene(seed, split="test")
-        with task.make_backend(scene) as b:
-            clouds = segment_point_clouds(b.observe(), 2000, rng=seed)
-            G = b.world.get_pose("mug") @ scene.object("mug").instance.frame(f"{grasp}_grasp")  # scoring only
+        with perceived_mug_scene(seed, grasp) as (_, clouds, _, G):
+            pass  # the clouds and the true grasp are all it scores; the scene closes
         truth = _truth_loss(load_model, pick, np.array(clouds["mug"].points, dtype=float), G)
         row: dict = {"seed": seed, "truth_loss": round(truth, 3)}
         for n_starts, iters in budgets:

@@ -27,10 +27,12 @@ segmented clouds of one observation.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -141,21 +143,30 @@ def _truth_loss(provider: Any, skill: Any, cloud: np.ndarray, T_world_ee: np.nda
     return float(np.linalg.norm(np.asarray(z).reshape(-1) - np.asarray(skill.features[-1]).reshape(-1)))
 
 
-def _pick(provider: Any, settings: Any, seeds: range, grasp: str = "handle") -> dict[str, Any]:
-    demo = read_demo(DEMO_DIR / "mug_handle_cabinet.npz")
-    if grasp == "rim":
-        demo = read_demo(DEMO_DIR / "mug_rim_bin.npz")
-    pick = extract_skill(demo, segment_demo(demo)[0], provider)
+def demo_pick(provider: Any, grasp: str = "handle") -> Any:
+    """The pick skill of the tabletop demo that grasps the mug by its ``grasp`` ("handle" or "rim")."""
+    demo = read_demo(DEMO_DIR / ("mug_rim_bin.npz" if grasp == "rim" else "mug_handle_cabinet.npz"))
+    return extract_skill(demo, segment_demo(demo)[0], provider)
+
+
+@contextlib.contextmanager
+def perceived_mug_scene(seed: int, grasp: str = "handle") -> Iterator[tuple[Any, dict, Any, np.ndarray]]:
+    """The MugPicking test scene ``seed``: its backend, the perceived clouds (2000 points), the mug's
+    instance and its true ``grasp`` frame T_world_grasp (4, 4) -- ground truth, to score only."""
     task = get_task("MugPicking")
+    scene = task.make_scene(seed, split="test")
+    with task.make_backend(scene) as b:
+        clouds = segment_point_clouds(b.observe(), 2000, rng=seed)
+        mug = scene.object("mug").instance
+        yield b, clouds, mug, b.world.get_pose("mug") @ mug.frame(f"{grasp}_grasp")
+
+
+def _pick(provider: Any, settings: Any, seeds: range, grasp: str = "handle") -> dict[str, Any]:
+    pick = demo_pick(provider, grasp)
     trials = []
     for seed in seeds:
-        scene = task.make_scene(seed, split="test")
-        with task.make_backend(scene) as b:
-            clouds = segment_point_clouds(b.observe(), 2000, rng=seed)
+        with perceived_mug_scene(seed, grasp) as (b, clouds, mug, G):
             a = adapt_skill(pick, clouds, model_provider=provider, settings=settings)
-            # Ground truth, to judge only.
-            mug = scene.object("mug").instance
-            G = b.world.get_pose("mug") @ mug.frame(f"{grasp}_grasp")
             mm, deg = grasp_error(a.T_world_grasp, G)  # angle up to the gripper's half-turn symmetry
             steps, _ = _pick_steps(b, a.T_world_ee)
             out = b.execute(steps) if steps is not None else None
