@@ -287,13 +287,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--device", default="cpu", choices=("cpu", "cuda"),
                    help="where to train; the weights load and run on the CPU either way")
     p.add_argument("--out-dir", default=None, help="write the weights here (default: the shipped weights folder)")
-    p.add_argument("--init-from", default=None, metavar="FILE",
-                   help="start from these weights (<category>.pt) instead of a random initialisation (fine-tuning)")
-    p.add_argument("--consistency", type=float, default=0.0, metavar="W",
-                   help="weight of the descriptor-consistency term: two views of one shape in one pose should "
-                        "give the same descriptors (default 0, as the shipped weights)")
-    p.add_argument("--lr", type=float, default=None, help="initial step size (default 1e-3)")
-    p.add_argument("--lr-final", type=float, default=None, help="final step size of the cosine decay (default 1e-4)")
+    p.add_argument("--init-from", metavar="FILE", help="fine-tune: start from these weights (<category>.pt)")
+    p.add_argument("--consistency", type=float, default=0.0, metavar="W", help="weight of the descriptor-"
+                   "consistency term between two views of one shape (default 0, as the shipped weights)")
+    p.add_argument("--lr", type=float, help="initial step size (default 1e-3)")
+    p.add_argument("--lr-final", type=float, help="final step size of the cosine decay (default 1e-4)")
     p.set_defaults(func=_cmd_train_ndf)
 
     p = sub.add_parser("bench", help="run a benchmark and print its figures")
