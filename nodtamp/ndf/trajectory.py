@@ -23,6 +23,11 @@ from nodtamp.ndf.poses import WORLD_UP, check_dof, random_start_poses, yaw_start
 
 TRAJECTORY_MODES = ("batched", "sequential")
 
+# Adam steps of a trajectory refinement (the paper's gradient-descent reference).
+ADAM_REFINE_ITERS = 150
+# Largest turn (rad) of a trajectory refinement about the key pose it starts from, with a yaw window.
+REFINE_MAX_TURN_RAD = float(np.radians(10.0))
+
 
 class NoMinimumError(NodTampError):
     """The random-start solve found fewer distinct minima than the rank asked for."""
@@ -30,10 +35,6 @@ class NoMinimumError(NodTampError):
     def __init__(self, rank: int, found: int):
         self.rank, self.found = int(rank), int(found)
         super().__init__(f"no minimum of rank {rank}: the starts found {found} distinct minima (ranks 0-{found - 1})")
-# Adam steps of a trajectory refinement (the paper's gradient-descent reference).
-ADAM_REFINE_ITERS = 150
-# Largest turn (rad) of a trajectory refinement about the key pose it starts from, with a yaw window.
-REFINE_MAX_TURN_RAD = float(np.radians(10.0))
 
 
 @dataclass(frozen=True)

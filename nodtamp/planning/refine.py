@@ -209,7 +209,7 @@ class _Refiner:
         if reach.reason is not None:
             self.timer.add("motion", time.perf_counter() - t0)
             self.messages.append(f"motion to {action} ({cand.label}) failed: {reach.message}")
-            return StepFailure(reach.reason, reach.message, action, cand.label, target)
+            return StepFailure(reach.reason, reach.message, action, cand.label)
         self._commit(action, cand, a, poses, pick, target, reach, t0)
         return None
 

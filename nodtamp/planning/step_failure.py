@@ -28,7 +28,6 @@ class StepFailure:
     message: str
     action: Any
     label: str
-    target: str | None = None  # the skill's target object (None: the adaptation failed)
 
     @property
     def movable(self) -> bool:
