@@ -36,7 +36,7 @@ def _cmd_train_ndf(args: argparse.Namespace) -> int:
     train_ndf(args.category, args.steps, seed=args.seed, run_dir=args.run_dir, threads=args.threads,
               frame=args.frame, export=not args.no_export, design=args.design, device=args.device,
               out_dir=args.out_dir, init_from=args.init_from, consistency=args.consistency, lr=args.lr,
-              lr_final=args.lr_final)
+              lr_final=args.lr_final, tabletop_views=args.tabletop_views, partial_fraction=args.partial_fraction)
     return 0
 
 
@@ -292,6 +292,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "consistency term between two views of one shape (default 0, as the shipped weights)")
     p.add_argument("--lr", type=float, help="initial step size (default 1e-3)")
     p.add_argument("--lr-final", type=float, help="final step size of the cosine decay (default 1e-4)")
+    p.add_argument("--tabletop-views", type=float, default=0.0, metavar="F",
+                   help="fraction of partial views seen as by the tabletop cameras, from above (default 0)")
+    p.add_argument("--partial-fraction", type=float, metavar="F", help="fraction of partial clouds (default 0.5)")
     p.set_defaults(func=_cmd_train_ndf)
 
     p = sub.add_parser("bench", help="run a benchmark and print its figures")

@@ -113,6 +113,7 @@ def _refine_settings(method: Method, settings: SolveSettings, adapt_settings: An
         joint_speed_rad_s=settings.joint_speed_rad_s,
         plan_motion=method.motion is Motion.RRT,
         next_minimum_tries=int(c.next_minimum_tries) if c.next_minimum else 0,
+        turn_lookahead=bool(c.turn_lookahead),
     )
 
 

@@ -31,7 +31,7 @@ from nodtamp.ndf.layers import VNLeakyReLU, VNLinearLeakyReLU
 from nodtamp.ndf.model import principal_frame
 from nodtamp.ndf.optimize import optimize_poses
 from nodtamp.ndf.poses import yaw_offsets, yaw_start_poses
-from nodtamp.ndf.training import TrainConfig, partial_view, train
+from nodtamp.ndf.training import OccupancyDataset, TrainConfig, partial_view, tabletop_view, train
 from nodtamp.ndf.weights import WEIGHTS_DIR
 from nodtamp.shapes import get_family
 
@@ -134,6 +134,28 @@ def test_partial_view_is_a_visible_subset():
     sphere /= np.linalg.norm(sphere, axis=1, keepdims=True)
     view = partial_view(sphere, rng, n_cameras=1)
     assert 0.2 * len(sphere) < len(view) < 0.8 * len(sphere)
+
+
+def test_a_tabletop_view_sees_a_standing_object_from_above_only():
+    rng = np.random.default_rng(0)
+    sphere = rng.normal(size=(4000, 3))
+    sphere /= np.linalg.norm(sphere, axis=1, keepdims=True)
+    sphere[:, 2] += 1.0  # standing on z = 0
+    view = tabletop_view(sphere, rng, n_cameras=4)
+    assert 0.3 * len(sphere) < len(view) < 0.9 * len(sphere)
+    # A camera 30-70 deg above the horizon sees the hemisphere facing it, no lower than 1 - cos(30 deg).
+    assert view[:, 2].min() > 1.0 - np.cos(np.radians(30.0)) - 0.02
+    assert (sphere[:, 2] < 0.1).sum() > 0
+    assert len(tabletop_view(sphere, rng, n_cameras=1)) < len(view)
+
+
+def test_the_view_bank_mixes_tabletop_and_random_views_as_configured():
+    mugs = get_family("mug").train_instances()[:1]
+    cfg = TrainConfig(category="mug", surface_samples=512, views_per_instance=4, tabletop_views=0.5)
+    data = OccupancyDataset(mugs, cfg, np.random.default_rng(0))
+    # Cameras above the base: the tabletop views (the last two) see nothing within 3 mm of it.
+    assert [bool(v[:, 2].min() > 0.003 - 1e-9) for v in data.views[0][2:]] == [True, True]
+    assert len(data.views[0]) == 4
 
 
 def test_training_checkpoints_and_resumes(tmp_path):

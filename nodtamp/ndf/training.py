@@ -58,6 +58,11 @@ class TrainConfig:
     consistency_temperature: float = 0.1
     # A weights file (<category>.pt) the run starts from instead of a random initialisation (fine-tuning).
     init_from: str | None = None
+    # The fraction of each instance's partial views drawn as a tabletop rig sees an upright object
+    # (:func:`tabletop_view`) instead of from random directions. The tasks' clouds are such views, and
+    # measured on the shipped mug field (trained on random views only), the true grasp's descriptor moves
+    # 0.29-0.94 between a test mug's perceived cloud and its full surface -- more than between mugs.
+    tabletop_views: float = 0.0
 
     def to_dict(self) -> dict:
         """Plain containers only (as stored in checkpoints and the weights' JSON)."""
@@ -97,6 +102,29 @@ def partial_view(points: np.ndarray, rng: np.random.Generator, n_cameras: int = 
     return points[np.fromiter(keep, dtype=int)]
 
 
+def tabletop_view(points: np.ndarray, rng: np.random.Generator, n_cameras: int = 4,
+                  elevation_deg: tuple[float, float] = (30.0, 70.0), distance: float | None = None,
+                  floor_m: float = 0.003) -> np.ndarray:
+    """Surface points (M, 3), object frame (z up, base on z = 0 as the shapes stand), seen by ``n_cameras``
+    cameras above the base plane (elevations uniform in ``elevation_deg``, azimuths at random) as a
+    tabletop rig sees an object standing on the table: points within ``floor_m`` of the base rest on
+    the table and are hidden with the underside.
+
+    distance: camera distance from the centroid in metres (default: 8x the cloud's extent).
+    """
+    centre = points.mean(0)
+    if distance is None:
+        distance = 8.0 * float(np.max(points.max(0) - points.min(0)))
+    above = np.flatnonzero(points[:, 2] > points[:, 2].min() + floor_m)
+    pts = points[above]
+    keep: set[int] = set()
+    for _ in range(n_cameras):
+        az, el = rng.uniform(0.0, 2 * np.pi), np.radians(rng.uniform(*elevation_deg))
+        d = np.array([np.cos(az) * np.cos(el), np.sin(az) * np.cos(el), np.sin(el)])
+        keep.update(hidden_point_removal(pts, centre + distance * d).tolist())
+    return pts[np.fromiter(keep, dtype=int)]
+
+
 class OccupancyDataset:
     """Shape instances of one category with cached surface samples and partial views."""
 
@@ -117,8 +145,11 @@ class OccupancyDataset:
             # exact occupancy: the smooth regression target that makes the trunk learn geometry early.
             dense = np.asarray(mesh.sample(4 * cfg.surface_samples, seed=int(rng.integers(2**31))))
             self.trees.append(cKDTree(np.vstack([surface, dense])))
+            n_table = int(round(cfg.tabletop_views * cfg.views_per_instance))
             self.views.append(
-                [partial_view(surface, rng, n_cameras=int(rng.integers(1, 4))) for _ in range(cfg.views_per_instance)]
+                [partial_view(surface, rng, n_cameras=int(rng.integers(1, 4)))
+                 for _ in range(cfg.views_per_instance - n_table)]
+                + [tabletop_view(surface, rng, n_cameras=int(rng.integers(2, 5))) for _ in range(n_table)]
             )
             lo, hi = mesh.bounds
             self.bounds.append((lo - 0.03, hi + 0.03))

@@ -17,7 +17,8 @@ DESIGNS = tuple(DESIGN_LOCAL_CHANNELS)
 def train_ndf(category: str, steps: int, *, seed: int = 0, run_dir: str | None = None, threads: int = 0,
               frame: str = "latent", export: bool = True, design: str = "global", device: str = "cpu",
               out_dir: str | None = None, init_from: str | None = None, consistency: float = 0.0,
-              lr: float | None = None, lr_final: float | None = None) -> None:
+              lr: float | None = None, lr_final: float | None = None, tabletop_views: float = 0.0,
+              partial_fraction: float | None = None) -> None:
     """Train the descriptor field of ``category`` (resuming from ``run_dir``), calibrate its iso level,
     report occupancy IoU and (``export``) write the weights with their provenance JSON (to ``out_dir``,
     default the shipped weights folder).
@@ -25,7 +26,8 @@ def train_ndf(category: str, steps: int, *, seed: int = 0, run_dir: str | None =
     ``init_from``: a weights file to start from (fine-tuning; its architecture is kept, ``design`` and
     ``frame`` are then unused); ``consistency``: the weight of the descriptor-consistency term
     (:class:`~nodtamp.ndf.training.TrainConfig`); ``lr`` / ``lr_final``: the step sizes' cosine schedule
-    (default: TrainConfig's)."""
+    (default: TrainConfig's); ``tabletop_views`` / ``partial_fraction``: TrainConfig's fields of those names
+    (which partial views the clouds are, and how many of the clouds)."""
     import dataclasses
 
     import torch
@@ -48,9 +50,15 @@ def train_ndf(category: str, steps: int, *, seed: int = 0, run_dir: str | None =
         model_cfg = read_weights(Path(init_from), category).cfg
         design = "local-free" if model_cfg.local_invariants == "free" and model_cfg.local_channels else (
             "local" if model_cfg.local_channels else "global")
-    schedule = {k: float(v) for k, v in (("lr", lr), ("lr_final", lr_final)) if v is not None}
+    if not 0.0 <= tabletop_views <= 1.0:
+        raise InvalidInputError("--tabletop-views", tabletop_views, "a fraction in [0, 1]")
+    if partial_fraction is not None and not 0.0 <= partial_fraction <= 1.0:
+        raise InvalidInputError("--partial-fraction", partial_fraction, "a fraction in [0, 1]")
+    given = (("lr", lr), ("lr_final", lr_final), ("partial_fraction", partial_fraction))
+    optional = {k: float(v) for k, v in given if v is not None}
     cfg = TrainConfig(category=category, steps=steps, seed=seed, model=model_cfg, consistency_weight=float(consistency),
-                      init_from=None if init_from is None else str(init_from), **schedule)
+                      init_from=None if init_from is None else str(init_from), tabletop_views=float(tabletop_views),
+                      **optional)
     run_path = Path(run_dir or f"runs/ndf-{category}" + ("" if design == "global" else f"-{design}"))
     model = train(cfg, run_path, device=device)
     level, scores = calibrate_iso_level(model, get_family(category).train_instances()[:6])

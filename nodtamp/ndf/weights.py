@@ -69,7 +69,9 @@ def _command(cfg: Any) -> str:
         cmd += f" --design {cfg.model.design}" if cfg.model.design != "global" else ""
     if getattr(cfg, "consistency_weight", 0.0):
         cmd += f" --consistency {cfg.consistency_weight:g}"
-    for flag, name, default in (("--lr", "lr", 1e-3), ("--lr-final", "lr_final", 1e-4)):
+    for flag, name, default in (("--lr", "lr", 1e-3), ("--lr-final", "lr_final", 1e-4),
+                                ("--tabletop-views", "tabletop_views", 0.0),
+                                ("--partial-fraction", "partial_fraction", 0.5)):
         if getattr(cfg, name, default) != default:
             cmd += f" {flag} {getattr(cfg, name):g}"
     return cmd

@@ -12,9 +12,19 @@ import numpy as np
 from nodtamp.planning.sweep import follow_ik, ik_or_none
 from nodtamp.skills import GRIPPER, HAND_OBJECT, AdaptationError, grasp_relation
 
-__all__ = ["HALF_TURN_Z", "order_by_next_reach"]
+__all__ = ["HALF_TURN_Z", "order_by_next_reach", "tracks"]
 
 HALF_TURN_Z = np.diag([-1.0, -1.0, 1.0, 1.0])  # a TCP frame turned by pi about its approach (z) axis
+
+
+def tracks(kin: Any, poses: np.ndarray, q: np.ndarray, seed: int) -> bool:
+    """Whether the arm can carry out set-points ``poses`` (K, 4, 4): the key (last) pose in reach, and the
+    set-points followed from the first one's IK (a key pose in reach may still leave the way in beyond
+    the joint limits: a frame carried into its stand). ``q`` (7,) seeds the IK."""
+    if ik_or_none(kin, poses[-1], q, seed) is None:
+        return False
+    q_first = ik_or_none(kin, poses[0], q, seed)
+    return q_first is not None and follow_ik(kin, q_first, poses) is not None
 
 
 def order_by_next_reach(
@@ -42,15 +52,7 @@ def order_by_next_reach(
     except AdaptationError:
         return variants, None
 
-    def reaches(poses: np.ndarray) -> bool:
-        # The key pose, then the skill's set-points tracked up to it from their first pose's IK: a key pose
-        # in reach may still leave the way in beyond the joint limits (a frame carried into its stand).
-        if ik_or_none(kin, poses[-1], q, seed) is None:
-            return False
-        q_first = ik_or_none(kin, poses[0], q, seed)
-        return q_first is not None and follow_ik(kin, q_first, poses) is not None
-
-    reach = [reaches(a.T_world_ee @ (HALF_TURN_Z if k else np.eye(4))) for k in range(2)]
+    reach = [tracks(kin, a.T_world_ee @ (HALF_TURN_Z if k else np.eye(4)), q, seed) for k in range(2)]
     if reach[0] or not reach[1]:
         return variants, a
     return [variants[1], variants[0]], a

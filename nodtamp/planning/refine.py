@@ -14,6 +14,7 @@ object) is one another order of the actions may avoid, since that neighbour may 
 
 from __future__ import annotations
 
+import functools
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -30,6 +31,7 @@ from nodtamp.planning.motion import PlanningScene, to_joint_path
 from nodtamp.planning.pre_pose import after_skill, approach_pose, demo_direction, line, pre_poses
 from nodtamp.planning.step_failure import RefineFailure, StepFailure
 from nodtamp.planning.sweep import follow_ik, ik_or_none, sweep_collisions, sweep_message
+from nodtamp.planning.turn_lookahead import tracked_from_pre_pose, turn_for_later
 from nodtamp.sim.kinematics import PandaKinematics
 from nodtamp.skills import GRIPPER, HAND_OBJECT, AdaptationError, grasp_relation
 
@@ -64,7 +66,9 @@ class RefineSettings:
     sweep_check: a step whose tracked set-points sweep the arm into another object fails (with
     ``plan_motion`` only); next_minimum_tries: a step the arm cannot carry out is adapted again from the
     next distinct minima of its key pose, up to this many times (``adapt`` is then called with ``rank=``;
-    the ``next_minimum`` correction, 0 for the paper's method)."""
+    the ``next_minimum`` correction, 0 for the paper's method); turn_lookahead: a placement a later skill
+    works on is turned about its symmetry axis where that brings the later skill into reach
+    (:mod:`nodtamp.planning.turn_lookahead`; the ``turn_lookahead`` correction, off for the paper's method)."""
 
     approach_m: float = 0.08
     lift_m: float = 0.12
@@ -74,6 +78,7 @@ class RefineSettings:
     plan_motion: bool = True
     sweep_check: bool = True
     next_minimum_tries: int = 0
+    turn_lookahead: bool = False
 
 
 @dataclass(frozen=True, eq=False)
@@ -125,9 +130,10 @@ class _Refiner:
         self.T_world_ee_grasp: np.ndarray | None = None
         # (step index, the state it was adapted in, the adapted skill) from a pick's look-ahead.
         self.lookahead: tuple[int, Any, Any] | None = None
+        self.candidates: list[Any] = []
 
     def run(self, skeleton: Any, binding: Any) -> Refinement:
-        candidates = list(binding.candidates)
+        candidates = self.candidates = list(binding.candidates)
         for i_step, (action, cand) in enumerate(zip(skeleton.actions, candidates, strict=True)):
             next_cand = candidates[i_step + 1] if i_step + 1 < len(candidates) else None
             failure = self._step(i_step, action, cand, next_cand)
@@ -174,9 +180,11 @@ class _Refiner:
         """Motion into and out of the adapted skill ``a`` (a pick as adapted or turned half a turn), committed
         to the plan; or why the arm cannot carry it out."""
         self.state = a.constraints
-        poses = a.T_world_ee
         pick = cand.skill.mode == HAND_OBJECT
         target = a.bindings[cand.skill.target]
+        if not pick and self.settings.turn_lookahead:
+            a = self._turned_for_later(i_step, action, a)
+        poses = a.T_world_ee
 
         t0 = time.perf_counter()
         direction = None if pick else demo_direction(a)
@@ -185,8 +193,8 @@ class _Refiner:
         # A parallel-jaw grasp turned half a turn about its approach axis closes on the same contacts;
         # the turned one may be the one the wrist's joint range allows (a pick only: the held object's
         # pose in the hand is what an object-object skill is about).
-        turned = poses @ HALF_TURN_Z
-        variants = [poses, turned] if pick else [poses]
+        half_turned = poses @ HALF_TURN_Z
+        variants = [poses, half_turned] if pick else [poses]
         self.lookahead = None
         if pick and next_cand is not None:
             t_look = time.perf_counter()
@@ -200,7 +208,7 @@ class _Refiner:
         for variant in variants:
             reach = self._connect(variant, pick, target, direction, after_ignore)
             if reach.reason is None:
-                if variant is turned:
+                if variant is half_turned:
                     poses = variant
                     self.state = dict(self.state)
                     self.state[(target, GRIPPER)] = grasp_relation(poses[-1], np.asarray(self.clouds[target].points))
@@ -212,6 +220,22 @@ class _Refiner:
             return StepFailure(reach.reason, reach.message, action, cand.label)
         self._commit(action, cand, a, poses, pick, target, reach, t0)
         return None
+
+    def _turned_for_later(self, i_step: int, action: Any, a: Any) -> Any:
+        """The placement ``a``, turned where that brings a later skill on the placed object into reach
+        (:func:`turn_for_later`)."""
+        if self.T_world_ee_grasp is None:
+            return a
+        t0 = time.perf_counter()
+        s = self.settings
+        trackable = functools.partial(tracked_from_pre_pose, self.kin, self.q, self.seed, s.approach_m, s.lift_m,
+                                      s.retreat_m)
+        a, message = turn_for_later(a, i_step, self.candidates, self.clouds, self.T_world_ee_grasp, self.adapt,
+                                    trackable)
+        self.timer.add("adaptation", time.perf_counter() - t0)
+        if message:
+            self.messages.append(f"{action}: {message}")
+        return a
 
     def _commit(
         self, action: Any, cand: Any, a: Any, poses: np.ndarray, pick: bool, target: str, reach: _Reach,

@@ -50,6 +50,9 @@ class Correction(str, enum.Enum):
     * ``SUPPORT_CORRECTION``: fired where the objects touch in few points; taken when the height moved.
     * ``NEXT_MINIMUM``: fired and taken on a skill adapted from a minimum other than ndf-optimize's best
       (the planner found the arm could not carry out the best one).
+    * ``TURN_LOOKAHEAD``: fired on a placement a later skill works on (a tool hung on the frame just put
+      into its stand) when that later skill is out of reach as planned; taken when the placement was
+      turned about its symmetry axis.
     """
 
     UPRIGHT_PRIOR = "upright_prior"
@@ -62,6 +65,7 @@ class Correction(str, enum.Enum):
     TARGET_REGISTRATION = "target_registration"
     SUPPORT_CORRECTION = "support_correction"
     NEXT_MINIMUM = "next_minimum"
+    TURN_LOOKAHEAD = "turn_lookahead"
 
     def __str__(self) -> str:
         return str(self.value)
@@ -128,6 +132,13 @@ class Corrections:
       (a stream's next sample, as in PDDLStream; Algorithm 1 takes the best minimum only). A blurry field's
       best minimum of a grasp is often its upside-down or turned twin, which the table or the wrist's range
       rules out. Every skill whose best minimum the arm cannot carry out.
+    * ``turn_lookahead``: a placement that a later skill works on (a frame put into its stand, then a tool
+      hung on it) is looked ahead: the later skill is adapted once on the belief after the placement, and
+      where the arm cannot carry it out, the placement is turned about the inserted part's vertical axis by
+      the smallest turn (steps of 15 deg) that brings it into reach -- only where the target's cloud around
+      that axis maps onto itself under the turn (a peg in a round hole stands at any heading; the demo's
+      heading relative to the stand is one of many). Algorithm 1 adapts each skill alone, and the demo's
+      heading can leave the later skill beyond the wrist's range. Placements a later skill works on.
 
     The constants are in SI units as their names say (``_m`` metres, ``_deg`` degrees).
     """
@@ -142,6 +153,7 @@ class Corrections:
     target_registration: bool = True
     support_correction: bool = True
     next_minimum: bool = True
+    turn_lookahead: bool = True
 
     # The region between the Panda's finger pads in the TCP frame: pad half-width (x), half the maximum
     # opening (y, the closing axis), pad half-length (z, the approach axis).

@@ -1,0 +1,219 @@
+"""A placement turned about a vertical axis it is symmetric about -- a peg in a round hole -- so that a
+later skill on the placed object is in reach (the ``turn_lookahead`` correction).
+
+A frame whose peg stands in a round hole can stand at any heading; the field and the target registration
+give it one (the demo's, relative to the stand), and the tool hung on it later must be reached at that
+heading. Where the later skill cannot be carried out as planned, the placement is turned about the
+inserted part's vertical axis by the smallest turn that brings the later skill into reach -- when the
+target's cloud around that axis looks the same after the turn (a round hole turned is the same hole; a
+square one is not).
+
+Looked ahead by adapting the later skills once on the belief after the placement (the placed object's
+cloud moved as the plan moves it): the pick of the object the later skill carries, then the later skill.
+Turning the placement turns the placed object, and the later skill with it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from nodtamp.geometry import invert_pose, make_pose, rot_z
+from nodtamp.perception import PointCloud
+from nodtamp.planning.grasp_variants import HALF_TURN_Z
+from nodtamp.planning.pre_pose import after_skill, demo_direction, line, pre_poses
+from nodtamp.planning.sweep import follow_ik, ik_or_none
+from nodtamp.skills import HAND_OBJECT, AdaptationError, Correction, CorrectionUse
+
+__all__ = [
+    "Trackable", "Turn", "choose_turn", "circle_centre", "insertion_axis", "later_skill_on", "symmetric_under_turn",
+    "tracked_from_pre_pose", "turn_for_later", "turned",
+]
+
+# Turns tried, smallest first, both ways: every TURN_STEP_DEG up to half a turn.
+TURN_STEP_DEG = 15.0
+# The inserted part: the placed object's points this far below the target's top, within this distance
+# (horizontally) of the target's points.
+INSERT_DEPTH_M = 0.005
+FOOTPRINT_M = 0.01
+# The target's points around the axis that must map onto themselves under a turn: those within this band
+# beyond the target's nearest points to the axis (a hole's rim), at least SYMMETRY_MIN_POINTS of them,
+# each turned point within SYMMETRY_TOL_M of one (or of twice the points' own spacing, where wider).
+SYMMETRY_BAND_M = 0.005
+SYMMETRY_MIN_POINTS = 8
+SYMMETRY_TOL_M = 0.002
+# Pre-poses the look-ahead tries (each costs an IK with restarts): the far ones and the configured distance.
+LOOKAHEAD_PRE_POSES = 3
+
+
+@dataclass(frozen=True, eq=False)
+class Turn:
+    """A placement turned by ``theta_rad`` about the vertical through ``axis_xy`` (2,) metres (world):
+    its TCP set-points ``T_world_ee`` (K, 4, 4); ``fired``: the later skill was out of reach as planned."""
+
+    theta_rad: float
+    axis_xy: np.ndarray
+    T_world_ee: np.ndarray
+    fired: bool = True
+
+
+def turned(T: np.ndarray, axis_xy: np.ndarray, theta: float) -> np.ndarray:
+    """Poses ``T`` (..., 4, 4) turned by ``theta`` (rad) about the vertical line through ``axis_xy`` (2,)."""
+    c = np.array([axis_xy[0], axis_xy[1], 0.0])
+    R = rot_z(theta)
+    return make_pose(R, c - R @ c) @ T
+
+
+def circle_centre(xy: np.ndarray) -> np.ndarray:
+    """Centre (2,) of the least-squares circle through points ``xy`` (N, 2) (Kasa's algebraic fit): a
+    camera sees half of a lying peg, whose points' mean is off its axis by two thirds of its radius."""
+    A = np.column_stack([xy, np.ones(len(xy))])
+    b = -(xy**2).sum(1)
+    D, E, _ = np.linalg.lstsq(A, b, rcond=None)[0]
+    return np.array([-D / 2.0, -E / 2.0])
+
+
+def insertion_axis(P_held: np.ndarray, P_target: np.ndarray) -> np.ndarray | None:
+    """The (x, y) (2,) of the vertical axis of the part of ``P_held`` (N, 3) inside ``P_target`` (M, 3)
+    (both world metres, the held object where the placement leaves it), or None where no part of the
+    held object is lower than the target's top within the target's footprint."""
+    flat = cKDTree(P_target[:, :2])
+    d, idx = flat.query(P_held[:, :2])
+    over = d < FOOTPRINT_M
+    if not over.any():
+        return None
+    z_top = float(np.max(P_target[idx[over], 2]))
+    inside = P_held[over & (P_held[:, 2] < z_top - INSERT_DEPTH_M)]
+    if len(inside) < SYMMETRY_MIN_POINTS:
+        return None
+    centre = circle_centre(inside[:, :2])
+    spread = float(np.max(np.linalg.norm(inside[:, :2] - inside[:, :2].mean(0), axis=1)))
+    # A part that is no arc (a flat blade) fits a circle far off or not at all: its mean, then.
+    if not np.all(np.isfinite(centre)) or np.linalg.norm(centre - inside[:, :2].mean(0)) > spread:
+        return inside[:, :2].mean(0)
+    return centre
+
+
+def symmetric_under_turn(P_target: np.ndarray, axis_xy: np.ndarray, theta: float) -> bool:
+    """Whether the target's points (M, 3) nearest the vertical axis through ``axis_xy`` (2,) -- a band
+    beyond the nearest of them, the rim of a hole -- map onto themselves turned by ``theta`` (rad) about
+    it, each within a tolerance of one."""
+    r = np.linalg.norm(P_target[:, :2] - axis_xy, axis=1)
+    near = P_target[r < np.percentile(r, 1) + SYMMETRY_BAND_M]
+    if len(near) < SYMMETRY_MIN_POINTS:
+        return False
+    tree = cKDTree(near)
+    spacing = float(np.median(tree.query(near, k=2)[0][:, 1]))
+    M = turned(np.eye(4), axis_xy, theta)
+    d, _ = tree.query(near @ M[:3, :3].T + M[:3, 3])
+    return bool(np.all(d <= max(SYMMETRY_TOL_M, 2.0 * spacing)))
+
+
+def later_skill_on(candidates: Sequence[Any], i_step: int, placed: str) -> tuple[Any, Any] | None:
+    """(the pick, the object-object skill) of the two steps after ``i_step`` when the second puts the
+    object the first picks onto ``placed`` (hang a tool on the frame just put into its stand); else None."""
+    if i_step + 2 >= len(candidates):
+        return None
+    pick, later = candidates[i_step + 1], candidates[i_step + 2]
+    if pick.skill.mode != HAND_OBJECT or later.skill.mode == HAND_OBJECT:
+        return None
+    picked = pick.bindings.get(pick.skill.target, pick.skill.target)
+    carried = later.bindings.get(later.skill.params[0], later.skill.params[0])
+    onto = later.bindings.get(later.skill.target, later.skill.target)
+    return (pick, later) if carried == picked and onto == placed and picked != placed else None
+
+
+Trackable = Callable[[np.ndarray, "np.ndarray | None", bool], bool]
+"""(TCP set-points (K, 4, 4), direction of motion (3,) or None, pick?) -> whether the arm can carry them out."""
+
+
+def tracked_from_pre_pose(
+    kin: Any, q: np.ndarray, seed: int, approach_m: float, lift_m: float, retreat_m: float, poses: np.ndarray,
+    direction: np.ndarray | None, pick: bool,
+) -> bool:
+    """Whether one of the first pre-poses (:func:`pre_poses`) of set-points ``poses`` (K, 4, 4) has IK
+    (seeded at ``q`` (7,)) from which the approach, the set-points and the lift or retreat are tracked as
+    refinement tracks them: a look-ahead's check, without the motion to the pre-pose or the sweep."""
+    after = after_skill(poses[-1], pick, lift_m, retreat_m)
+    for pre in pre_poses(poses, approach_m, pick, direction)[:LOOKAHEAD_PRE_POSES]:
+        q_pre = ik_or_none(kin, pre, q, seed)
+        way = np.concatenate([line(pre, poses[0]), poses, line(poses[-1], after)])
+        if q_pre is not None and follow_ik(kin, q_pre, way) is not None:
+            return True
+    return False
+
+
+def choose_turn(
+    a: Any, held: str, target: str, clouds: Mapping[str, Any], T_world_ee_grasp: np.ndarray, later: tuple[Any, Any],
+    adapt: Any, trackable: Trackable,
+) -> Turn | None:
+    """The smallest turn of the adapted placement ``a`` (of ``held`` on ``target``) that keeps it on the
+    target's symmetry and brings the ``later`` skills (:func:`later_skill_on`) into reach, as ``trackable``
+    judges set-points; a Turn of 0 with ``fired=False`` when they are in reach as planned, and with
+    ``fired=True`` when no turn helps; None when the look-ahead cannot tell (no inserted part, the later
+    skills not adapted). ``clouds``: the belief before the placement; ``T_world_ee_grasp``: the held
+    object's grasp."""
+    poses = a.T_world_ee
+    P_held = np.asarray(clouds[held].points, dtype=float)
+    T_move = poses[-1] @ invert_pose(T_world_ee_grasp)
+    P_placed = P_held @ T_move[:3, :3].T + T_move[:3, 3]
+    P_target = np.asarray(clouds[target].points, dtype=float)
+    axis = insertion_axis(P_placed, P_target)
+    if axis is None:
+        return None
+    belief = dict(clouds)
+    belief[held] = PointCloud(clouds[held].name, clouds[held].category, P_placed.astype(np.float32))
+    pick, skill = later
+    try:
+        a_pick = adapt(pick.skill, belief, pick.bindings, a.constraints)
+        a_later = adapt(skill.skill, belief, skill.bindings, a_pick.constraints)
+    except AdaptationError:
+        return None
+    H, H_dir, place_dir = a_later.T_world_ee, demo_direction(a_later), demo_direction(a)
+
+    def later_reaches(theta: float) -> bool:
+        H_theta, d = turned(H, axis, theta), rot_z(theta) @ H_dir
+        return trackable(H_theta, d, False) or trackable(H_theta @ HALF_TURN_Z, d, False)
+
+    if later_reaches(0.0):
+        return Turn(0.0, axis, poses, fired=False)
+    steps = np.arange(1, int(180.0 / TURN_STEP_DEG) + 1) * np.radians(TURN_STEP_DEG)
+    thetas = [s * sign for s in steps for sign in (1.0, -1.0) if sign > 0 or s < np.pi - 1e-9]
+    for theta in thetas:
+        if not symmetric_under_turn(P_target, axis, theta) or not later_reaches(theta):
+            continue
+        poses_theta = turned(poses, axis, theta)
+        if trackable(poses_theta, rot_z(theta) @ place_dir, False):
+            return Turn(float(theta), axis, poses_theta)
+    return Turn(0.0, axis, poses)
+
+
+def turn_for_later(
+    a: Any, i_step: int, candidates: Sequence[Any], clouds: Mapping[str, Any], T_world_ee_grasp: np.ndarray,
+    adapt: Any, trackable: Trackable,
+) -> tuple[Any, str | None]:
+    """The adapted placement ``a`` of step ``i_step`` of a plan's ``candidates``, turned by
+    :func:`choose_turn` where a later skill on the placed object needs it, with the ``turn_lookahead``
+    correction recorded on it where the look-ahead ran; and a message saying so where it was turned."""
+    later = later_skill_on(candidates, i_step, a.bindings[a.skill.params[0]])
+    if later is None:
+        return a, None
+    turn = choose_turn(a, a.bindings[a.skill.params[0]], a.bindings[a.skill.target], clouds, T_world_ee_grasp, later,
+                       adapt, trackable)
+    if turn is None:
+        return a, None
+    taken = turn.theta_rad != 0.0
+    detail = {"turn_deg": float(np.degrees(turn.theta_rad))} if taken else {}
+    used = (*a.corrections_used, CorrectionUse(Correction.TURN_LOOKAHEAD, turn.fired, taken, detail))
+    if not taken:
+        return dataclasses.replace(a, corrections_used=used), None
+    T_world_query = None if a.T_world_query is None else turned(a.T_world_query, turn.axis_xy, turn.theta_rad)
+    message = (f"turned {detail['turn_deg']:+.0f} deg about the inserted part's axis, so that "
+               f"{later[1].label} is in reach")
+    a = dataclasses.replace(a, T_world_ee=turn.T_world_ee, T_world_query=T_world_query, corrections_used=used)
+    return a, message

@@ -1,0 +1,152 @@
+"""A placement turned about its symmetry axis so that a later skill on the placed object is in reach
+(real Panda kinematics; stand-like clouds drawn here; fake adapted skills)."""
+
+from __future__ import annotations
+
+import functools
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from nodtamp.geometry import make_pose
+from nodtamp.perception import PointCloud
+from nodtamp.planning.turn_lookahead import (
+    choose_turn,
+    circle_centre,
+    insertion_axis,
+    later_skill_on,
+    symmetric_under_turn,
+    tracked_from_pre_pose,
+    turned,
+)
+from nodtamp.sim import HOME_JOINTS
+from nodtamp.sim.kinematics import PandaKinematics
+from nodtamp.skills import HAND_OBJECT, OBJECT_OBJECT
+
+AXIS = np.array([0.5, 0.1])
+TOP_Z = 0.15
+TOP_DOWN = np.diag([1.0, -1.0, -1.0])
+
+
+def _stand(hole_radius=0.012, half_width=0.02, notch=False) -> np.ndarray:
+    """A post's top face (1 mm grid) around a round hole at AXIS, and its four side walls; ``notch``: a
+    block standing on the top face at one side of the hole, which a turn does not map onto itself."""
+    g = np.arange(-half_width, half_width + 1e-9, 0.001)
+    X, Y = np.meshgrid(g, g)
+    top = np.column_stack([X.ravel(), Y.ravel(), np.full(X.size, TOP_Z)])
+    top = top[np.hypot(top[:, 0], top[:, 1]) > hole_radius]
+    z = np.arange(0.02, TOP_Z, 0.002)
+    walls = [np.column_stack([np.full(z.size * g.size, s * half_width), np.tile(g, z.size), np.repeat(z, g.size)])
+             for s in (-1, 1)]
+    walls += [w[:, [1, 0, 2]] for w in walls]
+    pts = np.vstack([top, *walls])
+    if notch:
+        h = np.arange(TOP_Z, TOP_Z + 0.01, 0.001)
+        side = np.linspace(-0.004, 0.004, 9)
+        block = np.column_stack([np.full(h.size * 9, hole_radius + 0.001), np.tile(side, h.size), np.repeat(h, 9)])
+        pts = np.vstack([pts, block])
+    return pts + np.array([AXIS[0], AXIS[1], 0.0])
+
+
+def _frame(peg_radius=0.007) -> np.ndarray:
+    """A peg standing in the hole as a camera saw it lying down (half its shell), and an arm on top."""
+    a = np.linspace(0.0, np.pi, 25)
+    z = np.arange(TOP_Z - 0.05, TOP_Z + 0.06, 0.002)
+    shell = np.column_stack([np.tile(peg_radius * np.cos(a), z.size), np.tile(peg_radius * np.sin(a), z.size),
+                             np.repeat(z, a.size)])
+    arm = np.column_stack([np.linspace(0.0, 0.1, 50), np.zeros(50), np.full(50, TOP_Z + 0.06)])
+    return np.vstack([shell, arm]) + np.array([AXIS[0], AXIS[1], 0.0])
+
+
+def test_a_turn_keeps_its_axis_and_a_full_turn_is_none():
+    T = make_pose(np.eye(3), [0.7, 0.3, 0.2])
+    assert np.allclose(turned(T, AXIS, 2 * np.pi), T)
+    on_axis = make_pose(np.eye(3), [AXIS[0], AXIS[1], 0.4])
+    assert np.allclose(turned(on_axis, AXIS, 1.0)[:3, 3], on_axis[:3, 3])
+    quarter = turned(T, AXIS, np.pi / 2)
+    assert np.allclose(quarter[:2, 3] - AXIS, [-(0.3 - AXIS[1]), 0.7 - AXIS[0]])
+
+
+def test_a_half_seen_peg_gives_its_axis_not_its_points_mean():
+    peg = _frame()
+    assert np.linalg.norm(circle_centre(peg[:-50, :2]) - AXIS) < 1e-6
+    axis = insertion_axis(peg, _stand())
+    assert axis is not None and np.linalg.norm(axis - AXIS) < 5e-4
+    assert np.linalg.norm(peg[:-50, :2].mean(0) - AXIS) > 0.003  # the mean is off the axis
+
+
+def test_nothing_inside_the_target_has_no_axis():
+    above = _frame() + np.array([0.0, 0.0, 0.2])
+    assert insertion_axis(above, _stand()) is None
+
+
+def test_a_round_hole_maps_onto_itself_under_any_turn_and_a_notched_one_does_not():
+    for deg in (15, 40, 90, 180):
+        assert symmetric_under_turn(_stand(), AXIS, np.radians(deg))
+    for deg in (15, 90):
+        assert not symmetric_under_turn(_stand(notch=True), AXIS, np.radians(deg))
+
+
+def _cand(mode, params, bindings, label):
+    return SimpleNamespace(skill=SimpleNamespace(mode=mode, params=params, target=params[-1], label=label),
+                           bindings=bindings, label=label)
+
+
+PICK_FRAME = _cand(HAND_OBJECT, ("f",), {"f": "frame"}, "frame_pick")
+INSERT = _cand(OBJECT_OBJECT, ("f", "s"), {"f": "frame", "s": "stand"}, "frame_stand_insert")
+PICK_TOOL = _cand(HAND_OBJECT, ("t",), {"t": "tool"}, "tool_pick")
+HANG = _cand(OBJECT_OBJECT, ("t", "f"), {"t": "tool", "f": "frame"}, "tool_hang")
+
+
+def test_the_later_skill_is_the_one_that_puts_the_next_picked_object_onto_the_placed_one():
+    plan = [PICK_FRAME, INSERT, PICK_TOOL, HANG]
+    assert later_skill_on(plan, 1, "frame") == (PICK_TOOL, HANG)
+    assert later_skill_on(plan, 1, "stand") is None
+    assert later_skill_on(plan, 2, "frame") is None
+    other = _cand(OBJECT_OBJECT, ("t", "s"), {"t": "tool", "s": "stand"}, "tool_on_stand")
+    assert later_skill_on([PICK_FRAME, INSERT, PICK_TOOL, other], 1, "frame") is None
+
+
+def _look(stand, hang_xy):
+    """choose_turn on a placement at the hole (in reach at any heading) whose later skill is a top-down
+    pose at ``hang_xy`` (before any turn)."""
+    kin = PandaKinematics()
+    place = make_pose(TOP_DOWN, [AXIS[0], AXIS[1], TOP_Z + 0.12])[None]
+    hang = make_pose(TOP_DOWN, [hang_xy[0], hang_xy[1], 0.25])[None]
+    clouds = {"frame": PointCloud("frame", "frame", _frame().astype(np.float32)),
+              "stand": PointCloud("stand", "stand", stand.astype(np.float32))}
+
+    def adapted(skill, poses):
+        # Straight down onto the key pose, as the demo moved (demo_direction reads the query frames).
+        down = np.stack([poses[-1] @ make_pose(np.eye(3), [0, 0, -0.05]), poses[-1]])
+        return SimpleNamespace(skill=SimpleNamespace(T_world_query=down), T_world_query=down, T_world_ee=poses,
+                               constraints={("tool", "gripper"): np.eye(4)}, bindings={}, corrections_used=())
+
+    def adapt(skill, clouds, bindings, constraints):
+        return adapted(skill, hang if skill.mode != HAND_OBJECT else make_pose(TOP_DOWN, [0.4, -0.2, 0.1])[None])
+
+    trackable = functools.partial(tracked_from_pre_pose, kin, HOME_JOINTS, 0, 0.08, 0.12, 0.10)
+    turn = choose_turn(adapted(INSERT.skill, place), "frame", "stand", clouds, place[-1], (PICK_TOOL, HANG), adapt,
+                       trackable)
+    return turn, hang, trackable
+
+
+def test_a_later_skill_in_reach_leaves_the_placement_as_it_is():
+    turn, _, _ = _look(_stand(), (0.6, 0.1))
+    assert turn is not None and not turn.fired and turn.theta_rad == 0.0
+
+
+@pytest.mark.parametrize("notch", [False, True])
+def test_a_later_skill_out_of_reach_turns_a_round_hole_placement_by_the_smallest_turn_that_reaches(notch):
+    far = (1.05, 0.1)  # 1.05 m ahead of the robot's base: beyond the Panda's reach
+    turn, hang, trackable = _look(_stand(notch=notch), far)
+    assert turn is not None and turn.fired
+    if notch:
+        assert turn.theta_rad == 0.0  # not symmetric: left as it is
+        return
+    assert turn.theta_rad != 0.0
+    down = np.array([0.0, 0.0, 0.05])
+    assert trackable(turned(hang, turn.axis_xy, turn.theta_rad), down, False)
+    smaller = np.radians(np.arange(15.0, np.degrees(abs(turn.theta_rad)) - 1.0, 15.0))
+    assert not any(trackable(turned(hang, turn.axis_xy, s * k), down, False) for s in smaller for k in (1, -1))
