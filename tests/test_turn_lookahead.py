@@ -19,6 +19,7 @@ from nodtamp.planning.turn_lookahead import (
     symmetric_under_turn,
     tracked_from_pre_pose,
     turned,
+    widest_run_middle,
 )
 from nodtamp.sim import HOME_JOINTS
 from nodtamp.sim.kinematics import PandaKinematics
@@ -137,8 +138,18 @@ def test_a_later_skill_in_reach_leaves_the_placement_as_it_is():
     assert turn is not None and not turn.fired and turn.theta_rad == 0.0
 
 
+def test_the_turn_taken_is_the_middle_of_the_widest_run_read_around_the_circle():
+    assert widest_run_middle([False] * 5) is None
+    assert widest_run_middle([True] * 4) == 0
+    assert widest_run_middle([False, True, True, True, False, True, False, False]) == 2
+    # The run 6, 7, 0, 1 wraps around; of its middles 7 and 0, index 0 is nearer no turn.
+    assert widest_run_middle([True, True, False, True, False, False, True, True]) == 0
+    # Two runs as long: the one whose middle is nearer index 0 around the circle.
+    assert widest_run_middle([False, False, False, True, False, True, False, False]) == 3
+
+
 @pytest.mark.parametrize("notch", [False, True])
-def test_a_later_skill_out_of_reach_turns_a_round_hole_placement_by_the_smallest_turn_that_reaches(notch):
+def test_a_later_skill_out_of_reach_turns_a_round_hole_placement_into_the_turns_that_reach(notch):
     far = (1.05, 0.1)  # 1.05 m ahead of the robot's base: beyond the Panda's reach
     turn, hang, trackable = _look(_stand(notch=notch), far)
     assert turn is not None and turn.fired
@@ -147,6 +158,7 @@ def test_a_later_skill_out_of_reach_turns_a_round_hole_placement_by_the_smallest
         return
     assert turn.theta_rad != 0.0
     down = np.array([0.0, 0.0, 0.05])
-    assert trackable(turned(hang, turn.axis_xy, turn.theta_rad), down, False)
-    smaller = np.radians(np.arange(15.0, np.degrees(abs(turn.theta_rad)) - 1.0, 15.0))
-    assert not any(trackable(turned(hang, turn.axis_xy, s * k), down, False) for s in smaller for k in (1, -1))
+    reach = [trackable(turned(hang, turn.axis_xy, np.radians(15.0 * k)), down, False) for k in range(24)]
+    k = int(round(np.degrees(turn.theta_rad) / 15.0)) % 24
+    assert reach[k] and not reach[0]
+    assert k == widest_run_middle(reach)

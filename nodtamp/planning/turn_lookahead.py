@@ -4,7 +4,7 @@ later skill on the placed object is in reach (the ``turn_lookahead`` correction)
 A frame whose peg stands in a round hole can stand at any heading; the field and the target registration
 give it one (the demo's, relative to the stand), and the tool hung on it later must be reached at that
 heading. Where the later skill cannot be carried out as planned, the placement is turned about the
-inserted part's vertical axis by the smallest turn that brings the later skill into reach -- when the
+inserted part's vertical axis by a turn that brings the later skill into reach -- when the
 target's cloud around that axis looks the same after the turn (a round hole turned is the same hole; a
 square one is not).
 
@@ -32,10 +32,10 @@ from nodtamp.skills import HAND_OBJECT, AdaptationError, Correction, CorrectionU
 
 __all__ = [
     "Trackable", "Turn", "choose_turn", "circle_centre", "insertion_axis", "later_skill_on", "symmetric_under_turn",
-    "tracked_from_pre_pose", "turn_for_later", "turned",
+    "tracked_from_pre_pose", "turn_for_later", "turned", "widest_run_middle",
 ]
 
-# Turns tried, smallest first, both ways: every TURN_STEP_DEG up to half a turn.
+# Turns tried: every TURN_STEP_DEG around the circle.
 TURN_STEP_DEG = 15.0
 # The inserted part: the placed object's points this far below the target's top, within this distance
 # (horizontally) of the target's points.
@@ -141,10 +141,12 @@ def tracked_from_pre_pose(
     refinement tracks them: a look-ahead's check, without the motion to the pre-pose or the sweep."""
     after = after_skill(poses[-1], pick, lift_m, retreat_m)
     for pre in pre_poses(poses, approach_m, pick, direction)[:LOOKAHEAD_PRE_POSES]:
-        q_pre = ik_or_none(kin, pre, q, seed)
         way = np.concatenate([line(pre, poses[0]), poses, line(poses[-1], after)])
-        if q_pre is not None and follow_ik(kin, q_pre, way) is not None:
-            return True
+        # Two IK branches for the pre-pose: the motion planner's may be another than the first found.
+        for s in (seed, seed + 1):
+            q_pre = ik_or_none(kin, pre, q, s)
+            if q_pre is not None and follow_ik(kin, q_pre, way) is not None:
+                return True
     return False
 
 
@@ -152,12 +154,12 @@ def choose_turn(
     a: Any, held: str, target: str, clouds: Mapping[str, Any], T_world_ee_grasp: np.ndarray, later: tuple[Any, Any],
     adapt: Any, trackable: Trackable,
 ) -> Turn | None:
-    """The smallest turn of the adapted placement ``a`` (of ``held`` on ``target``) that keeps it on the
-    target's symmetry and brings the ``later`` skills (:func:`later_skill_on`) into reach, as ``trackable``
-    judges set-points; a Turn of 0 with ``fired=False`` when they are in reach as planned, and with
-    ``fired=True`` when no turn helps; None when the look-ahead cannot tell (no inserted part, the later
-    skills not adapted). ``clouds``: the belief before the placement; ``T_world_ee_grasp``: the held
-    object's grasp."""
+    """The turn of the adapted placement ``a`` (of ``held`` on ``target``) in the middle of the widest run of
+    turns that keep it on the target's symmetry and bring the ``later`` skills (:func:`later_skill_on`)
+    into reach, as ``trackable`` judges set-points (:func:`widest_run_middle`); a Turn of 0 with
+    ``fired=False`` when they are in reach as planned, and with ``fired=True`` when no turn helps; None when
+    the look-ahead cannot tell (no inserted part, the later skills not adapted). ``clouds``: the belief
+    before the placement; ``T_world_ee_grasp``: the held object's grasp."""
     poses = a.T_world_ee
     P_held = np.asarray(clouds[held].points, dtype=float)
     T_move = poses[-1] @ invert_pose(T_world_ee_grasp)
@@ -182,15 +184,44 @@ def choose_turn(
 
     if later_reaches(0.0):
         return Turn(0.0, axis, poses, fired=False)
-    steps = np.arange(1, int(180.0 / TURN_STEP_DEG) + 1) * np.radians(TURN_STEP_DEG)
-    thetas = [s * sign for s in steps for sign in (1.0, -1.0) if sign > 0 or s < np.pi - 1e-9]
-    for theta in thetas:
-        if not symmetric_under_turn(P_target, axis, theta) or not later_reaches(theta):
-            continue
-        poses_theta = turned(poses, axis, theta)
-        if trackable(poses_theta, rot_z(theta) @ place_dir, False):
-            return Turn(float(theta), axis, poses_theta)
-    return Turn(0.0, axis, poses)
+    # Every turn either way, steps of TURN_STEP_DEG around the circle; the look-ahead's later skill is
+    # adapted once, and the real one will be adapted again on the turned frame, so the turn taken is the
+    # middle of the widest run of turns that pass, not the edge of one.
+    n = int(round(360.0 / TURN_STEP_DEG))
+    thetas = np.radians(TURN_STEP_DEG) * np.array([k if k <= n // 2 else k - n for k in range(n)])
+
+    def passes(theta: float) -> bool:
+        return (theta != 0.0 and symmetric_under_turn(P_target, axis, theta) and later_reaches(theta)
+                and trackable(turned(poses, axis, theta), rot_z(theta) @ place_dir, False))
+
+    k = widest_run_middle([passes(float(t)) for t in thetas])
+    if k is None:
+        return Turn(0.0, axis, poses)
+    return Turn(float(thetas[k]), axis, turned(poses, axis, float(thetas[k])))
+
+
+def widest_run_middle(ok: Sequence[bool]) -> int | None:
+    """The index of the middle of the longest run of True in ``ok``, read as a circle (index 0 follows the
+    last); of two middles, or two runs as long, the one nearer index 0 around the circle. None if none."""
+    n = len(ok)
+    if not any(ok):
+        return None
+    if all(ok):
+        return 0
+    start = next(i for i in range(n) if not ok[i])  # a run never wraps past a False
+    runs, i = [], start
+    for step in range(1, n + 1):
+        j = (start + step) % n
+        if ok[j] and not ok[(j - 1) % n]:
+            i = j
+        if ok[j] and not ok[(j + 1) % n]:
+            runs.append((i, (j - i) % n + 1))
+    def around(k: int) -> int:
+        return min(k % n, (-k) % n)
+
+    best = max(runs, key=lambda r: (r[1], -min(around(r[0] + (r[1] - 1) // 2), around(r[0] + r[1] // 2))))
+    mids = {(best[0] + (best[1] - 1) // 2) % n, (best[0] + best[1] // 2) % n}
+    return min(mids, key=around)
 
 
 def turn_for_later(

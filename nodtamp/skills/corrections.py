@@ -134,9 +134,9 @@ class Corrections:
       rules out. Every skill whose best minimum the arm cannot carry out.
     * ``turn_lookahead``: a placement that a later skill works on (a frame put into its stand, then a tool
       hung on it) is looked ahead: the later skill is adapted once on the belief after the placement, and
-      where the arm cannot carry it out, the placement is turned about the inserted part's vertical axis by
-      the smallest turn (steps of 15 deg) that brings it into reach -- only where the target's cloud around
-      that axis maps onto itself under the turn (a peg in a round hole stands at any heading; the demo's
+      where the arm cannot carry it out, the placement is turned about the inserted part's vertical axis (the
+      middle of the widest run of 15 deg turns that bring it into reach) -- only where the target's cloud
+      around that axis maps onto itself under the turn (a peg in a round hole stands at any heading; the demo's
       heading relative to the stand is one of many). Algorithm 1 adapts each skill alone, and the demo's
       heading can leave the later skill beyond the wrist's range. Placements a later skill works on.
 
