@@ -204,25 +204,27 @@ def descriptor_noise(model: NDFModel, seed: int = 1, samples: int = 4, n_points:
 
 
 def search_or_field(seeds: range = range(9), budgets: tuple[tuple[int, int], ...] = ((8, 80), (32, 300)),
-                    grasp: str = "handle") -> list[dict]:
+                    grasp: str = "handle", provider: object = None) -> list[dict]:
     """Per MugPicking test scene: the paper's grasp (every correction off, SE(3) search) at each optimiser
     budget (starts, iterations) -- its descriptor distance, TCP error (mm, deg) -- and the true grasp's
     descriptor distance. A wrong grasp scoring below the truth at every budget is the field's error; one
-    that a larger budget moves to the truth is the search's."""
+    that a larger budget moves to the truth is the search's. ``provider``: category -> model (default: the
+    shipped weights)."""
     from nodtamp.bench.metrics import grasp_error
     from nodtamp.bench.skills import _truth_loss, demo_pick, perceived_mug_scene
     from nodtamp.skills import AdaptSettings, Corrections, adapt_skill
 
-    pick = demo_pick(load_model, grasp)
+    provider = provider or load_model
+    pick = demo_pick(provider, grasp)
     rows = []
     for seed in seeds:
         with perceived_mug_scene(seed, grasp) as (_, clouds, _, G):
             pass  # the clouds and the true grasp are all it scores; the scene closes
-        truth = _truth_loss(load_model, pick, np.array(clouds["mug"].points, dtype=float), G)
+        truth = _truth_loss(provider, pick, np.array(clouds["mug"].points, dtype=float), G)
         row: dict = {"seed": seed, "truth_loss": round(truth, 3)}
         for n_starts, iters in budgets:
             s = AdaptSettings(n_starts=n_starts, iters=iters, corrections=Corrections.off())
-            a = adapt_skill(pick, clouds, model_provider=load_model, settings=s)
+            a = adapt_skill(pick, clouds, model_provider=provider, settings=s)
             mm, deg = grasp_error(a.T_world_grasp, G)
             row[f"{n_starts}x{iters}"] = {"loss": round(float(a.losses[-1]), 3), "mm": round(mm, 1),
                                           "deg": round(deg, 1)}
@@ -251,10 +253,14 @@ def main(argv: list[str] | None = None) -> None:
     sof = sub.add_parser("search-or-field", help="the paper's grasp at two optimiser budgets against the truth")
     sof.add_argument("--seeds", type=int, default=9, help="MugPicking test scenes 0..N-1")
     sof.add_argument("--grasp", choices=("handle", "rim"), default="handle")
+    sof.add_argument("--weights", default=None, metavar="FOLDER", help="a weights folder (default: shipped)")
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
     if args.cmd == "search-or-field":
-        search_or_field(range(args.seeds), grasp=args.grasp)
+        from nodtamp.ndf.weights import folder_provider
+
+        provider = folder_provider(args.weights) if args.weights else None
+        search_or_field(range(args.seeds), grasp=args.grasp, provider=provider)
     elif args.cmd == "descriptor-noise":
         from nodtamp.ndf.weights import folder_provider
 
