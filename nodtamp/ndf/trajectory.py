@@ -18,7 +18,15 @@ from nodtamp.geometry import compose, invert_pose
 from nodtamp.ndf.descriptor import DescriptorField
 from nodtamp.ndf.gauss_newton import GAUSS_NEWTON_ITERS, gauss_newton_poses
 from nodtamp.ndf.model import NDFModel
-from nodtamp.ndf.optimize import check_refiner, check_targets, optimize_poses, solve_field, within_yaw_window
+from nodtamp.ndf.optimize import (
+    MINIMA_DISTANCE_M,
+    MINIMA_TURN_DEG,
+    check_refiner,
+    check_targets,
+    optimize_poses,
+    solve_field,
+    within_yaw_window,
+)
 from nodtamp.ndf.poses import WORLD_UP, check_dof, random_start_poses, yaw_start_poses
 
 TRAJECTORY_MODES = ("batched", "sequential")
@@ -27,6 +35,14 @@ TRAJECTORY_MODES = ("batched", "sequential")
 ADAM_REFINE_ITERS = 150
 # Largest turn (rad) of a trajectory refinement about the key pose it starts from, with a yaw window.
 REFINE_MAX_TURN_RAD = float(np.radians(10.0))
+
+
+def same_minimum(T_a: np.ndarray, T_b: np.ndarray) -> bool:
+    """Whether two poses (4, 4) are one minimum: within MINIMA_DISTANCE_M and MINIMA_TURN_DEG of each other
+    (as :meth:`OptimizeResult.minima` tells the starts' minima apart)."""
+    cos_turn = (np.trace(T_a[:3, :3].T @ T_b[:3, :3]) - 1.0) / 2.0
+    return bool(np.linalg.norm(T_a[:3, 3] - T_b[:3, 3]) < MINIMA_DISTANCE_M
+                and cos_turn > np.cos(np.radians(MINIMA_TURN_DEG)))
 
 
 class NoMinimumError(NodTampError):
@@ -144,17 +160,24 @@ def adapt_trajectory(model: NDFModel, cloud: np.ndarray, target_zs: np.ndarray, 
         order = res.minima()
         if rank >= len(order):
             raise NoMinimumError(rank, len(order))
+        minima[:] = [res.poses[i] for i in order]
         return res.poses[order[rank]]
 
+    minima: list[np.ndarray] = []  # rank > 0: the distinct minima of the key pose's solve, best first
     if mode == "batched":
         key = key_index % K
         T_key = solve_from_random_starts(key)
         t_localized = time.perf_counter()
-        if demo_poses is None:
-            init = np.tile(T_key, (K, 1, 1))
+        for r in range(rank, max(rank, len(minima) - 1) + 1):
+            T_key = minima[r] if minima else T_key
+            init = np.tile(T_key, (K, 1, 1)) if demo_poses is None else compose(
+                T_key @ invert_pose(demo_poses[key]), demo_poses)
+            poses, losses = refined(init, Z)
+            # A next minimum that the refinement carries back into the best one's basin is the best again.
+            if not minima or not same_minimum(poses[key], minima[0]):
+                break
         else:
-            init = compose(T_key @ invert_pose(demo_poses[key]), demo_poses)
-        poses, losses = refined(init, Z)
+            raise NoMinimumError(rank, rank)
     else:
         out_poses, out_losses = [], []
         prev = solve_from_random_starts(0)
