@@ -110,3 +110,12 @@ def test_search_or_field_scores_the_found_and_the_true_grasp():
     (row,) = search_or_field(range(1), budgets=((2, 5),))
     assert row["seed"] == 0 and 0 < row["truth_loss"] < 2
     assert set(row["2x5"]) == {"loss", "mm", "deg"} and 0 < row["2x5"]["loss"] < 2
+
+
+def test_perceived_vs_full_scores_the_true_grasp_from_each_cloud():
+    from nodtamp.bench.ndf_diagnostics import perceived_vs_full
+
+    out = perceived_vs_full(range(1))
+    assert set(out) == {"truth", "demo_vs_full", "perceived_vs_full", "median_truth", "median_demo_vs_full",
+                        "median_perceived_vs_full"}
+    assert all(len(out[k]) == 1 and 0.0 <= out[k][0] <= 2.0 for k in ("truth", "demo_vs_full", "perceived_vs_full"))

@@ -233,8 +233,35 @@ def search_or_field(seeds: range = range(9), budgets: tuple[tuple[int, int], ...
     return rows
 
 
+def perceived_vs_full(seeds: range = range(9), provider: object = None) -> dict:
+    """Per MugPicking test scene: the handle grasp's descriptor distance (unit descriptors, 0-2) at the true
+    grasp between the demo's and the scene's perceived clouds (``truth``), between the demo's perceived
+    cloud and a full surface sample of the scene's mug in its pose (``demo_vs_full``), and between the
+    scene's perceived cloud and that full sample (``perceived_vs_full``: what the partial view alone
+    moves), with their medians."""
+    from nodtamp.bench.metrics import surface_cloud
+    from nodtamp.bench.skills import demo_pick, perceived_mug_scene
+    from nodtamp.ndf import descriptor
+
+    provider = provider or load_model
+    pick = demo_pick(provider, "handle")
+    model = provider("mug")
+    z_demo = np.asarray(pick.features[-1]).reshape(-1)
+    rng = np.random.default_rng(0)
+    rows: dict[str, list[float]] = {"truth": [], "demo_vs_full": [], "perceived_vs_full": []}
+    for seed in seeds:
+        with perceived_mug_scene(seed) as (b, clouds, mug, G):
+            full = surface_cloud(mug, b.world.get_pose("mug"), 2000, rng)
+        z_p = descriptor(model, np.array(clouds["mug"].points, dtype=float), G[None], pick.query_points).reshape(-1)
+        z_f = descriptor(model, full, G[None], pick.query_points).reshape(-1)
+        for key, d in (("truth", z_p - z_demo), ("demo_vs_full", z_f - z_demo), ("perceived_vs_full", z_p - z_f)):
+            rows[key].append(round(float(np.linalg.norm(d)), 3))
+    return {**rows, **{f"median_{k}": round(float(np.median(v)), 3) for k, v in list(rows.items())}}
+
+
 def main(argv: list[str] | None = None) -> None:
-    """``python -m nodtamp.bench.ndf_diagnostics fit-one|resample-iou|descriptor-noise|search-or-field ...``."""
+    """``python -m nodtamp.bench.ndf_diagnostics COMMAND``: fit-one, resample-iou, descriptor-noise, search-or-field,
+    perceived-vs-full."""
     ap = argparse.ArgumentParser(prog="python -m nodtamp.bench.ndf_diagnostics",
                                  description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -254,9 +281,15 @@ def main(argv: list[str] | None = None) -> None:
     sof.add_argument("--seeds", type=int, default=9, help="MugPicking test scenes 0..N-1")
     sof.add_argument("--grasp", choices=("handle", "rim"), default="handle")
     sof.add_argument("--weights", default=None, metavar="FOLDER", help="a weights folder (default: shipped)")
+    pvf = sub.add_parser("perceived-vs-full", help="the true grasp's descriptor: perceived against full clouds")
+    pvf.add_argument("--weights", default=None, metavar="FOLDER", help="a weights folder (default: shipped)")
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
-    if args.cmd == "search-or-field":
+    if args.cmd == "perceived-vs-full":
+        from nodtamp.ndf.weights import folder_provider
+
+        print(json.dumps(perceived_vs_full(provider=folder_provider(args.weights) if args.weights else None)))
+    elif args.cmd == "search-or-field":
         from nodtamp.ndf.weights import folder_provider
 
         provider = folder_provider(args.weights) if args.weights else None
