@@ -43,6 +43,15 @@ MINIMA_DISTANCE_M = 0.02
 MINIMA_TURN_DEG = 30.0
 
 
+def same_minimum(T_a: np.ndarray, T_b: np.ndarray, min_distance_m: float = MINIMA_DISTANCE_M,
+                 min_turn_deg: float = MINIMA_TURN_DEG) -> bool:
+    """Whether two poses (4, 4) are one minimum: within ``min_distance_m`` (metres) and ``min_turn_deg``
+    (degrees of relative rotation) of each other, as :meth:`OptimizeResult.minima` tells minima apart."""
+    cos_turn = (np.trace(T_a[:3, :3].T @ T_b[:3, :3]) - 1.0) / 2.0
+    return bool(np.linalg.norm(T_a[:3, 3] - T_b[:3, 3]) < min_distance_m
+                and cos_turn > np.cos(np.radians(min_turn_deg)))
+
+
 @dataclass(frozen=True)
 class OptimizeResult:
     """All starts of one ndf-optimize call. poses (S, 4, 4) T_world_query; losses (S,) final distances.
@@ -78,18 +87,9 @@ class OptimizeResult:
         if self.admissible is not None and np.any(self.admissible):
             idx = np.flatnonzero(self.admissible)
         idx = idx[np.argsort(self.losses[idx], kind="stable")]
-        cos_max = np.cos(np.radians(min_turn_deg))
         kept: list[int] = []
         for i in idx:
-            T = self.poses[i]
-            same = False
-            for j in kept:
-                U = self.poses[j]
-                cos_turn = (np.trace(T[:3, :3].T @ U[:3, :3]) - 1.0) / 2.0
-                if np.linalg.norm(T[:3, 3] - U[:3, 3]) < min_distance_m and cos_turn > cos_max:
-                    same = True
-                    break
-            if not same:
+            if not any(same_minimum(self.poses[i], self.poses[j], min_distance_m, min_turn_deg) for j in kept):
                 kept.append(int(i))
         return np.asarray(kept, dtype=int)
 

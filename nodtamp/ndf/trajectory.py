@@ -19,11 +19,10 @@ from nodtamp.ndf.descriptor import DescriptorField
 from nodtamp.ndf.gauss_newton import GAUSS_NEWTON_ITERS, gauss_newton_poses
 from nodtamp.ndf.model import NDFModel
 from nodtamp.ndf.optimize import (
-    MINIMA_DISTANCE_M,
-    MINIMA_TURN_DEG,
     check_refiner,
     check_targets,
     optimize_poses,
+    same_minimum,
     solve_field,
     within_yaw_window,
 )
@@ -35,14 +34,6 @@ TRAJECTORY_MODES = ("batched", "sequential")
 ADAM_REFINE_ITERS = 150
 # Largest turn (rad) of a trajectory refinement about the key pose it starts from, with a yaw window.
 REFINE_MAX_TURN_RAD = float(np.radians(10.0))
-
-
-def same_minimum(T_a: np.ndarray, T_b: np.ndarray) -> bool:
-    """Whether two poses (4, 4) are one minimum: within MINIMA_DISTANCE_M and MINIMA_TURN_DEG of each other
-    (as :meth:`OptimizeResult.minima` tells the starts' minima apart)."""
-    cos_turn = (np.trace(T_a[:3, :3].T @ T_b[:3, :3]) - 1.0) / 2.0
-    return bool(np.linalg.norm(T_a[:3, 3] - T_b[:3, 3]) < MINIMA_DISTANCE_M
-                and cos_turn > np.cos(np.radians(MINIMA_TURN_DEG)))
 
 
 class NoMinimumError(NodTampError):
