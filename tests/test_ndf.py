@@ -342,6 +342,28 @@ def test_a_trajectory_can_be_built_on_the_next_minimum(mug_model, demo_mug):
         adapt_trajectory(mug_model, P, Z, qp, rank=-1, **kw)
 
 
+def test_the_next_minimum_reuses_the_random_start_solve(mug_model, demo_mug):
+    from nodtamp.ndf import trajectory
+
+    qp, P, traj, Z = _handle_approach(mug_model, demo_mug, 3, np.random.default_rng(4))
+    kw = dict(demo_poses=traj, dof="se3", n_starts=6, iters=60)
+    trajectory._LOCALIZE_CACHE.clear()
+    fresh = adapt_trajectory(mug_model, P, Z, qp, rng=np.random.default_rng(5), rank=1, **kw)
+    assert len(trajectory._LOCALIZE_CACHE[mug_model]) == 1
+    rng = np.random.default_rng(5)
+    again = adapt_trajectory(mug_model, P, Z, qp, rng=rng, rank=1, **kw)
+    assert np.array_equal(fresh.poses, again.poses)
+    assert len(trajectory._LOCALIZE_CACHE[mug_model]) == 1  # the same solve: no new entry
+    # A hit leaves the generator where the solve would have.
+    uncached = np.random.default_rng(5)
+    adapt_trajectory(mug_model, P, Z, qp, rng=uncached, cached=False, **kw)
+    assert rng.bit_generator.state == uncached.bit_generator.state
+    # Another cloud or other starts are another solve.
+    adapt_trajectory(mug_model, P + 0.01, Z, qp, rng=np.random.default_rng(5), rank=1, **kw)
+    adapt_trajectory(mug_model, P, Z, qp, rng=np.random.default_rng(6), rank=1, **kw)
+    assert len(trajectory._LOCALIZE_CACHE[mug_model]) == 3
+
+
 def test_contrastive_consistency_rewards_matching_views_only():
     from nodtamp.ndf.training import contrastive_consistency
 

@@ -87,7 +87,7 @@ _ENCODE_CACHE: weakref.WeakKeyDictionary[NDFModel, OrderedDict] = weakref.WeakKe
 _ENCODE_STATS: weakref.WeakKeyDictionary[NDFModel, dict[str, int]] = weakref.WeakKeyDictionary()
 
 
-def _weights_version(model: NDFModel) -> tuple[int, ...]:
+def weights_version(model: NDFModel) -> tuple[int, ...]:
     """In-place-update counters of the model's tensors: any optimiser step or ``load_state_dict`` bumps one."""
     return tuple(t._version for t in model.state_dict(keep_vars=True).values())
 
@@ -103,7 +103,7 @@ def encode_cloud(model: NDFModel, cloud: torch.Tensor) -> tuple[EncodedCloud, De
     check_cloud(cloud)
     arr = cloud.detach().cpu().contiguous().numpy()
     key = (str(arr.dtype), arr.shape, hashlib.blake2b(arr.tobytes(), digest_size=16).digest())
-    version = _weights_version(model)
+    version = weights_version(model)
     cache = _ENCODE_CACHE.setdefault(model, OrderedDict())
     stats = _ENCODE_STATS.setdefault(model, {"hits": 0, "misses": 0})
     hit = cache.get(key)

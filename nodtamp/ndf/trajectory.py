@@ -7,7 +7,10 @@ refines all K poses together in one batch (much faster on a CPU than one optimis
 
 from __future__ import annotations
 
+import hashlib
 import time
+import weakref
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
@@ -15,10 +18,11 @@ import torch
 
 from nodtamp.errors import InvalidInputError, NodTampError, UnknownNameError
 from nodtamp.geometry import compose, invert_pose
-from nodtamp.ndf.descriptor import DescriptorField
+from nodtamp.ndf.descriptor import DescriptorField, weights_version
 from nodtamp.ndf.gauss_newton import GAUSS_NEWTON_ITERS, gauss_newton_poses
 from nodtamp.ndf.model import NDFModel
 from nodtamp.ndf.optimize import (
+    OptimizeResult,
     check_refiner,
     check_targets,
     optimize_poses,
@@ -34,6 +38,27 @@ TRAJECTORY_MODES = ("batched", "sequential")
 ADAM_REFINE_ITERS = 150
 # Largest turn (rad) of a trajectory refinement about the key pose it starts from, with a yaw window.
 REFINE_MAX_TURN_RAD = float(np.radians(10.0))
+
+
+# Random-start solves kept per model (see :func:`_localization_key`): a planner asking for the next minimum
+# of a key pose (``rank`` 1, 2, ...) gets the distinct minima of the solve it already ran, not a rerun.
+LOCALIZE_CACHE_SIZE = 16
+_LOCALIZE_CACHE: weakref.WeakKeyDictionary[NDFModel, OrderedDict] = weakref.WeakKeyDictionary()
+
+
+def _localization_key(*parts: object) -> bytes:
+    """A digest of a random-start solve's inputs: arrays by dtype, shape and bytes, the rest by repr."""
+    h = hashlib.blake2b(digest_size=16)
+    for part in parts:
+        if isinstance(part, (np.ndarray, torch.Tensor)):
+            a = part.detach().cpu().numpy() if isinstance(part, torch.Tensor) else part
+            a = np.ascontiguousarray(a)
+            h.update(f"{a.dtype}{a.shape}".encode())
+            h.update(a.tobytes())
+        else:
+            h.update(repr(part).encode())
+        h.update(b"|")
+    return h.digest()
 
 
 class NoMinimumError(NodTampError):
@@ -136,7 +161,7 @@ def adapt_trajectory(model: NDFModel, cloud: np.ndarray, target_zs: np.ndarray, 
             return gauss_newton_poses(field, z, init, refine_iters, **refine)
         return optimize_poses(field, z, init, refine_iters, **refine)
 
-    def solve_from_random_starts(k: int) -> np.ndarray:
+    def localize(k: int) -> OptimizeResult:
         if restricted:
             starts = yaw_start_poses(np.asarray(cloud), demo_poses[k], n_starts, rng, axis, yaw_window=yaw_window)
         else:
@@ -144,8 +169,30 @@ def adapt_trajectory(model: NDFModel, cloud: np.ndarray, target_zs: np.ndarray, 
         res = solve_field(field, Z[k : k + 1].expand(n_starts, -1), starts, iters, rotation, dof=dof, axis=axis,
                           max_turn=yaw_window if restricted else None, yaw_anchor=demo_poses[k] if restricted else None,
                           fine_refiner=localize_refiner)
-        if restricted:
-            res = within_yaw_window(res, demo_poses[k], yaw_window, axis)
+        return within_yaw_window(res, demo_poses[k], yaw_window, axis) if restricted else res
+
+    def cached_localize(k: int) -> OptimizeResult:
+        """:func:`localize`, kept by its inputs and the random generator's state (a hit leaves the generator
+        where the solve would have), so the same call with another ``rank`` reuses it."""
+        if not cached:
+            return localize(k)
+        cache = _LOCALIZE_CACHE.setdefault(model, OrderedDict())
+        key = _localization_key(np.asarray(cloud), Z[k], field.query_points, None if demo_poses is None else demo_poses[k],
+                                n_starts, iters, rotation, dof, axis, yaw_window, localize_refiner,
+                                rng.bit_generator.state, weights_version(model))
+        hit = cache.get(key)
+        if hit is not None:
+            cache.move_to_end(key)
+            rng.bit_generator.state = hit[1]
+            return hit[0]
+        res = localize(k)
+        cache[key] = (res, rng.bit_generator.state)
+        while len(cache) > LOCALIZE_CACHE_SIZE:
+            cache.popitem(last=False)
+        return res
+
+    def solve_from_random_starts(k: int) -> np.ndarray:
+        res = cached_localize(k)
         if rank == 0:
             return res.best_pose
         order = res.minima()
