@@ -177,7 +177,8 @@ def adapt_trajectory(model: NDFModel, cloud: np.ndarray, target_zs: np.ndarray, 
         if not cached:
             return localize(k)
         cache = _LOCALIZE_CACHE.setdefault(model, OrderedDict())
-        key = _localization_key(np.asarray(cloud), Z[k], field.query_points, None if demo_poses is None else demo_poses[k],
+        demo_k = None if demo_poses is None else demo_poses[k]
+        key = _localization_key(np.asarray(cloud), Z[k], field.query_points, demo_k,
                                 n_starts, iters, rotation, dof, axis, yaw_window, localize_refiner,
                                 rng.bit_generator.state, weights_version(model))
         hit = cache.get(key)
