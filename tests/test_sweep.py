@@ -7,7 +7,14 @@ import numpy as np
 from nodtamp.perception import PointCloud
 from nodtamp.planning.motion import PlanningScene
 from nodtamp.planning.pre_pose import line
-from nodtamp.planning.sweep import SWEEP_MESSAGE, follow_ik, ik_or_none, sweep_collisions, sweep_message
+from nodtamp.planning.sweep import (
+    SWEEP_MESSAGE,
+    follow_ik,
+    ik_or_none,
+    same_set_points,
+    sweep_collisions,
+    sweep_message,
+)
 from nodtamp.sim import HOME_JOINTS
 from nodtamp.sim.kinematics import PandaKinematics
 
@@ -42,3 +49,17 @@ def test_ik_or_none():
     T_far = T.copy()
     T_far[:3, 3] = [3.0, 0.0, 0.5]  # 3 m away: out of the arm's reach
     assert ik_or_none(kin, T_far, HOME_JOINTS, seed=0) is None
+
+
+def test_same_set_points_within_a_few_millimetres_and_degrees():
+    kin = PandaKinematics()
+    T = np.stack([kin.fk(HOME_JOINTS)] * 3)
+    near = T.copy()
+    near[:, 0, 3] += 0.002
+    far = T.copy()
+    far[1, 0, 3] += 0.01
+    turned = T.copy()
+    c, s = np.cos(0.1), np.sin(0.1)  # 5.7 deg about x
+    turned[2, :3, :3] = turned[2, :3, :3] @ np.array([[1.0, 0, 0], [0, c, -s], [0, s, c]])
+    assert same_set_points(T, near)
+    assert not same_set_points(T, far) and not same_set_points(T, turned) and not same_set_points(T, T[:2])

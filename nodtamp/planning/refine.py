@@ -30,7 +30,7 @@ from nodtamp.planning.grasp_variants import HALF_TURN_Z, order_by_next_reach
 from nodtamp.planning.motion import PlanningScene, to_joint_path
 from nodtamp.planning.pre_pose import after_skill, approach_pose, demo_direction, line, pre_poses
 from nodtamp.planning.step_failure import RefineFailure, StepFailure
-from nodtamp.planning.sweep import follow_ik, ik_or_none, sweep_collisions, sweep_message
+from nodtamp.planning.sweep import follow_ik, ik_or_none, same_set_points, sweep_collisions, sweep_message
 from nodtamp.planning.turn_lookahead import tracked_from_pre_pose, turn_for_later
 from nodtamp.sim.kinematics import PandaKinematics
 from nodtamp.skills import GRIPPER, HAND_OBJECT, AdaptationError, grasp_relation
@@ -169,7 +169,7 @@ class _Refiner:
                 self.messages.append(f"{action}: no further minimum to try ({e})")
                 break
             self.timer.add("adaptation", time.perf_counter() - t0)
-            if any(_same_set_points(a.T_world_ee, T) for T in tried):
+            if any(same_set_points(a.T_world_ee, T) for T in tried):
                 # Another minimum of the key pose that the later steps (a grasp check, a registration) turned
                 # into set-points already tried: the arm would fail on them the same way.
                 self.messages.append(f"{action}: the minimum of rank {rank} gives set-points already tried")
@@ -356,22 +356,6 @@ class _Refiner:
             if not hits:
                 hits = sweep_collisions(self.scene, back, after_ignore, empty_hand=not pick)
         return q_release, q_end, hits
-
-
-# Two adapted skills whose set-points all lie within these of each other are one skill to the arm.
-_SAME_SET_POINTS_M = 0.003
-_SAME_SET_POINTS_RAD = np.radians(3.0)
-
-
-def _same_set_points(T_a: np.ndarray, T_b: np.ndarray) -> bool:
-    """Whether set-points (K, 4, 4) and (K', 4, 4) TCP poses are the same within a few millimetres and
-    degrees, pose by pose."""
-    T_a, T_b = np.asarray(T_a), np.asarray(T_b)
-    if T_a.shape != T_b.shape:
-        return False
-    dp = np.linalg.norm(T_a[:, :3, 3] - T_b[:, :3, 3], axis=1)
-    cos = (np.einsum("kij,kij->k", T_a[:, :3, :3], T_b[:, :3, :3]) - 1.0) / 2.0
-    return bool(dp.max() <= _SAME_SET_POINTS_M and cos.min() >= np.cos(_SAME_SET_POINTS_RAD))
 
 
 def refine_plan(

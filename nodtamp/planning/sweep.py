@@ -13,7 +13,11 @@ import numpy as np
 
 from nodtamp.planning.motion import SCENE_ATTACHMENT
 
-__all__ = ["SWEEP_MESSAGE", "follow_ik", "ik_or_none", "sweep_collisions", "sweep_message"]
+__all__ = ["SWEEP_MESSAGE", "follow_ik", "ik_or_none", "same_set_points", "sweep_collisions", "sweep_message"]
+
+# Two adapted skills whose set-points all lie within these of each other are one skill to the arm.
+SAME_SET_POINTS_M = 0.003
+SAME_SET_POINTS_RAD = float(np.radians(3.0))
 
 # The start of a motion failure's message when the set-points sweep the arm into another object.
 SWEEP_MESSAGE = "the adapted set-points sweep the arm into "
@@ -58,3 +62,14 @@ def sweep_collisions(
 def sweep_message(hits: tuple[Any, ...]) -> str:
     """The failure message naming (up to three of) the colliding pairs ``hits``."""
     return SWEEP_MESSAGE + ", ".join(str(h) for h in hits[:3])
+
+
+def same_set_points(T_a: np.ndarray, T_b: np.ndarray) -> bool:
+    """Whether set-points (K, 4, 4) and (K', 4, 4) TCP poses are one skill to the arm: as many, each within
+    ``SAME_SET_POINTS_M`` and ``SAME_SET_POINTS_RAD`` of its partner."""
+    T_a, T_b = np.asarray(T_a), np.asarray(T_b)
+    if T_a.shape != T_b.shape:
+        return False
+    dp = np.linalg.norm(T_a[:, :3, 3] - T_b[:, :3, 3], axis=1)
+    cos = (np.einsum("kij,kij->k", T_a[:, :3, :3], T_b[:, :3, :3]) - 1.0) / 2.0
+    return bool(dp.max() <= SAME_SET_POINTS_M and cos.min() >= np.cos(SAME_SET_POINTS_RAD))
