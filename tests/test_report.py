@@ -7,7 +7,7 @@ import json
 import pytest
 
 from nodtamp.errors import InvalidInputError
-from nodtamp.report import PAPER_TABLE, build_report, first_binding, results_table, update_results_block
+from nodtamp.report import PAPER_TABLE, build_report, first_binding, results_table
 from nodtamp.report_stats import cell_of, layout_rejection, seed_ranges, wilson_interval
 
 
@@ -97,27 +97,6 @@ def test_ours_paper_row_and_correction_use(tmp_path):
         "grasp_check": {"fired": 0.5, "taken": 0.5, "skills": 4},
     }}}
     assert "| TableClearHard | ours | grasp_check | 0.50 | 0.50 | 4 |" in md
-
-
-def test_readme_results_block_is_rewritten(tmp_path):
-    readme = tmp_path / "README.md"
-    readme.write_text("# nodtamp\n\n<!-- results:start -->\nold table\n<!-- results:end -->\n\nmore text\n")
-    figures = {"success": {"MugPicking": {"ours": 0.85, "ours-paper": 0.5}, "custom.pddl": {"ours": 1.0}},
-               "trials": {"MugPicking": {"ours": 20, "ours-paper": 20}, "custom.pddl": {"ours": 4}}}
-    (tmp_path / "results.json").write_text(json.dumps(figures))
-    update_results_block(readme, tmp_path / "results.json")
-    text = readme.read_text()
-    assert "old table" not in text and text.startswith("# nodtamp\n\n<!-- results:start -->\n`nodtamp eval`")
-    assert text.endswith("<!-- results:end -->\n\nmore text\n")
-    assert "| method | MugPicking |" in text
-    assert (
-        "| ours | 17/20 [0.64, 0.95] |\n| *paper: NOD-TAMP, Table 2* | 0.85 |\n| ours-paper | 10/20 [0.30, 0.70] |"
-        in text
-    )
-    assert "- `custom`: ours 4/4 [0.51, 1.00]" in text
-    assert update_results_block(readme, figures).read_text() == text  # the same figures: the same file
-    with pytest.raises(InvalidInputError, match="results:start"):
-        update_results_block(tmp_path / "results.json", figures)
 
 
 def test_build_report_writes_the_readme_block(tmp_path):

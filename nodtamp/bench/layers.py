@@ -42,13 +42,14 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("sim",),
     ("tasks",),
     ("evaluate", "bench"),
-    ("report", "report_stats", "report_plots", "cli_demos"),
+    ("report", "report_stats", "report_plots", "report_table", "cli_demos"),
     ("cli", "__init__", "__main__"),
 )
 
 PLANNING_PATH: tuple[str, ...] = ("perception", "ndf", "skills", "planning", "methods", "plan", "solve")
 GROUND_TRUTH: tuple[str, ...] = (
-    "tasks", "shapes", "sim", "bench", "evaluate", "report", "report_stats", "report_plots", "cli", "cli_demos"
+    "tasks", "shapes", "sim", "bench", "evaluate", "report", "report_stats", "report_plots", "report_table", "cli",
+    "cli_demos",
 )
 #: The only units that may import ``bench``: nothing the library runs depends on a benchmark.
 BENCH_USERS: tuple[str, ...] = ("cli", "__main__")
