@@ -1,27 +1,11 @@
-"""nodtamp.sim.kinematics: the IK's rotation error and its rule for dropping stalled starts."""
+"""nodtamp.sim.kinematics: the IK's rule for dropping stalled starts."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from nodtamp.geometry import axis_angle_to_matrix, matrix_to_axis_angle
 from nodtamp.sim import kinematics
 from nodtamp.sim.kinematics import PandaKinematics
-
-
-def test_rotation_error_matches_the_quaternion_route_up_to_a_half_turn():
-    rng = np.random.default_rng(0)
-    axes = rng.normal(size=(3000, 3))
-    axes /= np.linalg.norm(axes, axis=1, keepdims=True)
-    edges = [0.0, 1e-9, 1e-7, 2.99, 3.0, 3.01, 3.1, 3.14, np.pi - 1e-9, np.pi]
-    angles = np.concatenate([rng.uniform(0, np.pi, 2990), edges])
-    R = axis_angle_to_matrix(axes * angles[:, None])
-    err = kinematics._rotation_error(R)
-    ref = matrix_to_axis_angle(R)
-    # A half turn about a and about -a are the same rotation: compare the rotations there.
-    np.testing.assert_allclose(axis_angle_to_matrix(err), R, atol=1e-9)
-    near = angles < 3.1
-    np.testing.assert_allclose(err[near], ref[near], atol=1e-9)
 
 
 def test_dropping_stalled_starts_keeps_every_reachable_target(monkeypatch):

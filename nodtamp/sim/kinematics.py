@@ -241,7 +241,7 @@ class PandaKinematics:
             T, J = self._fk_jacobian(qa)
             e = np.empty((len(active), 6))
             e[:, :3] = T_target[:3, 3] - T[:, :3, 3]
-            e[:, 3:] = _rotation_error(T_target[:3, :3] @ np.swapaxes(T[:, :3, :3], 1, 2))
+            e[:, 3:] = matrix_to_axis_angle(T_target[:3, :3] @ np.swapaxes(T[:, :3, :3], 1, 2))
             ep = np.linalg.norm(e[:, :3], axis=1)
             er = np.linalg.norm(e[:, 3:], axis=1)
             ep_n[active], er_n[active] = ep, er
@@ -348,20 +348,6 @@ class PandaKinematics:
 
 
 
-def _rotation_error(R: np.ndarray) -> np.ndarray:
-    """Rotation vectors (B, 3) of rotation matrices (B, 3, 3): from the skew part, theta / sin(theta) *
-    vee(R - R^T) / 2, where that is well conditioned (theta < 3 rad), and through the quaternion
-    (:func:`matrix_to_axis_angle`) for the rows near a half turn. Several times cheaper than the quaternion
-    route for IK's small batches, the same numbers to round-off."""
-    v = 0.5 * np.stack([R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]], axis=1)
-    c = np.clip(0.5 * (R[:, 0, 0] + R[:, 1, 1] + R[:, 2, 2] - 1.0), -1.0, 1.0)
-    theta = np.arccos(c)
-    s = np.sin(theta)
-    out = v * np.where(theta < 1e-6, 1.0 + theta**2 / 6.0, theta / np.maximum(s, 1e-12))[:, None]
-    far = theta >= 3.0
-    if far.any():
-        out[far] = matrix_to_axis_angle(R[far])
-    return out
 
 def _check_pose(name: str, T: object) -> np.ndarray:
     from nodtamp.backend import check_pose_array
