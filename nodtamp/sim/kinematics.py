@@ -228,7 +228,7 @@ class PandaKinematics:
         residual ``|e_p| + 0.2 |e_r|`` fell by less than ``_STALL_RATIO`` over the last ``_STALL_WINDOW``
         iterations (stuck at a joint limit or a singularity; converging ones shrink it several-fold in that
         many). Late iterations only pay for the starts still moving. Measured on 180 random and out-of-reach
-        targets with ``ik``'s 17 starts: about 4x faster, no target's success changed and one chose another
+        targets with ``ik``'s 17 starts: about 3x faster, no target's success changed and one chose another
         converged start."""
         q = np.clip(q0, self.lower, self.upper)
         B = q.shape[0]
