@@ -134,7 +134,8 @@ class IKResult:
     n_starts: int
 
 
-# A DLS start is dropped as stalled when its residual fell by less than this factor over this many iterations.
+# A DLS start is dropped as stalled when its residual is still above this fraction of what it was this many
+# iterations before.
 _STALL_WINDOW = 20
 _STALL_RATIO = 0.9
 
@@ -225,9 +226,9 @@ class PandaKinematics:
         """Damped least squares from every start in q0 (B, 7); returns q, position and rotation errors.
 
         Converged starts are frozen and dropped from the batch, and so are stalled ones: a start whose
-        residual ``|e_p| + 0.2 |e_r|`` fell by less than ``_STALL_RATIO`` over the last ``_STALL_WINDOW``
-        iterations (stuck at a joint limit or a singularity; converging ones shrink it several-fold in that
-        many). Late iterations only pay for the starts still moving. Measured on 180 random and out-of-reach
+        residual ``|e_p| + 0.2 |e_r|`` is still above ``_STALL_RATIO`` times what it was ``_STALL_WINDOW``
+        iterations before (stuck at a joint limit or a singularity; converging ones shrink it several-fold in
+        that many). Late iterations only pay for the starts still moving. Measured on 180 random and out-of-reach
         targets with ``ik``'s 17 starts: about 3x faster, no target's success changed and one chose another
         converged start."""
         q = np.clip(q0, self.lower, self.upper)
@@ -345,8 +346,6 @@ class PandaKinematics:
                 "T_world_ee", T_world_ee, res.position_error_m, res.rotation_error_rad, res.n_starts
             )
         return res.q
-
-
 
 
 def _check_pose(name: str, T: object) -> np.ndarray:
