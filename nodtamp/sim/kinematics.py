@@ -228,9 +228,8 @@ class PandaKinematics:
         Converged starts are frozen and dropped from the batch, and so are stalled ones: a start whose
         residual ``|e_p| + 0.2 |e_r|`` is still above ``_STALL_RATIO`` times what it was ``_STALL_WINDOW``
         iterations before (stuck at a joint limit or a singularity; converging ones shrink it several-fold in
-        that many). Late iterations only pay for the starts still moving. Measured on 180 random and out-of-reach
-        targets with ``ik``'s 17 starts: about 3x faster, no target's success changed and one chose another
-        converged start."""
+        that many). Late iterations only pay for the starts still moving (``tests/test_kinematics.py``: the same
+        targets reached with and without the rule)."""
         q = np.clip(q0, self.lower, self.upper)
         B = q.shape[0]
         ep_n = np.full(B, np.inf)
