@@ -27,7 +27,8 @@ simply stops instead.
 Planner runs are made reproducible: the planners' PDDL translator is Python in a subprocess, and its
 set iteration order (so the SAS+ variable order, so SymK's BDD sizes) followed that subprocess's random
 hash seed. Measured on TableClearHard: under one seed in six, SymK's top-8 search took over 60 s instead
-of 0.9 s. Every planner call therefore runs with ``PYTHONHASHSEED=0`` (:data:`PLANNER_HASH_SEED`).
+of 0.9 s. Every planner call therefore runs with ``PYTHONHASHSEED=0``
+(:data:`nodtamp.planning.planner_runs.PLANNER_HASH_SEED`).
 
 Each planner call also writes its translator output (``output.sas``) into a directory of its own. The
 planners' driver puts it in the current directory by default, so two trial workers planning at once in
@@ -37,8 +38,6 @@ one folder overwrote each other's file: under ``nodtamp eval --workers 2`` one T
 
 from __future__ import annotations
 
-import contextlib
-import functools
 import os
 import tempfile
 import time
@@ -49,11 +48,13 @@ from typing import Any
 
 from nodtamp.errors import InvalidInputError, NodTampError, UnknownNameError
 from nodtamp.planning.domain import SymbolicDomain
+from nodtamp.planning.planner_runs import PLANNER_HASH_SEED, fast_downward_class, fixed_hash_seed
 from nodtamp.planning.problem import Atom, Problem
 from nodtamp.planning.reachability import format_atom, relaxed_reachability, unreachable_message
 from nodtamp.planning.up import UPDomain
 
 __all__ = [
+    "PLANNER_HASH_SEED",
     "PLANNERS",
     "GroundAction",
     "NoSkeletonError",
@@ -65,38 +66,6 @@ PLANNERS = ("symk", "fast-downward")
 MAX_K = 1024
 # Seconds one SymK run may take (the shipped problems' top-k runs take 1-2 s; a stuck run is retried once).
 SYMK_RUN_S = 20.0
-PLANNER_HASH_SEED = "0"
-
-
-@contextlib.contextmanager
-def _fixed_hash_seed() -> Iterator[None]:
-    """Planner subprocesses started inside inherit ``PYTHONHASHSEED``; the caller's value comes back after."""
-    old = os.environ.get("PYTHONHASHSEED")
-    os.environ["PYTHONHASHSEED"] = PLANNER_HASH_SEED
-    try:
-        yield
-    finally:
-        if old is None:
-            os.environ.pop("PYTHONHASHSEED", None)
-        else:
-            os.environ["PYTHONHASHSEED"] = old
-
-
-@functools.cache
-def _fast_downward_class() -> type:
-    """up-fast-downward's lama-first engine with the translator output beside the plan file (in the
-    engine's private temporary directory) instead of ``./output.sas``."""
-    from up_fast_downward import FastDownwardPDDLPlanner
-
-    class _FastDownward(FastDownwardPDDLPlanner):  # type: ignore[misc, valid-type]
-        def _base_cmd(self, plan_filename: str) -> list[str]:
-            cmd = list(super()._base_cmd(plan_filename))
-            sas = os.path.join(os.path.dirname(plan_filename), "output.sas")
-            return [*cmd[:2], "--sas-file", sas, *cmd[2:]]
-
-    return _FastDownward
-
-
 @dataclass(frozen=True)
 class GroundAction:
     """One skeleton step: ``operator`` (PDDL name, ``insert-mug-cabinet``), ``skill`` (skill type,
@@ -282,7 +251,7 @@ class SkeletonGenerator:
         problem = self.up_problem()
         t0 = time.perf_counter()
         try:
-            with _fixed_hash_seed():
+            with fixed_hash_seed():
                 return self._replan_with(problem)
         finally:
             self.stats["planner_s"] += time.perf_counter() - t0
@@ -303,7 +272,7 @@ class SkeletonGenerator:
         self.stats["calls"] += 1
         if name != "fast-downward":
             raise UnknownNameError("one-shot planner", name, ["fast-downward"])
-        with _fast_downward_class()() as pl:
+        with fast_downward_class()() as pl:
             res = pl.solve(problem, timeout=self.timeout_s)
         return (None if res.plan is None else self._to_skeleton(res.plan)), res.status.name
 

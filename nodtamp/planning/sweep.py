@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+from nodtamp.geometry import rotation_angle
 from nodtamp.planning.motion import SCENE_ATTACHMENT
 
 __all__ = ["SWEEP_MESSAGE", "follow_ik", "ik_or_none", "same_set_points", "sweep_collisions", "sweep_message"]
@@ -71,5 +72,5 @@ def same_set_points(T_a: np.ndarray, T_b: np.ndarray) -> bool:
     if T_a.shape != T_b.shape:
         return False
     dp = np.linalg.norm(T_a[:, :3, 3] - T_b[:, :3, 3], axis=1)
-    cos = (np.einsum("kij,kij->k", T_a[:, :3, :3], T_b[:, :3, :3]) - 1.0) / 2.0
-    return bool(dp.max() <= SAME_SET_POINTS_M and cos.min() >= np.cos(SAME_SET_POINTS_RAD))
+    turn = rotation_angle(np.swapaxes(T_a[:, :3, :3], 1, 2) @ T_b[:, :3, :3])
+    return bool(dp.max() <= SAME_SET_POINTS_M and turn.max() <= SAME_SET_POINTS_RAD)
