@@ -29,9 +29,24 @@ def between_fingers(
     return local[np.all(np.abs(local) <= np.asarray(c.finger_box_m), axis=1)]
 
 
+class _DemoContact:
+    """The demo object's points between the pads at ``T_demo_ee`` (TCP frame) and their KD-tree, made once
+    where many candidate grasps are judged against the same demo grasp (:func:`grasp_registration`)."""
+
+    def __init__(self, T_demo_ee: np.ndarray, demo_points: np.ndarray, c: Corrections):
+        self.points = between_fingers(np.asarray(T_demo_ee, dtype=float), demo_points, corrections=c)
+        self._tree: cKDTree | None = None
+
+    @property
+    def tree(self) -> cKDTree:
+        if self._tree is None:
+            self._tree = cKDTree(self.points)
+        return self._tree
+
+
 def grasp_mismatch(
     T_demo_ee: np.ndarray, demo_points: np.ndarray, T_world_ee: np.ndarray, points: np.ndarray,
-    tau_m: float | None = None, *, corrections: Corrections | None = None,
+    tau_m: float | None = None, *, corrections: Corrections | None = None, _demo: _DemoContact | None = None,
 ) -> float:
     """How unlike the demo's a grasp is (metres, 0 .. 2 ``tau_m``): the two-way Chamfer distance, truncated
     at ``tau_m`` (default ``Corrections.grasp_mismatch_tau_m``), between the demo object's points between
@@ -40,18 +55,19 @@ def grasp_mismatch(
     mug; the same wall slid along, or air (fewer than ``contact_min_points`` points), scores ``2 tau_m``."""
     c = corrections or Corrections()
     tau_m = c.grasp_mismatch_tau_m if tau_m is None else tau_m
-    demo = between_fingers(np.asarray(T_demo_ee, dtype=float), demo_points, corrections=c)
+    demo = _demo or _DemoContact(T_demo_ee, demo_points, c)
     here = between_fingers(np.asarray(T_world_ee, dtype=float), points, corrections=c)
-    if len(here) < c.contact_min_points or len(demo) < c.contact_min_points:
+    if len(here) < c.contact_min_points or len(demo.points) < c.contact_min_points:
         return 2 * tau_m
-    d1, _ = cKDTree(here).query(demo, distance_upper_bound=tau_m)
-    d2, _ = cKDTree(demo).query(here, distance_upper_bound=tau_m)
+    d1, _ = cKDTree(here).query(demo.points, distance_upper_bound=tau_m)
+    d2, _ = demo.tree.query(here, distance_upper_bound=tau_m)
     return float(np.minimum(d1, tau_m).mean() + np.minimum(d2, tau_m).mean())
 
 
 def contact_shift(
     T_demo_ee: np.ndarray, demo_points: np.ndarray, T_world_ee: np.ndarray, points: np.ndarray,
     iters: int = 4, min_points: int | None = None, *, corrections: Corrections | None = None,
+    _demo: _DemoContact | None = None,
 ) -> np.ndarray | None:
     """World translation (3,) that puts the observed points between the fingers where the demo had them.
 
@@ -65,7 +81,7 @@ def contact_shift(
     """
     c = corrections or Corrections()
     min_points = c.contact_min_points if min_points is None else min_points
-    demo = between_fingers(np.asarray(T_demo_ee, dtype=float), demo_points, corrections=c)
+    demo = (_demo or _DemoContact(T_demo_ee, demo_points, c)).points
     if len(demo) < min_points:
         return None
     c_demo = demo.mean(0)
@@ -101,16 +117,17 @@ def grasp_registration(
     T_demo_ee = np.asarray(T_demo_ee, dtype=float)
     demo_points, points = np.asarray(demo_points, dtype=float), np.asarray(points, dtype=float)
     mu_d, mu_p = demo_points.mean(0), points.mean(0)
+    demo = _DemoContact(T_demo_ee, demo_points, c)  # the same for every candidate below
 
     def scored(turn_deg: float, shift: tuple[float, float, float]) -> tuple[float, float, np.ndarray]:
         M = np.eye(4)
         M[:3, :3] = axis_angle_to_matrix(np.array([0.0, 0.0, np.radians(turn_deg)]))
         M[:3, 3] = mu_p + shift - M[:3, :3] @ mu_d
         T = M @ T_demo_ee
-        moved = contact_shift(T_demo_ee, demo_points, T, points, corrections=c)
+        moved = contact_shift(T_demo_ee, demo_points, T, points, corrections=c, _demo=demo)
         if moved is not None:
             T[:3, 3] += moved
-        return grasp_mismatch(T_demo_ee, demo_points, T, points, corrections=c), turn_deg, T
+        return grasp_mismatch(T_demo_ee, demo_points, T, points, corrections=c, _demo=demo), turn_deg, T
 
     # Headings x heights first, then the horizontal shifts about the best three headings only (a tenth of
     # the evaluations of the full grid; on the 9 held-out mugs the same answers).
