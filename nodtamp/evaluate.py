@@ -22,7 +22,9 @@ after execution), ``failure_stage`` (``skeleton``, ``binding``, ``adaptation``, 
 ``messages``, ``corrections_used`` (per planned step: its ``action``, demo ``label`` and
 ``corrections``: name -> ``{"fired": bool, "taken": bool}``), ``layout_rejections`` (the scene's:
 ``tries`` = layouts drawn for the seed and, per check kind -- ``footprint``, ``reach``, ``approach``,
-``other`` -- the drawn layouts it rejected; see ``nodtamp.tasks.layout``; null when the trial raised).
+``other`` -- the drawn layouts it rejected; see ``nodtamp.tasks.layout``; null when the trial raised),
+``execution`` (an executed open-loop plan: per skill, whether its commands ran, the held object after
+it and the objects it moved by more than 1 mm, from ground truth: ``Solution.execution_record``).
 """
 
 from __future__ import annotations
@@ -164,7 +166,7 @@ def run_trial(
             status="ERROR", success=False, failure_stage="error", skeleton=[], chosen_demos=[],
             timings={}, trajectory_poses=0,
             messages=[f"error: {type(e).__name__}: {e}", "".join(frames).strip()], cost_tables=[],
-            corrections_used=[], layout_rejections=None, replans=[],
+            corrections_used=[], layout_rejections=None, replans=[], execution=[],
         )
     rec["timings"]["total"] = round(time.perf_counter() - t0, 3)
     return rec
@@ -228,6 +230,7 @@ def _plan_and_execute(
         replans=d.get("replans", []),
         corrections_used=d["corrections_used"],
         layout_rejections=scene.meta.get("layout_rejections"),
+        execution=d.get("execution", []),
     )
 
 

@@ -181,4 +181,30 @@ class Solution:
             d["replans"] = list(info.get("replans", []))
             if "effect_checks" in info:
                 d["effect_checks"] = list(info["effect_checks"])
+            execution = self.execution_record(info)
+            if execution:
+                d["execution"] = execution
         return d
+
+    def execution_record(self, info: Mapping[str, Any]) -> list[dict[str, Any]]:
+        """Per planned skill of an open-loop run, what the ground truth did (reporting only): ``{"action",
+        "completed", "held_after", "moved_mm": {object: distance moved during the skill, mm, for those
+        that moved more than 1 mm}}``, from a simulated backend's ``info["step_states"]`` (one state before
+        the first command and one after each executed command); [] when there are none or the run replanned."""
+        states = info.get("step_states")
+        if not states or info.get("replans") or self.plan is None:
+            return []
+        out, start = [], 0
+        for step in self.plan.steps:
+            end = start + len(step.commands)
+            a, b = states[min(start, len(states) - 1)], states[min(end, len(states) - 1)]
+            moved = {}
+            for name, p in b["positions"].items():
+                q = a["positions"].get(name, p)
+                mm = 1000.0 * sum((x - y) ** 2 for x, y in zip(p, q)) ** 0.5
+                if mm > 1.0:
+                    moved[name] = round(mm, 1)
+            out.append({"action": step.action, "completed": end < len(states), "held_after": b["held"],
+                        "moved_mm": moved})
+            start = end
+        return out

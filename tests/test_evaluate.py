@@ -33,6 +33,10 @@ def test_trial_line_and_resume(local_trial):
     assert [(c["action"], c["label"]) for c in r["corrections_used"]] == [("pick mug", r["chosen_demos"][0])]
     assert r["objects"]["mug"].startswith("mug_test")
     assert (r["failure_stage"] is None) == r["success"]
+    # What the execution did, per skill, from ground truth: the pick ran, the mug is in the hand and rose.
+    (ex,) = r["execution"]
+    assert r["success"] and ex["action"] == "pick mug" and ex["completed"]
+    assert ex["held_after"] == "mug" and ex["moved_mm"]["mug"] > 50.0
     # The split of the seed and the scene's layout rejections (the same scene the trial ran on).
     import nodtamp
     from nodtamp.tasks import make_scene

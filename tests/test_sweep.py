@@ -6,11 +6,14 @@ import numpy as np
 
 from nodtamp.perception import PointCloud
 from nodtamp.planning.motion import PlanningScene
-from nodtamp.planning.pre_pose import line
+from nodtamp.geometry import axis_angle_to_matrix, make_pose
+from nodtamp.planning.pre_pose import line, retreat
 from nodtamp.planning.sweep import (
     SWEEP_MESSAGE,
+    ends_in,
     follow_ik,
     ik_or_none,
+    retreat_clear_of_table,
     same_set_points,
     sweep_collisions,
     sweep_message,
@@ -63,3 +66,26 @@ def test_same_set_points_within_a_few_millimetres_and_degrees():
     turned[2, :3, :3] = turned[2, :3, :3] @ np.array([[1.0, 0, 0], [0, c, -s], [0, s, c]])
     assert same_set_points(T, near)
     assert not same_set_points(T, far) and not same_set_points(T, turned) and not same_set_points(T, T[:2])
+
+
+def test_a_retreat_that_would_end_in_the_table_stops_short_of_it():
+    """A release 14 cm above the table with the approach axis 20 deg above the horizontal: backing off the
+    full 10 cm drives the empty hand into the table (the next motion could not start there). The retreat
+    is shortened until it ends clear; a top-down release's retreat (up) is kept as it is."""
+    kin = PandaKinematics()
+    R_forward = np.array([[0.0, 0.0, 1.0], [0.0, -1.0, 0.0], [1.0, 0.0, 0.0]])  # approach axis along world +x
+    T = make_pose(axis_angle_to_matrix(np.array([0.0, -np.radians(20.0), 0.0])) @ R_forward, [0.55, 0.0, 0.14])
+    q = kin.ik(T, HOME_JOINTS).q
+    back: list = []
+    assert follow_ik(kin, q, line(T, retreat(T, 0.10)), back) is not None
+    with PlanningScene([]) as scene:
+        assert not ends_in(scene, [q], "table") and ends_in(scene, back, "table")
+        q_end, path, end, hits = retreat_clear_of_table(kin, scene, q, T, back, 0.10)
+        assert q_end is not None and end is not None and hits == ()
+        assert 0.0 < np.linalg.norm(end[:3, 3] - T[:3, 3]) < 0.10 - 1e-6
+        assert not ends_in(scene, path, "table") and np.allclose(path[-1], q_end)
+        T_down = kin.fk(HOME_JOINTS)  # the TCP pointing down above the table
+        down: list = []
+        q_up = follow_ik(kin, HOME_JOINTS, line(T_down, retreat(T_down, 0.10)), down)
+        q_e, path_e, end_e, hits_e = retreat_clear_of_table(kin, scene, HOME_JOINTS, T_down, down, 0.10)
+        assert end_e is None and hits_e == () and path_e is down and np.allclose(q_e, q_up)

@@ -30,7 +30,14 @@ from nodtamp.planning.grasp_variants import HALF_TURN_Z, order_by_next_reach
 from nodtamp.planning.motion import PlanningScene, to_joint_path
 from nodtamp.planning.pre_pose import after_skill, approach_pose, demo_direction, line, pre_poses
 from nodtamp.planning.step_failure import RefineFailure, StepFailure
-from nodtamp.planning.sweep import follow_ik, ik_or_none, same_set_points, sweep_collisions, sweep_message
+from nodtamp.planning.sweep import (
+    follow_ik,
+    ik_or_none,
+    retreat_clear_of_table,
+    same_set_points,
+    sweep_collisions,
+    sweep_message,
+)
 from nodtamp.planning.turn_lookahead import tracked_from_pre_pose, turn_for_later
 from nodtamp.sim.kinematics import PandaKinematics
 from nodtamp.skills import GRIPPER, HAND_OBJECT, AdaptationError, grasp_relation
@@ -100,6 +107,7 @@ class _Reach:
     q_end: np.ndarray | None = None
     reason: RefineFailure | None = None
     message: str = ""
+    after: np.ndarray | None = None  # where the lift or retreat ends (4, 4), when it was shortened
 
 
 def _moved_cloud(cloud: Any, T: np.ndarray) -> Any:
@@ -252,7 +260,8 @@ class _Refiner:
         s = self.settings
         joint_path = to_joint_path(np.asarray(reach.res.path, dtype=float), s.joint_speed_rad_s)
         approach = line(reach.pre, poses[0])
-        retreat = line(poses[-1], after_skill(poses[-1], pick, s.lift_m, s.retreat_m))
+        end = reach.after if reach.after is not None else after_skill(poses[-1], pick, s.lift_m, s.retreat_m)
+        retreat = line(poses[-1], end)
         commands = (
             joint_path,
             EESetpoints(approach),
@@ -307,9 +316,9 @@ class _Refiner:
                 continue
             # The arm reaches the pre-pose in one of its IK branches; the set-points may be out of reach
             # from that one (a joint at its limit half-way), and another pre-pose's may not.
-            q_release, q_end, hits = self._track(res, pre, poses, after, pick, target, after_ignore)
+            q_release, q_end, hits, end = self._track(res, pre, poses, after, pick, target, after_ignore)
             if q_end is not None and not hits:
-                return _Reach(res, pre, q_release, q_end)
+                return _Reach(res, pre, q_release, q_end, after=end)
             failed = self._track_failure(res, pre, q_release, hits)
         if failed is not None:
             return failed
@@ -321,10 +330,10 @@ class _Refiner:
             return _Reach(res, pre, reason=RefineFailure.NO_IK_PRE_POSE, message=NO_IK_PRE_POSE_MESSAGE)
         if not res.success:
             return _Reach(res, pre, reason=RefineFailure.NO_PATH, message=res.message)
-        q_release, q_end, hits = self._track(res, pre, poses, after, pick, target, after_ignore)
+        q_release, q_end, hits, end = self._track(res, pre, poses, after, pick, target, after_ignore)
         if q_end is None or hits:
             return self._track_failure(res, pre, q_release, hits)
-        return _Reach(res, pre, q_release, q_end)
+        return _Reach(res, pre, q_release, q_end, after=end)
 
     @staticmethod
     def _track_failure(res: Any, pre: np.ndarray, q_release: Any, hits: tuple[Any, ...]) -> _Reach:
@@ -335,17 +344,20 @@ class _Refiner:
     def _track(
         self, res: Any, pre: np.ndarray, poses: np.ndarray, after: np.ndarray, pick: bool, target: str,
         after_ignore: tuple[str, ...],
-    ) -> tuple[Any, Any, tuple[Any, ...]]:
+    ) -> tuple[Any, Any, tuple[Any, ...], np.ndarray | None]:
         """q at release and at the end, the approach, set-points and retreat tracked by IK from the motion's
-        last configuration (None where it loses them), and what the arm (and the held object) sweep into
-        on the way other than the skill's target."""
+        last configuration (None where it loses them), what the arm (and the held object) sweep into
+        on the way other than the skill's target, and where a shortened retreat ends (None: ``after``)."""
         path = np.asarray(res.path, dtype=float)
         into: list = []
         back: list = []
         q_release = follow_ik(self.kin, path[-1], np.concatenate([line(pre, poses[0]), poses]), into)
         q_end = None if q_release is None else follow_ik(self.kin, q_release, line(poses[-1], after), back)
-        hits: tuple[Any, ...] = ()
-        if q_end is not None and self.settings.plan_motion and self.settings.sweep_check:
+        end, hits = None, ()
+        if not pick and q_end is not None and self.settings.plan_motion:
+            q_end, back, end, hits = retreat_clear_of_table(self.kin, self.scene, q_release, poses[-1], back,
+                                                            self.settings.retreat_m)
+        if q_end is not None and not hits and self.settings.plan_motion and self.settings.sweep_check:
             # The motion planner checks only the way to the pre-pose; the adapted set-points are tracked
             # open loop, and a neighbour beside the grasp is in their way (a hand on its way to one mug's
             # handle can hit the mug beside it and push the grasped one by centimetres). The retreat after
@@ -355,7 +367,7 @@ class _Refiner:
             hits = sweep_collisions(self.scene, into, (target, "table"))
             if not hits:
                 hits = sweep_collisions(self.scene, back, after_ignore, empty_hand=not pick)
-        return q_release, q_end, hits
+        return q_release, q_end, hits, end
 
 
 def refine_plan(

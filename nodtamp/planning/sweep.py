@@ -13,8 +13,22 @@ import numpy as np
 
 from nodtamp.geometry import rotation_angle
 from nodtamp.planning.motion import SCENE_ATTACHMENT
+from nodtamp.planning.pre_pose import line, retreat
 
-__all__ = ["SWEEP_MESSAGE", "follow_ik", "ik_or_none", "same_set_points", "sweep_collisions", "sweep_message"]
+__all__ = [
+    "RETREAT_FRACTIONS",
+    "SWEEP_MESSAGE",
+    "ends_in",
+    "follow_ik",
+    "ik_or_none",
+    "retreat_clear_of_table",
+    "same_set_points",
+    "sweep_collisions",
+    "sweep_message",
+]
+
+# A release's retreat that would end with the empty hand in the table is tried this much shorter, in order.
+RETREAT_FRACTIONS = (1.0, 0.5, 0.25)
 
 # Two adapted skills whose set-points all lie within these of each other are one skill to the arm.
 SAME_SET_POINTS_M = 0.003
@@ -58,6 +72,40 @@ def sweep_collisions(
         np.asarray(path, dtype=float), ignore=ignore, attached=None if empty_hand else SCENE_ATTACHMENT
     )
     return () if hit is None else hit[1]
+
+
+def ends_in(scene: Any, path: list, name: str) -> tuple[Any, ...]:
+    """The colliding pairs of the empty hand at the last configuration of ``path`` ((M, 7) joints) with
+    ``name`` alone in the planning scene (every other object ignored); () when it ends clear of it."""
+    if len(path) < 1:
+        return ()
+    others = tuple(n for n in (*scene.object_names, "table") if n != name)
+    hit = scene.first_collision(np.asarray(path[-1:], dtype=float), ignore=others, attached=None)
+    return () if hit is None else hit[1]
+
+
+def retreat_clear_of_table(
+    kin: Any, scene: Any, q_release: np.ndarray, T_release: np.ndarray, back: list, retreat_m: float
+) -> tuple[np.ndarray | None, list, np.ndarray | None, tuple[Any, ...]]:
+    """A release's retreat that ends with the empty hand clear of the table: ``back`` (the joints tracked
+    along the full retreat from ``q_release``) as it is when it does, else the retreat from ``T_release``
+    (4, 4) shortened by :data:`RETREAT_FRACTIONS`. Returns the joints at its end (None where IK loses it),
+    its path, where it ends (None: the full retreat) and the table pairs where even the shortest ends in
+    the table (else ()).
+
+    Backing off along an approach that points up drives the hand down; the next motion cannot start in
+    the table, and the planning scene's sweep check leaves the table out (a held object's voxel model
+    reaches below it)."""
+    q_end, end = (back[-1] if back else q_release), None
+    for f in RETREAT_FRACTIONS[1:]:
+        hits = ends_in(scene, back, "table")
+        if not hits:
+            return q_end, back, end, ()
+        end, back = retreat(T_release, f * retreat_m), []
+        q_end = follow_ik(kin, q_release, line(T_release, end), back)
+        if q_end is None:
+            return None, back, end, ()
+    return q_end, back, end, ends_in(scene, back, "table")
 
 
 def sweep_message(hits: tuple[Any, ...]) -> str:

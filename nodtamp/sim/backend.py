@@ -154,9 +154,11 @@ class PyBulletBackend:
         messages: list[str] = []
         t0 = time.perf_counter()
         n0 = self.controller.step_index
+        states = [self._state()]
         for i, step in enumerate(steps):
             rep = self.controller.execute(step)
             reports.append(rep)
+            states.append(self._state())
             if not rep.completed:
                 messages.append(f"step {i} ({rep.kind}) aborted: {rep.message}")
                 break
@@ -174,6 +176,7 @@ class PyBulletBackend:
             "object_poses": {n: _pose_record(T) for n, T in self.world.object_poses().items()},
             "held_object": self.grasp.held_name,
             "grasp_events": list(self.grasp.events),
+            "step_states": states,
         }
         success = completed
         if self.goal is not None and check_goal:
@@ -197,6 +200,11 @@ class PyBulletBackend:
             yield rec
         finally:
             rec.save(path)
+
+    def _state(self) -> dict[str, Any]:
+        """Ground truth between steps, for reporting: the held object and every object's position (m)."""
+        return {"held": self.grasp.held_name,
+                "positions": {n: T[:3, 3].round(4).tolist() for n, T in self.world.object_poses().items()}}
 
     def _scene_at_rest(self) -> bool:
         return all(self.world.at_rest(n, REST_LIN_TOL, REST_ANG_TOL) for n in self.world.objects)
