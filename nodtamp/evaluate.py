@@ -24,7 +24,9 @@ after execution), ``failure_stage`` (``skeleton``, ``binding``, ``adaptation``, 
 ``tries`` = layouts drawn for the seed and, per check kind -- ``footprint``, ``reach``, ``approach``,
 ``other`` -- the drawn layouts it rejected; see ``nodtamp.tasks.layout``; null when the trial raised),
 ``execution`` (an executed open-loop plan: per skill, whether its commands ran, the held object after
-it and the objects it moved by more than 1 mm, from ground truth: ``Solution.execution_record``).
+it and the objects it moved by more than 1 mm, from ground truth: ``Solution.execution_record``),
+``goal_details`` (the goal check's measured figures per goal atom, e.g. a peg's radial offset and depth in
+its hole; null when nothing was executed).
 """
 
 from __future__ import annotations
@@ -166,7 +168,7 @@ def run_trial(
             status="ERROR", success=False, failure_stage="error", skeleton=[], chosen_demos=[],
             timings={}, trajectory_poses=0,
             messages=[f"error: {type(e).__name__}: {e}", "".join(frames).strip()], cost_tables=[],
-            corrections_used=[], layout_rejections=None, replans=[], execution=[],
+            corrections_used=[], layout_rejections=None, replans=[], execution=[], goal_details=None,
         )
     rec["timings"]["total"] = round(time.perf_counter() - t0, 3)
     return rec
@@ -231,6 +233,7 @@ def _plan_and_execute(
         corrections_used=d["corrections_used"],
         layout_rejections=scene.meta.get("layout_rejections"),
         execution=d.get("execution", []),
+        goal_details=d.get("goal_details"),
     )
 
 

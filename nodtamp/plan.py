@@ -181,6 +181,8 @@ class Solution:
             d["replans"] = list(info.get("replans", []))
             if "effect_checks" in info:
                 d["effect_checks"] = list(info["effect_checks"])
+            if "goal" in info:
+                d["goal_details"] = dict(info["goal"])
             execution = self.execution_record(info)
             if execution:
                 d["execution"] = execution
@@ -189,7 +191,8 @@ class Solution:
     def execution_record(self, info: Mapping[str, Any]) -> list[dict[str, Any]]:
         """Per planned skill of an open-loop run, what the ground truth did (reporting only): ``{"action",
         "completed", "held_after", "moved_mm": {object: distance moved during the skill, mm, for those
-        that moved more than 1 mm}}``, from a simulated backend's ``info["step_states"]`` (one state before
+        that moved more than 1 mm}, "tilt_after_deg": {each of those: its z axis from the vertical after
+        the skill}}``, from a simulated backend's ``info["step_states"]`` (one state before
         the first command and one after each executed command); [] when there are none or the run replanned."""
         states = info.get("step_states")
         if not states or info.get("replans") or self.plan is None:
@@ -204,7 +207,8 @@ class Solution:
                 mm = 1000.0 * sum((x - y) ** 2 for x, y in zip(p, q)) ** 0.5
                 if mm > 1.0:
                     moved[name] = round(mm, 1)
+            tilt = b.get("tilt_deg", {})
             out.append({"action": step.action, "completed": end < len(states), "held_after": b["held"],
-                        "moved_mm": moved})
+                        "moved_mm": moved, "tilt_after_deg": {n: tilt[n] for n in moved if n in tilt}})
             start = end
         return out

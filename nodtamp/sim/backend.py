@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import math
 import os
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
@@ -202,9 +203,13 @@ class PyBulletBackend:
             rec.save(path)
 
     def _state(self) -> dict[str, Any]:
-        """Ground truth between steps, for reporting: the held object and every object's position (m)."""
+        """Ground truth between steps, for reporting: the held object, every object's position (m) and how
+        far its z axis is tilted from the vertical (deg)."""
+        poses = self.world.object_poses()
         return {"held": self.grasp.held_name,
-                "positions": {n: T[:3, 3].round(4).tolist() for n, T in self.world.object_poses().items()}}
+                "positions": {n: T[:3, 3].round(4).tolist() for n, T in poses.items()},
+                "tilt_deg": {n: round(math.degrees(math.acos(max(-1.0, min(1.0, float(T[2, 2]))))), 1)
+                             for n, T in poses.items()}}
 
     def _scene_at_rest(self) -> bool:
         return all(self.world.at_rest(n, REST_LIN_TOL, REST_ANG_TOL) for n in self.world.objects)
