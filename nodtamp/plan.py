@@ -183,17 +183,19 @@ class Solution:
                 d["effect_checks"] = list(info["effect_checks"])
             if "goal" in info:
                 d["goal_details"] = dict(info["goal"])
-            execution = self.execution_record(info)
+            execution = self.execution_record(info, getattr(outcome, "steps", ()))
             if execution:
                 d["execution"] = execution
         return d
 
-    def execution_record(self, info: Mapping[str, Any]) -> list[dict[str, Any]]:
+    def execution_record(self, info: Mapping[str, Any], reports: Any = ()) -> list[dict[str, Any]]:
         """Per planned skill of an open-loop run, what the ground truth did (reporting only): ``{"action",
         "completed", "held_after", "moved_mm": {object: distance moved during the skill, mm, for those
         that moved more than 1 mm}, "tilt_after_deg": {each of those: its z axis from the vertical after
-        the skill}}``, from a simulated backend's ``info["step_states"]`` (one state before
-        the first command and one after each executed command); [] when there are none or the run replanned."""
+        the skill}, "max_tracking_mm": the largest TCP tracking error of its commands (an arm blocked by a
+        contact falls centimetres behind)}``, from a simulated backend's ``info["step_states"]`` (one state
+        before the first command and one after each executed command) and the step ``reports`` (one per
+        executed command); [] when there are none or the run replanned."""
         states = info.get("step_states")
         if not states or info.get("replans") or self.plan is None:
             return []
@@ -208,7 +210,9 @@ class Solution:
                 if mm > 1.0:
                     moved[name] = round(mm, 1)
             tilt = b.get("tilt_deg", {})
+            errors = [float(r.max_position_error_m) for r in list(reports)[start:end]]
             out.append({"action": step.action, "completed": end < len(states), "held_after": b["held"],
-                        "moved_mm": moved, "tilt_after_deg": {n: tilt[n] for n in moved if n in tilt}})
+                        "moved_mm": moved, "tilt_after_deg": {n: tilt[n] for n in moved if n in tilt},
+                        "max_tracking_mm": round(1000.0 * max(errors), 1) if errors else None})
             start = end
         return out

@@ -36,7 +36,8 @@ def test_trial_line_and_resume(local_trial):
     # What the execution did, per skill, from ground truth: the pick ran, the mug is in the hand and rose.
     (ex,) = r["execution"]
     assert r["success"] and ex["action"] == "pick mug" and ex["completed"]
-    assert ex["held_after"] == "mug" and ex["moved_mm"]["mug"] > 50.0
+    assert ex["held_after"] == "mug" and ex["moved_mm"]["mug"] > 50.0 and ex["tilt_after_deg"]["mug"] < 20.0
+    assert 0.0 <= ex["max_tracking_mm"] < 20.0  # a free pick tracks its set-points
     # The split of the seed and the scene's layout rejections (the same scene the trial ran on).
     import nodtamp
     from nodtamp.tasks import make_scene
