@@ -206,7 +206,7 @@ class Solution:
             moved = {}
             for name, p in b["positions"].items():
                 q = a["positions"].get(name, p)
-                mm = 1000.0 * sum((x - y) ** 2 for x, y in zip(p, q)) ** 0.5
+                mm = 1000.0 * sum((x - y) ** 2 for x, y in zip(p, q, strict=True)) ** 0.5
                 if mm > 1.0:
                     moved[name] = round(mm, 1)
             tilt = b.get("tilt_deg", {})

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from nodtamp.geometry import axis_angle_to_matrix, make_pose
 from nodtamp.perception import PointCloud
 from nodtamp.planning.motion import PlanningScene
-from nodtamp.geometry import axis_angle_to_matrix, make_pose
 from nodtamp.planning.pre_pose import line, retreat
 from nodtamp.planning.sweep import (
     SWEEP_MESSAGE,
