@@ -75,6 +75,24 @@ def test_report_on_shipped_weights_has_every_figure():
         assert 0.0 <= d["frame_spread_deg"][view]["median"] <= d["frame_spread_deg"][view]["max"] <= 180.0
 
 
+def test_frame_spread_command_reads_a_weights_folder(tmp_path, small_model, capsys):
+    """``frame-spread --weights FOLDER`` measures the folder's field, not the shipped one: a model written
+    there with the pca frame reports its own spread (sign-free principal axes: small on full clouds)."""
+    import json
+
+    import torch
+
+    from nodtamp.bench.ndf_diagnostics import main
+    from nodtamp.ndf import load_model
+
+    pca = load_model("cabinet")  # a trained pca-frame field, stored as a tool field
+    torch.save({"category": "tool", "config": pca.cfg.to_dict(), "state_dict": pca.state_dict()}, tmp_path / "tool.pt")
+    main(["frame-spread", "--category", "tool", "--weights", str(tmp_path)])
+    d = json.loads(capsys.readouterr().out)["tool"]
+    # (the shipped tool field's latent frame turns a median 84 deg between resamples)
+    assert d["frame_spread_deg"]["full"]["median"] < 20.0
+
+
 def test_resample_iou_and_single_shape_fit_run(small_model):
     inst = get_family("mug").train_instances()[1]
     ious = resample_iou(small_model, inst, resamples=2, n_points=256)

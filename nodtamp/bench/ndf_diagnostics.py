@@ -80,12 +80,14 @@ def frame_spread_deg(model: NDFModel, surface: np.ndarray, rng: np.random.Genera
     return [min(rotation_angle_deg(frames[0] @ S, f) for S in flips) for f in frames[1:]]
 
 
-def run_diagnostics(categories: list[str] | None = None, instances: int = 3, seed: int = 0) -> dict:
+def run_diagnostics(categories: list[str] | None = None, instances: int = 3, seed: int = 0,
+                    provider: object = None) -> dict:
     """Per shipped category: ``{cat: {"latent_spectrum": [1, s2, s3], "frame_spread_deg": {"full":
-    {"median", "max"}, "partial": {...}}}}`` over the first ``instances`` held-out shapes."""
+    {"median", "max"}, "partial": {...}}}}`` over the first ``instances`` held-out shapes. ``provider``:
+    category -> model (default: the shipped weights)."""
     out = {}
     for cat in categories or available_categories():
-        model = load_model(cat)
+        model = (provider or load_model)(cat)
         rng = np.random.default_rng(seed)
         spectra, full, part = [], [], []
         for inst in get_family(cat).test_instances()[:instances]:
@@ -261,7 +263,7 @@ def perceived_vs_full(seeds: range = range(9), provider: object = None) -> dict:
 
 def main(argv: list[str] | None = None) -> None:
     """``python -m nodtamp.bench.ndf_diagnostics COMMAND``: fit-one, resample-iou, descriptor-noise, search-or-field,
-    perceived-vs-full."""
+    frame-spread, perceived-vs-full."""
     ap = argparse.ArgumentParser(prog="python -m nodtamp.bench.ndf_diagnostics",
                                  description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -281,6 +283,9 @@ def main(argv: list[str] | None = None) -> None:
     sof.add_argument("--seeds", type=int, default=9, help="MugPicking test scenes 0..N-1")
     sof.add_argument("--grasp", choices=("handle", "rim"), default="handle")
     sof.add_argument("--weights", default=None, metavar="FOLDER", help="a weights folder (default: shipped)")
+    spread = sub.add_parser("frame-spread", help="latent spectrum and decoder-frame spread over resamples")
+    spread.add_argument("--category", default="mug")
+    spread.add_argument("--weights", default=None, metavar="FOLDER", help="a weights folder (default: shipped)")
     pvf = sub.add_parser("perceived-vs-full", help="the true grasp's descriptor: perceived against full clouds")
     pvf.add_argument("--weights", default=None, metavar="FOLDER", help="a weights folder (default: shipped)")
     args = ap.parse_args(argv)
@@ -294,6 +299,11 @@ def main(argv: list[str] | None = None) -> None:
 
         provider = folder_provider(args.weights) if args.weights else None
         search_or_field(range(args.seeds), grasp=args.grasp, provider=provider)
+    elif args.cmd == "frame-spread":
+        from nodtamp.ndf.weights import folder_provider
+
+        provider = folder_provider(args.weights) if args.weights else None
+        print(json.dumps(run_diagnostics([args.category], provider=provider)))
     elif args.cmd == "descriptor-noise":
         from nodtamp.ndf.weights import folder_provider
 
