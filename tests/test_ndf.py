@@ -362,6 +362,11 @@ def test_the_next_minimum_reuses_the_random_start_solve(mug_model, demo_mug):
     adapt_trajectory(mug_model, P + 0.01, Z, qp, rng=np.random.default_rng(5), rank=1, **kw)
     adapt_trajectory(mug_model, P, Z, qp, rng=np.random.default_rng(6), rank=1, **kw)
     assert len(trajectory._LOCALIZE_CACHE[mug_model]) == 3
+    # Timings forget them: the same call then solves again (a bench repeat must not reuse the solve).
+    trajectory.clear_localize_cache()
+    assert mug_model not in trajectory._LOCALIZE_CACHE
+    adapt_trajectory(mug_model, P, Z, qp, rng=np.random.default_rng(5), rank=1, **kw)
+    assert len(trajectory._LOCALIZE_CACHE[mug_model]) == 1
 
 
 def test_contrastive_consistency_rewards_matching_views_only():

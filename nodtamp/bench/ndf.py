@@ -27,7 +27,7 @@ from nodtamp.ndf.descriptor import (
 )
 from nodtamp.ndf.inspect import occupancy_iou_report
 from nodtamp.ndf.optimize import ndf_optimize
-from nodtamp.ndf.trajectory import adapt_trajectory
+from nodtamp.ndf.trajectory import adapt_trajectory, clear_localize_cache
 from nodtamp.ndf.weights import available_categories, load_model
 from nodtamp.shapes import get_family
 from nodtamp.shapes.cabinet import Cabinet
@@ -205,6 +205,8 @@ def trajectory_speed(model, rng: np.random.Generator, n_poses: int = 20, n_start
 
     def run(mode: str, refiner: str | None, localize: str):
         # The same seed every time: each repeat of a mode computes the same poses, only the clock differs.
+        # The kept localisations are forgotten, or every repeat after the first would reuse its solve.
+        clear_localize_cache()
         return adapt_trajectory(model, P, Z, qp, demo_poses=demo_traj, mode=mode, rng=np.random.default_rng(1),
                                 n_starts=n_starts, iters=iters, refine_iters=refine_iters, refiner=refiner,
                                 localize_refiner=localize)
@@ -268,6 +270,7 @@ def skill_speed(demos: tuple[str, ...] = SPEED_DEMOS, repeats: int = 3, settings
     times: dict[str, list[tuple[float, float]]] = {}
     for r in range(max(int(repeats), 1) + 1):
         clear_encode_cache()
+        clear_localize_cache()
         for skills, clouds in chains:
             state: dict = {}
             for skill in skills:

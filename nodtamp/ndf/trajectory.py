@@ -46,6 +46,11 @@ LOCALIZE_CACHE_SIZE = 16
 _LOCALIZE_CACHE: weakref.WeakKeyDictionary[NDFModel, OrderedDict] = weakref.WeakKeyDictionary()
 
 
+def clear_localize_cache() -> None:
+    """Forget every kept random-start localisation (for timings: a repeat with the same seed would hit it)."""
+    _LOCALIZE_CACHE.clear()
+
+
 def _localization_key(*parts: object) -> bytes:
     """A digest of a random-start solve's inputs: arrays by dtype, shape and bytes, the rest by repr."""
     h = hashlib.blake2b(digest_size=16)
