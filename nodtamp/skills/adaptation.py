@@ -36,7 +36,7 @@ import numpy as np
 from nodtamp.errors import InvalidInputError, NodTampError, UnknownNameError
 from nodtamp.geometry import invert_pose
 from nodtamp.ndf import REFINERS, TRAJECTORY_MODES, NoMinimumError, adapt_trajectory, ndf_optimize
-from nodtamp.ndf.descriptor import centroid_frame, descriptor
+from nodtamp.ndf.descriptor import centroid_frame
 from nodtamp.perception import PointCloud, register_clouds
 from nodtamp.skills.corrections import Correction, CorrectionLog, Corrections, CorrectionUse
 from nodtamp.skills.grasp_correction import correct_grasp
@@ -293,21 +293,8 @@ def _adapt_hand_object(
     P = observed_points(clouds, obj)
     model = resolve_model(provider, skill.feature_category, skill.label)
     demo_traj = _recentred(skill.traj, skill.clouds[skill.params[0]], P, settings.reference)
-    key_only = settings.corrections.rigid_approach and settings.mode == "batched"
-    if key_only:
-        # The rigid approach keeps only the key pose of the field's trajectory (the others become the
-        # demo's moved onto it), and the batched refinement refines each pose on its own: solving the key
-        # pose alone gives it as the whole trajectory would, up to the step the refinement stops at.
-        key, _ = _solve_trajectory(model, P, skill.features[-1:], skill.query_points, demo_traj[-1:], settings,
-                                   rng, rank)
-        poses = _clean(key)
-        rigid = poses[-1] @ invert_pose(skill.traj[-1]) @ skill.traj
-        Z = descriptor(model, P, rigid, skill.query_points).reshape(len(rigid), -1)
-        losses = np.linalg.norm(Z - np.asarray(skill.features).reshape(len(rigid), -1), axis=1)
-    else:
-        poses, losses = _solve_trajectory(model, P, skill.features, skill.query_points, demo_traj, settings, rng,
-                                          rank)
-        poses = _clean(poses)
+    poses, losses = _solve_trajectory(model, P, skill.features, skill.query_points, demo_traj, settings, rng, rank)
+    poses = _clean(poses)
     demo_o = np.asarray(skill.clouds[skill.params[0]].points, dtype=float)
     poses, meta = correct_grasp(skill.traj, demo_o, poses, P, settings.corrections, log)
     c_acc[(obj, GRIPPER)] = grasp_relation(poses[-1], P)

@@ -172,8 +172,7 @@ def correct_grasp(
     log: CorrectionLog,
 ) -> tuple[np.ndarray, dict]:
     """A pick's TCP poses (K, 4, 4), as Algorithm 1 gave them on the observed object ``points`` (M, 3), with
-    the enabled grasp corrections applied (with the rigid approach on, ``poses`` may be the key pose alone,
-    (1, 4, 4): the approach is then the demo's moved onto it): rigid approach, contact shift, grasp check (see
+    the enabled grasp corrections applied: rigid approach, contact shift, grasp check (see
     :class:`~nodtamp.skills.corrections.Corrections`). ``demo_traj`` (K, 4, 4): the demo's TCP poses;
     ``demo_points`` (N, 3): its object's cloud. Returns the poses and ``meta`` (``contact_shift_m`` (3,),
     ``grasp_mismatch_m`` {field, registration}, ``grasp_registration`` (4, 4) where taken); ``log`` records
@@ -186,11 +185,8 @@ def correct_grasp(
         # open hand sweeping through the object on its way down (on ToolHang the tool pushed 65 mm). The
         # demo's approach moved rigidly onto the key pose keeps the line.
         rigid = poses[-1] @ invert_pose(T_demo_ee) @ demo_traj
-        if len(poses) == len(rigid):
-            log.taken(Correction.RIGID_APPROACH,
-                      max_move_m=float(np.linalg.norm(rigid[:, :3, 3] - poses[:, :3, 3], axis=1).max()))
-        else:  # the key pose alone was solved: nothing of the field's approach to compare with
-            log.taken(Correction.RIGID_APPROACH)
+        log.taken(Correction.RIGID_APPROACH,
+                  max_move_m=float(np.linalg.norm(rigid[:, :3, 3] - poses[:, :3, 3], axis=1).max()))
         poses = rigid
     meta: dict = {}
 
