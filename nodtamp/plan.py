@@ -199,7 +199,7 @@ class Solution:
         states = info.get("step_states")
         if not states or info.get("replans") or self.plan is None:
             return []
-        out, start = [], 0
+        out, start, reports = [], 0, list(reports)
         for step in self.plan.steps:
             end = start + len(step.commands)
             a, b = states[min(start, len(states) - 1)], states[min(end, len(states) - 1)]
@@ -210,7 +210,7 @@ class Solution:
                 if mm > 1.0:
                     moved[name] = round(mm, 1)
             tilt = b.get("tilt_deg", {})
-            errors = [float(r.max_position_error_m) for r in list(reports)[start:end]]
+            errors = [float(r.max_position_error_m) for r in reports[start:end]]
             out.append({"action": step.action, "completed": end < len(states), "held_after": b["held"],
                         "moved_mm": moved, "tilt_after_deg": {n: tilt[n] for n in moved if n in tilt},
                         "max_tracking_mm": round(1000.0 * max(errors), 1) if errors else None})

@@ -260,7 +260,9 @@ class _Refiner:
         s = self.settings
         joint_path = to_joint_path(np.asarray(reach.res.path, dtype=float), s.joint_speed_rad_s)
         approach = line(reach.pre, poses[0])
-        end = reach.after if reach.after is not None else after_skill(poses[-1], pick, s.lift_m, s.retreat_m)
+        end = after_skill(poses[-1], pick, s.lift_m, s.retreat_m) if reach.after is None else reach.after
+        if reach.after is not None:
+            self.messages.append(f"{action}: the retreat stops short of the table")
         retreat = line(poses[-1], end)
         commands = (
             joint_path,
