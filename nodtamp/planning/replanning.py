@@ -12,6 +12,13 @@ the solved one):
   (the grasp symbol of the pick that took it), else ``(handempty)``;
 * goal: the goal atoms that do not hold in that init.
 
+With ``in_hand_tolerance_m`` set (the ``in_hand_registration`` correction), a pick whose effect is seen
+is also checked for where the object sits in the hand (:func:`~nodtamp.perception.in_hand.register_in_hand`:
+the cloud seen before the pick, carried by the hand, registered onto the cloud seen now). Where it sits
+farther than the tolerance from where the plan holds it, the rest of the plan is replanned from the
+observed state with the carried cloud, corrected, as the held object's cloud (one of the replans); where
+that replan finds no plan, the old plan goes on.
+
 It is planned by the ``replan`` callable (``nodtamp.solve`` passes ``solve`` with the same method,
 settings, library and backend) and its plan runs from its first skill; a plan starting with an empty
 hand whose fingers are closed first opens them. The backend's ground truth only judges the end: every
@@ -32,7 +39,9 @@ import numpy as np
 
 from nodtamp.backend import GripperCommand, Outcome
 from nodtamp.perception import ObjectNotVisibleError, segment_point_clouds
+from nodtamp.perception.clouds import PointCloud
 from nodtamp.perception.effects import EffectCheck, check_held, check_relation, floor_height
+from nodtamp.perception.in_hand import register_in_hand
 from nodtamp.planning.domain import HAND_EMPTY, HOLDING
 from nodtamp.skills.modes import HAND_OBJECT
 
@@ -40,8 +49,9 @@ __all__ = ["ClosedLoop", "ReplanRecord", "goal_holds", "observed_problem"]
 
 OPEN_WIDTH_M = 0.07  # fingers opened at least this far need no opening before a pick (fully open: 0.08 m)
 
-Replan = Callable[[Any, Mapping[str, Any]], Any]
-"""(observed problem, the last seen cloud of every object) -> a ``Solution`` planned in the same backend."""
+Replan = Callable[[Any, Mapping[str, Any], Mapping[str, Any]], Any]
+"""(observed problem, the last seen cloud of every object, clouds to plan with instead of the seen ones)
+-> a ``Solution`` planned in the same backend."""
 
 
 @dataclass(frozen=True)
@@ -113,13 +123,16 @@ def _takes_check_goal(backend: Any) -> bool:
 class ClosedLoop:
     """Closed-loop execution of a ``Solution`` (see the module docstring). ``replan``: the planner for
     observed problems; ``n_points`` / ``noise_sigma_m``: the perception of the effect checks (those of
-    the solve); ``lift_m``: a pick's lift (a held object rises with it); ``seed``: of the clouds' draws."""
+    the solve); ``lift_m``: a pick's lift (a held object rises with it); ``seed``: of the clouds' draws;
+    ``in_hand_tolerance_m``: how far a picked object may sit from where the plan holds it before the rest
+    is replanned (None: not checked)."""
 
     replan: Replan
     n_points: int = 2000
     noise_sigma_m: float = 0.0
     lift_m: float = 0.12
     seed: int = 0
+    in_hand_tolerance_m: float | None = None
 
     def __call__(self, solution: Any, replans: int) -> Any:
         return _Run(self, solution, int(replans)).run()
@@ -176,44 +189,89 @@ class _Run:
             self.clouds = self._perceive(obs)
             self.seen.update(self.clouds)
             check = self._check(action, before, obs)
-            self.checks.append({"step": n_exec, "action": str(action), **check.to_dict()})
+            entry = {"step": n_exec, "action": str(action), **check.to_dict()}
+            self.checks.append(entry)
             n_exec += 1
             if check.seen:
                 self._apply(action)
+                off = self._in_hand(step, action, before, obs, entry) if i < len(plan.steps) - 1 else None
+                if off is not None and len(self.records) < self.budget:
+                    held, in_hand_check, cloud = off
+                    new = self._replan(n_exec - 1, step, action, in_hand_check, obs, held, {held[0]: cloud})
+                    if new is not None and new.status.value == "SOLVED" and new.plan is not None:
+                        plan, i = new.plan, 0
+                        continue
                 i += 1
                 continue
             if len(self.records) >= self.budget:
                 i += 1  # no replans left: the rest of the plan runs as planned
                 continue
             held = self._hand(action, obs)
-            new_problem = observed_problem(self.problem, self._still_seen(obs), held)
-            if not new_problem.goal:
+            new = self._replan(n_exec - 1, step, action, check, obs, held, {})
+            if new is None:
                 i += 1
                 continue
-            new = self.loop.replan(new_problem, dict(self.seen))
-            self.records.append(
-                ReplanRecord(
-                    n_exec - 1,
-                    str(action),
-                    step.label,
-                    check,
-                    "empty" if held is None else f"holding {held[0]}",
-                    tuple(_fmt(a) for a in new_problem.init),
-                    tuple(_fmt(a) for a in new_problem.goal),
-                    new.status.value,
-                    tuple(new.skeleton),
-                    float(new.timings.get("planning_total", 0.0)),
-                    new.messages[-1] if new.messages else "",
-                )
-            )
             if new.status.value != "SOLVED" or new.plan is None:
                 break
-            self.facts = list(new_problem.init)
             plan, i = new.plan, 0
             open_first = held is None and obs.gripper_width < OPEN_WIDTH_M
         if not self.judged:
             self._execute((), judge=True)
         return self._outcome()
+
+    def _replan(
+        self, n_step: int, step: Any, action: Any, check: EffectCheck, obs: Any, held: tuple[str, str] | None,
+        known: Mapping[str, Any],
+    ) -> Any:
+        """Plan the rest from the observed state (None where no goal atom is left), with ``known`` clouds
+        instead of the seen ones; the replan is recorded, and the believed facts become its init."""
+        new_problem = observed_problem(self.problem, self._still_seen(obs), held)
+        if not new_problem.goal:
+            return None
+        new = self.loop.replan(new_problem, dict(self.seen), dict(known))
+        self.records.append(
+            ReplanRecord(
+                n_step,
+                str(action),
+                step.label,
+                check,
+                "empty" if held is None else f"holding {held[0]}",
+                tuple(_fmt(a) for a in new_problem.init),
+                tuple(_fmt(a) for a in new_problem.goal),
+                new.status.value,
+                tuple(new.skeleton),
+                float(new.timings.get("planning_total", 0.0)),
+                new.messages[-1] if new.messages else "",
+            )
+        )
+        if new.status.value == "SOLVED" and new.plan is not None:
+            self.facts = list(new_problem.init)
+        return new
+
+    def _in_hand(
+        self, step: Any, action: Any, before: Mapping[str, Any], obs: Any, entry: dict[str, Any]
+    ) -> tuple[tuple[str, str], EffectCheck, Any] | None:
+        """After a pick whose effect was seen: (the held object and grasp symbol, the failed in-hand check,
+        the carried cloud moved where the object is seen) when it sits farther than the tolerance from
+        where the plan holds it, else None. The fit is recorded in the pick's ``entry`` (``in_hand``)."""
+        tol = self.loop.in_hand_tolerance_m
+        if tol is None or self._operator(action).mode != HAND_OBJECT or not action.symbols:
+            return None
+        name = action.objects[0]
+        if before.get(name) is None or self.clouds.get(name) is None:
+            return None
+        T_world_ee_grasp = np.asarray(step.adapted.T_world_ee, dtype=float)[-1]
+        fit, carried = register_in_hand(before[name], T_world_ee_grasp, obs.T_world_ee, self.clouds[name])
+        entry["in_hand"] = fit.to_dict()
+        if not fit.believed or fit.shift_max_m <= tol:
+            return None
+        reason = (
+            f"{name} sits {fit.shift_max_m * 1000:.1f} mm from where the plan holds it "
+            f"(> {tol * 1000:.1f} mm)"
+        )
+        check = EffectCheck(f"holding {name} as planned", False, fit.to_dict(), reason)
+        cloud = PointCloud(name, getattr(before[name], "category", ""), carried.astype(np.float32))
+        return (name, action.symbols[0]), check, cloud
 
     def _operator(self, action: Any) -> Any:
         return self.problem.domain.operator(action.operator)

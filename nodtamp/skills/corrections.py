@@ -53,6 +53,9 @@ class Correction(str, enum.Enum):
     * ``TURN_LOOKAHEAD``: fired on a placement a later skill works on (a tool hung on the frame just put
       into its stand) when that later skill is out of reach as planned; taken when the placement was
       turned about its symmetry axis.
+    * ``IN_HAND_REGISTRATION`` (closed-loop execution only): fired after every pick whose object is seen in
+      the hand; taken when the object sits farther from where the plan holds it than the tolerance and the
+      rest of the plan is replanned from where it is.
     """
 
     UPRIGHT_PRIOR = "upright_prior"
@@ -66,6 +69,7 @@ class Correction(str, enum.Enum):
     SUPPORT_CORRECTION = "support_correction"
     NEXT_MINIMUM = "next_minimum"
     TURN_LOOKAHEAD = "turn_lookahead"
+    IN_HAND_REGISTRATION = "in_hand_registration"
 
     def __str__(self) -> str:
         return str(self.value)
@@ -139,6 +143,13 @@ class Corrections:
       around that axis maps onto itself under the turn (a peg in a round hole stands at any heading; the demo's
       heading relative to the stand is one of many). Algorithm 1 adapts each skill alone, and the demo's
       heading can leave the later skill beyond the wrist's range. Placements a later skill works on.
+    * ``in_hand_registration``: in closed-loop execution (``execute(replan=N)``, N > 0), after a pick the
+      object's cloud seen before it, carried by the hand, is registered onto the cloud seen in the hand
+      (:func:`~nodtamp.perception.in_hand.register_in_hand`); where the object sits more than
+      ``in_hand_tolerance_m`` from where the plan holds it, the rest of the plan is replanned with the
+      carried cloud moved there (one of the N replans). Closing fingers push a part a grasp straddles
+      off-centre into the middle; the plan carries it rigidly from the grasp, and a few millimetres decide
+      an insertion. Algorithm 1 runs open loop. Every pick in closed-loop execution.
 
     The constants are in SI units as their names say (``_m`` metres, ``_deg`` degrees).
     """
@@ -154,6 +165,7 @@ class Corrections:
     support_correction: bool = True
     next_minimum: bool = True
     turn_lookahead: bool = True
+    in_hand_registration: bool = True
 
     # The region between the Panda's finger pads in the TCP frame: pad half-width (x), half the maximum
     # opening (y, the closing axis), pad half-length (z, the approach axis).
@@ -257,6 +269,13 @@ class Corrections:
     # The next minima tried for a skill the arm cannot carry out (each costs one adaptation and one motion
     # query): of solve's 8 starts, 4 are refined to the end, and further ones are coarse.
     next_minimum_tries: int = 3
+
+    # A picked object that sits farther than this (largest displacement of its cloud's points) from where
+    # the plan holds it is replanned from where it is (in_hand_registration): half the 5 mm clearance of a
+    # peg in its hole, the tightest of the demonstrated placements. Measured on development scenes (a
+    # frame lying on the table, 8 picks): the frame moved 0.7-4.5 mm in the hand, the two over 3 mm are
+    # the two whose insertions met the stand's rim.
+    in_hand_tolerance_m: float = 0.0025
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
