@@ -168,7 +168,7 @@ def run_trial(
             status="ERROR", success=False, failure_stage="error", skeleton=[], chosen_demos=[],
             timings={}, trajectory_poses=0,
             messages=[f"error: {type(e).__name__}: {e}", "".join(frames).strip()], cost_tables=[],
-            corrections_used=[], layout_rejections=None, replans=[], execution=[], goal_details=None,
+            corrections_used=[], layout_rejections=None, replans=[], effect_checks=[], execution=[], goal_details=None,
         )
     rec["timings"]["total"] = round(time.perf_counter() - t0, 3)
     return rec
@@ -230,6 +230,7 @@ def _plan_and_execute(
         messages=d["messages"] + d.get("outcome_messages", []),
         cost_tables=d.get("cost_tables", []),
         replans=d.get("replans", []),
+        effect_checks=d.get("effect_checks", []),
         corrections_used=d["corrections_used"],
         layout_rejections=scene.meta.get("layout_rejections"),
         execution=d.get("execution", []),

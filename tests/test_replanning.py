@@ -1,5 +1,6 @@
 """Closed-loop execution: the observed problem a replan plans, and end to end (real PyBullet) a pick whose
-fingers never close and a mug knocked out of the cabinet, each seen and replanned."""
+fingers never close, a mug that slid in the hand and a mug knocked out of the cabinet, each seen and
+replanned."""
 
 from __future__ import annotations
 
@@ -67,6 +68,25 @@ class KnockedOut(Protocol):
         out = super().execute(steps, **kwargs)
         if len(self.calls) == self.nth:
             self._inner.world.set_pose(self.name, self.T_start)
+        return out
+
+
+class SlidInHand(Protocol):
+    """Right after the first execute call (the pick), the held object slides ``slide_m`` down between the
+    fingers (ground-truth test code: the grasp aid let go, the object moved with the PyBullet world's own
+    API; the still closed fingers hold it there and the aid takes it again)."""
+
+    def __init__(self, inner, name, slide_m):
+        super().__init__(inner)
+        self.name, self.slide_m = name, slide_m
+
+    def execute(self, steps, **kwargs):
+        out = super().execute(steps, **kwargs)
+        if len(self.calls) == 1:
+            self._inner.grasp.release()
+            T = self._inner.world.get_pose(self.name)
+            T[2, 3] -= self.slide_m
+            self._inner.world.set_pose(self.name, T)
         return out
 
 
@@ -156,3 +176,23 @@ def test_a_mug_knocked_out_of_the_cabinet_is_seen_and_stowed_again(library):
         assert all(c["seen"] for c in out.info["effect_checks"][2:])
     finally:
         sol.close()
+
+
+def test_a_mug_slid_in_the_hand_is_registered_there_and_the_rest_replanned(library):
+    problem = nodtamp.load_problem(PROBLEMS / "mug_insertion.pddl")
+    backend = SlidInHand(make_backend(problem, 2), "mug", slide_m=0.006)
+    sol = solve(problem, seed=2, library=library, backend=backend)
+    try:
+        assert sol.status is Status.SOLVED, sol.messages
+        out = sol.execute(replan=2)
+        assert out.success, out.messages  # judged by the simulator's goal check
+        (r,) = out.info["replans"]
+        assert r["step"] == 0 and r["action"] == "pick mug" and r["effect"] == "holding mug as planned"
+        assert r["hand"] == "holding mug" and r["goal"] == ["(in mug cabinet)"]
+        assert r["status"] == "SOLVED" and r["skeleton"] == ["insert mug cabinet"]
+        assert r["evidence"]["believed"] and 0.004 < r["evidence"]["shift_max_m"] < 0.008, r["evidence"]
+        pick, insert = out.info["effect_checks"]
+        assert pick["seen"] and pick["in_hand"] == r["evidence"] and insert["seen"]
+    finally:
+        sol.close()
+
