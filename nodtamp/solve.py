@@ -141,6 +141,21 @@ def _bind(skeleton: Any, problem: Any, library: Any, method: Method, rng: np.ran
     return (solve_binding(streams, goal_refs) if ucs else random_binding(streams, rng)), None
 
 
+# A joint pressed against its stop reads a little past it (the simulator's joint limits are soft: under
+# 0.1 mrad past it, seen after a pick whose wrist ended at its limit); joints that far past are the limit.
+LIMIT_SLACK_RAD = 1e-3
+
+
+def _within_limits(q: np.ndarray) -> np.ndarray:
+    """Observed joints ``q`` (7,) with those within :data:`LIMIT_SLACK_RAD` past a Panda limit put on it."""
+    from nodtamp.sim.kinematics import JOINT_LOWER, JOINT_UPPER
+
+    if q.shape != JOINT_LOWER.shape:
+        return q
+    near = (q > JOINT_LOWER - LIMIT_SLACK_RAD) & (q < JOINT_UPPER + LIMIT_SLACK_RAD)
+    return np.where(near, np.clip(q, JOINT_LOWER, JOINT_UPPER), q)
+
+
 def _held_object(problem: Any) -> str | None:
     """The object the init says the hand holds (``(holding obj g)``), or None."""
     from nodtamp.planning.domain import HOLDING
@@ -244,7 +259,7 @@ def solve(
     c = adapt_settings.corrections
     closed_loop = ClosedLoop(
         replan, settings.n_points, settings.noise_sigma_m, settings.lift_m, int(seed),
-        in_hand_tolerance_m=float(c.in_hand_tolerance_m) if c.in_hand_registration else None,
+        in_hand=c if c.in_hand_registration else None,
     )
 
     def finish(status: Status, plan: Plan | None = None, **info: Any) -> Solution:
@@ -265,7 +280,7 @@ def solve(
         timer.add("perception", time.perf_counter() - t0)
         messages.append(str(e))
         return finish(Status.NOT_VISIBLE)
-    q_start = np.asarray(obs.joint_positions, dtype=float)
+    q_start = _within_limits(np.asarray(obs.joint_positions, dtype=float))
     timer.add("perception", time.perf_counter() - t0)
 
     # Skeletons, bound lazily; what cannot be bound is blocked and the next skeleton is asked for.

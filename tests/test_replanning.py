@@ -8,6 +8,7 @@ import json
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import nodtamp
@@ -72,20 +73,21 @@ class KnockedOut(Protocol):
 
 
 class SlidInHand(Protocol):
-    """Right after the first execute call (the pick), the held object slides ``slide_m`` down between the
-    fingers (ground-truth test code: the grasp aid let go, the object moved with the PyBullet world's own
-    API; the still closed fingers hold it there and the aid takes it again)."""
+    """Right after the first execute call (the pick), the held object slides by ``slide_m`` (3,) in the
+    TCP frame between the fingers (ground-truth test code: the grasp aid let go, the object moved with the
+    PyBullet world's own API; the still closed fingers hold it there and the aid takes it again)."""
 
     def __init__(self, inner, name, slide_m):
         super().__init__(inner)
-        self.name, self.slide_m = name, slide_m
+        self.name, self.slide_m = name, np.asarray(slide_m, dtype=float)
 
     def execute(self, steps, **kwargs):
         out = super().execute(steps, **kwargs)
         if len(self.calls) == 1:
             self._inner.grasp.release()
+            T_world_ee = self._inner.robot.T_world_ee()
             T = self._inner.world.get_pose(self.name)
-            T[2, 3] -= self.slide_m
+            T[:3, 3] += T_world_ee[:3, :3] @ self.slide_m
             self._inner.world.set_pose(self.name, T)
         return out
 
@@ -178,21 +180,36 @@ def test_a_mug_knocked_out_of_the_cabinet_is_seen_and_stowed_again(library):
         sol.close()
 
 
-def test_a_mug_slid_in_the_hand_is_registered_there_and_the_rest_replanned(library):
-    problem = nodtamp.load_problem(PROBLEMS / "mug_insertion.pddl")
-    backend = SlidInHand(make_backend(problem, 2), "mug", slide_m=0.006)
-    sol = solve(problem, seed=2, library=library, backend=backend)
+def test_a_frame_slid_in_the_hand_is_registered_there_and_its_insertion_replanned(library):
+    problem = nodtamp.load_problem(PROBLEMS / "tool_hang_stage1.pddl")
+    # 4 mm along the pads' width: the peg's clearance in its hole is 5 mm.
+    backend = SlidInHand(make_backend(problem, 322), "frame", slide_m=(0.004, 0.0, 0.0))
+    sol = solve(problem, seed=322, library=library, backend=backend)
     try:
         assert sol.status is Status.SOLVED, sol.messages
         out = sol.execute(replan=2)
         assert out.success, out.messages  # judged by the simulator's goal check
         (r,) = out.info["replans"]
-        assert r["step"] == 0 and r["action"] == "pick mug" and r["effect"] == "holding mug as planned"
-        assert r["hand"] == "holding mug" and r["goal"] == ["(in mug cabinet)"]
-        assert r["status"] == "SOLVED" and r["skeleton"] == ["insert mug cabinet"]
-        assert r["evidence"]["believed"] and 0.004 < r["evidence"]["shift_max_m"] < 0.008, r["evidence"]
+        assert r["step"] == 0 and r["action"] == "pick frame" and r["effect"] == "holding frame as planned"
+        assert r["hand"] == "holding frame" and r["goal"] == ["(in frame stand)"]
+        assert r["status"] == "SOLVED" and r["skeleton"] == ["insert frame stand"]
+        assert r["evidence"]["believed"] and 0.003 < r["evidence"]["shift_max_m"] < 0.006, r["evidence"]
         pick, insert = out.info["effect_checks"]
         assert pick["seen"] and pick["in_hand"] == r["evidence"] and insert["seen"]
     finally:
         sol.close()
 
+
+def test_a_mug_for_the_cabinet_is_not_checked_in_the_hand(library):
+    """A mug set into a cabinet touches it in a few points: a few millimetres in the hand do not matter,
+    and a replan would only risk another plan."""
+    problem = nodtamp.load_problem(PROBLEMS / "mug_insertion.pddl")
+    backend = SlidInHand(make_backend(problem, 2), "mug", slide_m=(0.0, 0.0, 0.006))
+    sol = solve(problem, seed=2, library=library, backend=backend)
+    try:
+        assert sol.status is Status.SOLVED, sol.messages
+        out = sol.execute(replan=2)
+        assert out.success and out.info["replans"] == [], out.info["replans"]
+        assert all("in_hand" not in c for c in out.info["effect_checks"])
+    finally:
+        sol.close()

@@ -12,9 +12,11 @@ the solved one):
   (the grasp symbol of the pick that took it), else ``(handempty)``;
 * goal: the goal atoms that do not hold in that init.
 
-With ``in_hand_tolerance_m`` set (the ``in_hand_registration`` correction), a pick whose effect is seen
-is also checked for where the object sits in the hand (:func:`~nodtamp.perception.in_hand.register_in_hand`:
-the cloud seen before the pick, carried by the hand, registered onto the cloud seen now). Where it sits
+With ``in_hand`` set (the ``in_hand_registration`` correction), a pick whose effect is seen and whose
+object the next step sets down in a tight placement (the two touching over many demo points: a peg in
+its hole, a ring on a hook) is also checked for where the object sits in the hand
+(:func:`~nodtamp.perception.in_hand.register_in_hand`: the cloud seen before the pick, carried by the
+hand, registered onto the cloud seen now). Where it sits
 farther than the tolerance from where the plan holds it, the rest of the plan is replanned from the
 observed state with the carried cloud, corrected, as the held object's cloud (one of the replans); where
 that replan finds no plan, the old plan goes on.
@@ -43,7 +45,8 @@ from nodtamp.perception.clouds import PointCloud
 from nodtamp.perception.effects import EffectCheck, check_held, check_relation, floor_height
 from nodtamp.perception.in_hand import register_in_hand
 from nodtamp.planning.domain import HAND_EMPTY, HOLDING
-from nodtamp.skills.modes import HAND_OBJECT
+from nodtamp.skills.modes import HAND_OBJECT, OBJECT_OBJECT
+from nodtamp.skills.placement_correction import meeting_regions
 
 __all__ = ["ClosedLoop", "ReplanRecord", "goal_holds", "observed_problem"]
 
@@ -112,6 +115,16 @@ def observed_problem(problem: Any, facts: Sequence[Sequence[str]], held: tuple[s
     return dataclasses.replace(problem, init=tuple(init), goal=goal)
 
 
+def _tight(skill: Any, corrections: Any) -> bool:
+    """``skill`` sets its held object down where the two touch over at least ``touch_min_points`` demo
+    points (a peg in its hole, a ring on a hook), as the placement corrections judge it: a mug set into a
+    cabinet or a bin touches it in a few points and tolerates centimetres in the hand."""
+    if skill.mode != OBJECT_OBJECT:
+        return False
+    meeting = meeting_regions(skill, dataclasses.replace(corrections, local_refinement=True))
+    return meeting is not None and len(meeting.target) >= corrections.touch_min_points
+
+
 def _takes_check_goal(backend: Any) -> bool:
     try:
         return "check_goal" in inspect.signature(backend.execute).parameters
@@ -124,15 +137,16 @@ class ClosedLoop:
     """Closed-loop execution of a ``Solution`` (see the module docstring). ``replan``: the planner for
     observed problems; ``n_points`` / ``noise_sigma_m``: the perception of the effect checks (those of
     the solve); ``lift_m``: a pick's lift (a held object rises with it); ``seed``: of the clouds' draws;
-    ``in_hand_tolerance_m``: how far a picked object may sit from where the plan holds it before the rest
-    is replanned (None: not checked)."""
+    ``in_hand``: the ``Corrections`` whose ``in_hand_tolerance_m`` says how far a picked object may sit
+    from where the plan holds it before the rest is replanned, and whose ``touch_min_points`` which
+    placements are tight enough to care (None: the in-hand check is off)."""
 
     replan: Replan
     n_points: int = 2000
     noise_sigma_m: float = 0.0
     lift_m: float = 0.12
     seed: int = 0
-    in_hand_tolerance_m: float | None = None
+    in_hand: Any = None
 
     def __call__(self, solution: Any, replans: int) -> Any:
         return _Run(self, solution, int(replans)).run()
@@ -194,7 +208,7 @@ class _Run:
             n_exec += 1
             if check.seen:
                 self._apply(action)
-                off = self._in_hand(step, action, before, obs, entry) if i < len(plan.steps) - 1 else None
+                off = self._in_hand(plan, i, before, obs, entry)
                 if off is not None and len(self.records) < self.budget:
                     held, in_hand_check, cloud = off
                     new = self._replan(n_exec - 1, step, action, in_hand_check, obs, held, {held[0]: cloud})
@@ -249,20 +263,25 @@ class _Run:
         return new
 
     def _in_hand(
-        self, step: Any, action: Any, before: Mapping[str, Any], obs: Any, entry: dict[str, Any]
+        self, plan: Any, i: int, before: Mapping[str, Any], obs: Any, entry: dict[str, Any]
     ) -> tuple[tuple[str, str], EffectCheck, Any] | None:
-        """After a pick whose effect was seen: (the held object and grasp symbol, the failed in-hand check,
-        the carried cloud moved where the object is seen) when it sits farther than the tolerance from
-        where the plan holds it, else None. The fit is recorded in the pick's ``entry`` (``in_hand``)."""
-        tol = self.loop.in_hand_tolerance_m
-        if tol is None or self._operator(action).mode != HAND_OBJECT or not action.symbols:
+        """After the pick ``plan.steps[i]`` whose effect was seen, where the next step sets the object down
+        in a tight placement: (the held object and grasp symbol, the failed in-hand check, the carried cloud
+        moved where the object is seen) when it sits farther than the tolerance from where the plan holds
+        it, else None. The fit is recorded in the pick's ``entry`` (``in_hand``)."""
+        c = self.loop.in_hand
+        step, action = plan.steps[i], plan.skeleton.actions[i]
+        if c is None or self._operator(action).mode != HAND_OBJECT or not action.symbols or i + 1 >= len(plan.steps):
             return None
         name = action.objects[0]
         if before.get(name) is None or self.clouds.get(name) is None:
             return None
+        if not _tight(plan.binding.candidates[i + 1].skill, c):
+            return None
         T_world_ee_grasp = np.asarray(step.adapted.T_world_ee, dtype=float)[-1]
         fit, carried = register_in_hand(before[name], T_world_ee_grasp, obs.T_world_ee, self.clouds[name])
         entry["in_hand"] = fit.to_dict()
+        tol = float(c.in_hand_tolerance_m)
         if not fit.believed or fit.shift_max_m <= tol:
             return None
         reason = (
