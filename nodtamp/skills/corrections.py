@@ -143,13 +143,15 @@ class Corrections:
       around that axis maps onto itself under the turn (a peg in a round hole stands at any heading; the demo's
       heading relative to the stand is one of many). Algorithm 1 adapts each skill alone, and the demo's
       heading can leave the later skill beyond the wrist's range. Placements a later skill works on.
-    * ``in_hand_registration``: in closed-loop execution (``execute(replan=N)``, N > 0), after a pick the
-      object's cloud seen before it, carried by the hand, is registered onto the cloud seen in the hand
-      (:func:`~nodtamp.perception.in_hand.register_in_hand`); where the object sits more than
-      ``in_hand_tolerance_m`` from where the plan holds it, the rest of the plan is replanned with the
+    * ``in_hand_registration``: in closed-loop execution (``execute(replan=N)``, N > 0), after a pick whose
+      object the next step sets down in a tight placement (the demo's objects touching over
+      ``touch_min_points``), the object's cloud seen before the pick, carried by the hand, is registered
+      onto the cloud seen in the hand (:func:`~nodtamp.perception.in_hand.register_in_hand`); where it sits
+      more than ``in_hand_tolerance_m`` from where the plan holds it, the rest of the plan is replanned with the
       carried cloud moved there (one of the N replans). Closing fingers push a part a grasp straddles
       off-centre into the middle; the plan carries it rigidly from the grasp, and a few millimetres decide
-      an insertion. Algorithm 1 runs open loop. Every pick in closed-loop execution.
+      an insertion; a mug set into a cabinet tolerates a centimetre, and a fresh plan only risks another
+      answer. Algorithm 1 runs open loop. Picks before a tight placement, in closed-loop execution.
 
     The constants are in SI units as their names say (``_m`` metres, ``_deg`` degrees).
     """
