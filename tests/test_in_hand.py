@@ -7,7 +7,8 @@ import pytest
 
 from nodtamp.errors import InvalidInputError
 from nodtamp.geometry import axis_angle_to_matrix
-from nodtamp.perception.in_hand import MIN_GAIN, register_in_hand, truncated_chamfer
+from nodtamp.perception.in_hand import CHAMFER_CAP_M, MIN_GAIN, register_in_hand
+from nodtamp.perception.registration import chamfer_distance
 
 
 def bar_surface(rng: np.random.Generator, n: int, hide_face: int | None = None) -> np.ndarray:
@@ -77,7 +78,7 @@ def test_an_object_where_the_plan_holds_it_moves_less_than_a_millimetre(scene):
     carried = before @ (now @ np.linalg.inv(G))[:3, :3].T + (now @ np.linalg.inv(G))[:3, 3]
     assert fit.shift_max_m < 0.001
     assert np.linalg.norm(corrected - carried, axis=1).max() < 0.001
-    assert truncated_chamfer(carried, cloud_now) == pytest.approx(fit.chamfer_before_m)
+    assert chamfer_distance(carried, cloud_now, CHAMFER_CAP_M) == pytest.approx(fit.chamfer_before_m)
 
 
 def test_bad_input_names_what_is_wrong(scene):

@@ -23,12 +23,11 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from nodtamp.errors import InvalidInputError
-from nodtamp.perception.registration import register_local
+from nodtamp.perception.registration import chamfer_distance, register_local
 
-__all__ = ["CHAMFER_CAP_M", "MIN_GAIN", "InHandFit", "register_in_hand", "truncated_chamfer"]
+__all__ = ["CHAMFER_CAP_M", "MIN_GAIN", "InHandFit", "register_in_hand"]
 
 # Truncation of the per-point distances of the fit's Chamfer distance: a finger hiding part of the object
 # in one view and not the other must not dominate it.
@@ -86,13 +85,6 @@ def _pose(name: str, T: Any) -> np.ndarray:
     return T
 
 
-def truncated_chamfer(a: np.ndarray, b: np.ndarray, cap_m: float = CHAMFER_CAP_M) -> float:
-    """Two-way Chamfer distance (m) of (N, 3) and (M, 3), each point's distance capped at ``cap_m``."""
-    d_ab = np.minimum(cKDTree(b).query(a)[0], cap_m).mean()
-    d_ba = np.minimum(cKDTree(a).query(b)[0], cap_m).mean()
-    return float(0.5 * (d_ab + d_ba))
-
-
 def register_in_hand(
     cloud_before: Any, T_world_ee_grasp: Any, T_world_ee_now: Any, cloud_now: Any
 ) -> tuple[InHandFit, np.ndarray]:
@@ -106,7 +98,7 @@ def register_in_hand(
     carried = before @ T_carry[:3, :3].T + T_carry[:3, 3]
     centre = carried.mean(axis=0)
     radius = float(np.linalg.norm(carried - centre, axis=1).max()) + 0.02
-    chamfer_before = truncated_chamfer(carried, now)
+    chamfer_before = chamfer_distance(carried, now, CHAMFER_CAP_M)
     res = register_local(carried, now, centre, radius, dof="se3", grid_m=0.0)
     if res is None:
         fit = InHandFit(np.eye(4), 0.0, 0.0, chamfer_before, chamfer_before, False, 0)
@@ -114,7 +106,7 @@ def register_in_hand(
     T, _, n_pairs = res
     moved = carried @ T[:3, :3].T + T[:3, 3]
     shift = np.linalg.norm(moved - carried, axis=1)
-    chamfer_after = truncated_chamfer(moved, now)
+    chamfer_after = chamfer_distance(moved, now, CHAMFER_CAP_M)
     believed = chamfer_after <= (1.0 - MIN_GAIN) * chamfer_before
     fit = InHandFit(
         T if believed else np.eye(4),

@@ -24,16 +24,17 @@ __all__ = [
 ]
 
 
-def chamfer_distance(a: np.ndarray, b: np.ndarray) -> float:
+def chamfer_distance(a: np.ndarray, b: np.ndarray, cap_m: float | None = None) -> float:
     """Symmetric Chamfer distance (metres): the mean of the mean nearest-neighbour distances a -> b and
-    b -> a, for point sets (N, 3) and (M, 3)."""
+    b -> a, for point sets (N, 3) and (M, 3); each distance capped at ``cap_m`` when given."""
     from scipy.spatial import cKDTree
 
     a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
     if len(a) == 0 or len(b) == 0:
         raise InvalidInputError("chamfer_distance inputs", (len(a), len(b)), "two non-empty point sets")
-    d_ab = cKDTree(b).query(a)[0]
-    d_ba = cKDTree(a).query(b)[0]
+    d_ab, d_ba = cKDTree(b).query(a)[0], cKDTree(a).query(b)[0]
+    if cap_m is not None:
+        d_ab, d_ba = np.minimum(d_ab, cap_m), np.minimum(d_ba, cap_m)
     return float(0.5 * (d_ab.mean() + d_ba.mean()))
 
 
