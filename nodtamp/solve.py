@@ -196,7 +196,6 @@ def solve(
     backend_factory: BackendFactory | None = None,
     model_provider: Any = None,
     prior_clouds: Any = None,
-    known_clouds: Any = None,
 ) -> Solution:
     """Plan ``problem`` (a ``nodtamp.planning.Problem`` or a path to its PDDL file) in its scene drawn
     with ``seed``.
@@ -211,8 +210,6 @@ def solve(
         model_provider: category -> NDF model (default: the shipped weights).
         prior_clouds: name -> ``PointCloud`` seen earlier, for objects no camera sees now (a mug stowed
             in a cabinet, when replanning); without it such an object is ``NOT_VISIBLE``.
-        known_clouds: name -> ``PointCloud`` planned with instead of what the cameras see now (a held
-            object registered in the hand, when replanning).
 
     Returns a :class:`Solution`; planning failures (and an object no camera sees) are statuses, not
     exceptions.
@@ -243,7 +240,7 @@ def solve(
     if backend is None:
         backend = backend_factory(problem, seed)
 
-    def replan(observed: Any, seen: Any, known: Any = None) -> Solution:
+    def replan(observed: Any, seen: Any) -> Solution:
         return solve(
             observed,
             seed=seed,
@@ -253,7 +250,6 @@ def solve(
             backend=backend,
             model_provider=model_provider,
             prior_clouds=seen,
-            known_clouds=known,
         )
 
     c = adapt_settings.corrections
@@ -275,7 +271,6 @@ def solve(
     obs = backend.observe()
     try:
         clouds = _perceive(obs, settings, seed, prior_clouds)
-        clouds.update(dict(known_clouds or {}))
     except ObjectNotVisibleError as e:
         timer.add("perception", time.perf_counter() - t0)
         messages.append(str(e))

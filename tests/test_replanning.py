@@ -180,7 +180,7 @@ def test_a_mug_knocked_out_of_the_cabinet_is_seen_and_stowed_again(library):
         sol.close()
 
 
-def test_a_frame_slid_in_the_hand_is_registered_there_and_its_insertion_replanned(library):
+def test_a_frame_slid_in_the_hand_is_registered_there_and_its_insertion_retargeted(library):
     problem = nodtamp.load_problem(PROBLEMS / "tool_hang_stage1.pddl")
     # 4 mm along the pads' width: the peg's clearance in its hole is 5 mm.
     backend = SlidInHand(make_backend(problem, 322), "frame", slide_m=(0.004, 0.0, 0.0))
@@ -189,13 +189,20 @@ def test_a_frame_slid_in_the_hand_is_registered_there_and_its_insertion_replanne
         assert sol.status is Status.SOLVED, sol.messages
         out = sol.execute(replan=2)
         assert out.success, out.messages  # judged by the simulator's goal check
-        (r,) = out.info["replans"]
-        assert r["step"] == 0 and r["action"] == "pick frame" and r["effect"] == "holding frame as planned"
-        assert r["hand"] == "holding frame" and r["goal"] == ["(in frame stand)"]
-        assert r["status"] == "SOLVED" and r["skeleton"] == ["insert frame stand"]
-        assert r["evidence"]["believed"] and 0.003 < r["evidence"]["shift_max_m"] < 0.006, r["evidence"]
+        assert out.info["replans"] == []  # the insertion was moved, not replanned
         pick, insert = out.info["effect_checks"]
-        assert pick["seen"] and pick["in_hand"] == r["evidence"] and insert["seen"]
+        fit = pick["in_hand"]
+        assert pick["seen"] and insert["seen"] and fit["believed"] and fit["retargeted"], fit
+        assert 0.003 < fit["shift_max_m"] < 0.006, fit
+        # The insertion as executed: its set-points moved by the same small correction, the rest as planned.
+        planned, executed = sol.plan.steps[1].commands, backend.calls[1]
+        assert len(planned) == len(executed)
+        for a, b in zip(planned, executed, strict=True):
+            if hasattr(a, "T_world_ee"):
+                shift = np.linalg.norm(a.T_world_ee[:, :3, 3] - b.T_world_ee[:, :3, 3], axis=1)
+                assert 0.002 < shift.max() < 0.008, shift.max()
+            else:
+                assert b is a
     finally:
         sol.close()
 

@@ -84,10 +84,11 @@ def test_ours_paper_row_and_correction_use(tmp_path):
          "corrections": {"grasp_check": use(False, False), "contact_shift": use(False, False)}},
     ]
     rows = [{**_row("TableClearHard", "ours", s, True), "corrections_used": used} for s in range(2)]
-    # Closed loop: the in-hand check ran after the first trial's pick and asked for a replan.
-    rows[0]["effect_checks"] = [{"step": 0, "action": "pick mug_0", "seen": True, "in_hand": {"shift_max_m": 0.004}},
-                                {"step": 1, "action": "insert mug_0 cabinet", "seen": True}]
-    rows[0]["replans"] = [{"step": 0, "effect": "holding mug_0 as planned"}]
+    # Closed loop: the in-hand check ran after the first trial's pick and retargeted the insertion.
+    rows[0]["effect_checks"] = [
+        {"step": 0, "action": "pick mug_0", "seen": True, "in_hand": {"shift_max_m": 0.004, "retargeted": True}},
+        {"step": 1, "action": "insert mug_0 cabinet", "seen": True},
+    ]
     rows += [_row("TableClearHard", "ours-paper", s, s == 0) for s in range(2)]  # a line without corrections_used
     res = tmp_path / "results"
     res.mkdir()

@@ -16,10 +16,9 @@ With ``in_hand`` set (the ``in_hand_registration`` correction), a pick whose eff
 object the next step sets down in a tight placement (the two touching over many demo points: a peg in
 its hole, a ring on a hook) is also checked for where the object sits in the hand
 (:func:`~nodtamp.perception.in_hand.register_in_hand`: the cloud seen before the pick, carried by the
-hand, registered onto the cloud seen now). Where it sits
-farther than the tolerance from where the plan holds it, the rest of the plan is replanned from the
-observed state with the carried cloud, corrected, as the held object's cloud (one of the replans); where
-that replan finds no plan, the old plan goes on.
+hand, registered onto the cloud seen now). Where it sits farther than the tolerance from where the plan
+holds it, the placement's TCP set-points are moved so that the object, where it is in the hand, follows
+the path the plan gave it (:func:`retargeted`): the rest of the plan stands, and no replan is spent.
 
 It is planned by the ``replan`` callable (``nodtamp.solve`` passes ``solve`` with the same method,
 settings, library and backend) and its plan runs from its first skill; a plan starting with an empty
@@ -39,22 +38,20 @@ from typing import Any
 
 import numpy as np
 
-from nodtamp.backend import GripperCommand, Outcome
+from nodtamp.backend import EESetpoints, GripperCommand, Outcome
 from nodtamp.perception import ObjectNotVisibleError, segment_point_clouds
-from nodtamp.perception.clouds import PointCloud
 from nodtamp.perception.effects import EffectCheck, check_held, check_relation, floor_height
 from nodtamp.perception.in_hand import register_in_hand
 from nodtamp.planning.domain import HAND_EMPTY, HOLDING
 from nodtamp.skills.modes import HAND_OBJECT, OBJECT_OBJECT
 from nodtamp.skills.placement_correction import meeting_regions
 
-__all__ = ["ClosedLoop", "ReplanRecord", "goal_holds", "observed_problem"]
+__all__ = ["ClosedLoop", "ReplanRecord", "goal_holds", "observed_problem", "retargeted"]
 
 OPEN_WIDTH_M = 0.07  # fingers opened at least this far need no opening before a pick (fully open: 0.08 m)
 
-Replan = Callable[[Any, Mapping[str, Any], Mapping[str, Any]], Any]
-"""(observed problem, the last seen cloud of every object, clouds to plan with instead of the seen ones)
--> a ``Solution`` planned in the same backend."""
+Replan = Callable[[Any, Mapping[str, Any]], Any]
+"""(observed problem, the last seen cloud of every object) -> a ``Solution`` planned in the same backend."""
 
 
 @dataclass(frozen=True)
@@ -115,6 +112,19 @@ def observed_problem(problem: Any, facts: Sequence[Sequence[str]], held: tuple[s
     return dataclasses.replace(problem, init=tuple(init), goal=goal)
 
 
+def retargeted(plan: Any, i: int, D: np.ndarray) -> Any:
+    """``plan`` with step ``i``'s TCP set-points ``T_world_ee`` right-multiplied by ``D`` (4, 4): an object
+    held at ``inv(D) @ T_ee_obj`` instead of the planned ``T_ee_obj`` then follows the planned path. The
+    joint path to the step's pre-pose stays; the controller's IK takes up the few millimetres from there."""
+    step = plan.steps[i]
+    commands = tuple(
+        EESetpoints(np.asarray(c.T_world_ee, dtype=float) @ D) if isinstance(c, EESetpoints) else c
+        for c in step.commands
+    )
+    steps = (*plan.steps[:i], dataclasses.replace(step, commands=commands), *plan.steps[i + 1:])
+    return dataclasses.replace(plan, steps=steps)
+
+
 def _tight(skill: Any, corrections: Any) -> bool:
     """``skill`` sets its held object down where the two touch over at least ``touch_min_points`` demo
     points (a peg in its hole, a ring on a hook), as the placement corrections judge it: a mug set into a
@@ -138,7 +148,7 @@ class ClosedLoop:
     observed problems; ``n_points`` / ``noise_sigma_m``: the perception of the effect checks (those of
     the solve); ``lift_m``: a pick's lift (a held object rises with it); ``seed``: of the clouds' draws;
     ``in_hand``: the ``Corrections`` whose ``in_hand_tolerance_m`` says how far a picked object may sit
-    from where the plan holds it before the rest is replanned, and whose ``touch_min_points`` which
+    from where the plan holds it before its placement is retargeted, and whose ``touch_min_points`` which
     placements are tight enough to care (None: the in-hand check is off)."""
 
     replan: Replan
@@ -208,20 +218,16 @@ class _Run:
             n_exec += 1
             if check.seen:
                 self._apply(action)
-                off = self._in_hand(plan, i, before, obs, entry)
-                if off is not None and len(self.records) < self.budget:
-                    held, in_hand_check, cloud = off
-                    new = self._replan(n_exec - 1, step, action, in_hand_check, obs, held, {held[0]: cloud})
-                    if new is not None and new.status.value == "SOLVED" and new.plan is not None:
-                        plan, i = new.plan, 0
-                        continue
+                D = self._in_hand(plan, i, before, obs, entry)
+                if D is not None:
+                    plan = retargeted(plan, i + 1, D)
                 i += 1
                 continue
             if len(self.records) >= self.budget:
                 i += 1  # no replans left: the rest of the plan runs as planned
                 continue
             held = self._hand(action, obs)
-            new = self._replan(n_exec - 1, step, action, check, obs, held, {})
+            new = self._replan(n_exec - 1, step, action, check, obs, held)
             if new is None:
                 i += 1
                 continue
@@ -234,15 +240,14 @@ class _Run:
         return self._outcome()
 
     def _replan(
-        self, n_step: int, step: Any, action: Any, check: EffectCheck, obs: Any, held: tuple[str, str] | None,
-        known: Mapping[str, Any],
+        self, n_step: int, step: Any, action: Any, check: EffectCheck, obs: Any, held: tuple[str, str] | None
     ) -> Any:
-        """Plan the rest from the observed state (None where no goal atom is left), with ``known`` clouds
-        instead of the seen ones; the replan is recorded, and the believed facts become its init."""
+        """Plan the rest from the observed state (None where no goal atom is left); the replan is recorded,
+        and the believed facts become its init."""
         new_problem = observed_problem(self.problem, self._still_seen(obs), held)
         if not new_problem.goal:
             return None
-        new = self.loop.replan(new_problem, dict(self.seen), dict(known))
+        new = self.loop.replan(new_problem, dict(self.seen))
         self.records.append(
             ReplanRecord(
                 n_step,
@@ -264,33 +269,29 @@ class _Run:
 
     def _in_hand(
         self, plan: Any, i: int, before: Mapping[str, Any], obs: Any, entry: dict[str, Any]
-    ) -> tuple[tuple[str, str], EffectCheck, Any] | None:
+    ) -> np.ndarray | None:
         """After the pick ``plan.steps[i]`` whose effect was seen, where the next step sets the object down
-        in a tight placement: (the held object and grasp symbol, the failed in-hand check, the carried cloud
-        moved where the object is seen) when it sits farther than the tolerance from where the plan holds
-        it, else None. The fit is recorded in the pick's ``entry`` (``in_hand``)."""
+        in a tight placement: the TCP-frame correction ``D`` (4, 4) of that step's set-points when the
+        object sits farther than the tolerance from where the plan holds it, else None. The fit is recorded
+        in the pick's ``entry`` (``in_hand``, with ``retargeted``)."""
         c = self.loop.in_hand
         step, action = plan.steps[i], plan.skeleton.actions[i]
-        if c is None or self._operator(action).mode != HAND_OBJECT or not action.symbols or i + 1 >= len(plan.steps):
+        if c is None or self._operator(action).mode != HAND_OBJECT or i + 1 >= len(plan.steps):
             return None
         name = action.objects[0]
-        if before.get(name) is None or self.clouds.get(name) is None:
+        nxt = plan.binding.candidates[i + 1]
+        if before.get(name) is None or self.clouds.get(name) is None or not _tight(nxt.skill, c):
             return None
-        if not _tight(plan.binding.candidates[i + 1].skill, c):
-            return None
+        if nxt.bindings.get(nxt.skill.params[0]) != name:
+            return None  # the next step does not carry this object
         T_world_ee_grasp = np.asarray(step.adapted.T_world_ee, dtype=float)[-1]
-        fit, carried = register_in_hand(before[name], T_world_ee_grasp, obs.T_world_ee, self.clouds[name])
-        entry["in_hand"] = fit.to_dict()
-        tol = float(c.in_hand_tolerance_m)
-        if not fit.believed or fit.shift_max_m <= tol:
+        fit, _ = register_in_hand(before[name], T_world_ee_grasp, obs.T_world_ee, self.clouds[name])
+        off = fit.believed and fit.shift_max_m > float(c.in_hand_tolerance_m)
+        entry["in_hand"] = {**fit.to_dict(), "retargeted": bool(off)}
+        if not off:
             return None
-        reason = (
-            f"{name} sits {fit.shift_max_m * 1000:.1f} mm from where the plan holds it "
-            f"(> {tol * 1000:.1f} mm)"
-        )
-        check = EffectCheck(f"holding {name} as planned", False, fit.to_dict(), reason)
-        cloud = PointCloud(name, getattr(before[name], "category", ""), carried.astype(np.float32))
-        return (name, action.symbols[0]), check, cloud
+        T_world_ee = np.asarray(obs.T_world_ee, dtype=float)
+        return np.linalg.inv(T_world_ee) @ np.linalg.inv(fit.T_correction) @ T_world_ee
 
     def _operator(self, action: Any) -> Any:
         return self.problem.domain.operator(action.operator)
