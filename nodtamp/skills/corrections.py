@@ -54,8 +54,8 @@ class Correction(str, enum.Enum):
       into its stand) when that later skill is out of reach as planned; taken when the placement was
       turned about its symmetry axis.
     * ``IN_HAND_REGISTRATION`` (closed-loop execution only): fired after every pick whose object is seen in
-      the hand; taken when the object sits farther from where the plan holds it than the tolerance and the
-      rest of the plan is replanned from where it is.
+      the hand before a tight placement; taken when the object sits farther from where the plan holds it
+      than the tolerance and the placement's set-points were moved.
     """
 
     UPRIGHT_PRIOR = "upright_prior"
@@ -147,11 +147,11 @@ class Corrections:
       object the next step sets down in a tight placement (the demo's objects touching over
       ``touch_min_points``), the object's cloud seen before the pick, carried by the hand, is registered
       onto the cloud seen in the hand (:func:`~nodtamp.perception.in_hand.register_in_hand`); where it sits
-      more than ``in_hand_tolerance_m`` from where the plan holds it, the rest of the plan is replanned with the
-      carried cloud moved there (one of the N replans). Closing fingers push a part a grasp straddles
-      off-centre into the middle; the plan carries it rigidly from the grasp, and a few millimetres decide
-      an insertion; a mug set into a cabinet tolerates a centimetre, and a fresh plan only risks another
-      answer. Algorithm 1 runs open loop. Picks before a tight placement, in closed-loop execution.
+      more than ``in_hand_tolerance_m`` from where the plan holds it, the placement's set-points are moved
+      so the object follows the planned path (no replan is spent). Closing fingers push a part a grasp
+      straddles off-centre into the middle; the plan carries it rigidly from the grasp, and a few
+      millimetres decide an insertion; a mug set into a cabinet tolerates a centimetre. Algorithm 1 runs
+      open loop. Picks before a tight placement, in closed-loop execution.
 
     The constants are in SI units as their names say (``_m`` metres, ``_deg`` degrees).
     """
@@ -273,7 +273,7 @@ class Corrections:
     next_minimum_tries: int = 3
 
     # A picked object that sits farther than this (largest displacement of its cloud's points) from where
-    # the plan holds it is replanned from where it is (in_hand_registration): half the 5 mm clearance of a
+    # the plan holds it has its placement retargeted (in_hand_registration): half the 5 mm clearance of a
     # peg in its hole, the tightest of the demonstrated placements. Measured on development scenes (a
     # frame lying on the table, 8 picks): the frame moved 0.7-4.5 mm in the hand, the two over 3 mm are
     # the two whose insertions met the stand's rim.
