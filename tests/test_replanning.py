@@ -12,9 +12,10 @@ import numpy as np
 import pytest
 
 import nodtamp
-from nodtamp.backend import GripperCommand
-from nodtamp.plan import Status
-from nodtamp.planning.replanning import goal_holds, observed_problem
+from nodtamp.backend import EESetpoints, GripperCommand, JointPath
+from nodtamp.geometry import axis_angle_to_matrix
+from nodtamp.plan import Plan, PlanStep, Status
+from nodtamp.planning.replanning import goal_holds, observed_problem, retargeted
 from nodtamp.planning.skeleton import SkeletonGenerator
 from nodtamp.solve import solve
 from nodtamp.tasks import make_backend
@@ -115,6 +116,34 @@ def test_the_observed_problem_keeps_what_was_seen_and_the_hand():
     assert [str(a) for a in gen.next().actions] == ["pick mug_1", "place mug_1 bin"]
     assert goal_holds(("holding", "mug"), [("holding", "mug", "g_mug_0")])
     assert not goal_holds(("in", "mug_1", "bin"), facts)
+
+
+def test_a_retargeted_placement_carries_the_object_held_off_along_the_planned_path():
+    rng = np.random.default_rng(0)
+
+    def pose(rotvec, t):
+        T = np.eye(4)
+        T[:3, :3], T[:3, 3] = axis_angle_to_matrix(np.asarray(rotvec, dtype=float)), t
+        return T
+
+    T_ee_obj = pose((0.0, 0.0, 0.3), (0.0, 0.01, 0.05))  # where the plan holds the object
+    T_world_ee_now = pose((np.pi, 0.0, 0.2), (0.5, 0.0, 0.3))
+    T_corr = pose((0.0, 0.02, 0.0), (0.0, 0.004, 0.001))  # the object, seen in the hand, is off by it (world)
+    T_ee_obj_seen = np.linalg.inv(T_world_ee_now) @ T_corr @ T_world_ee_now @ T_ee_obj
+    D = np.linalg.inv(T_world_ee_now) @ np.linalg.inv(T_corr) @ T_world_ee_now
+    poses = np.stack([pose(rng.normal(size=3) * 0.1, (0.6, 0.1 * k, 0.2)) for k in range(5)])
+    close, path = GripperCommand(False), JointPath(np.zeros((3, 7)))
+    steps = (
+        PlanStep("pick o", "p", None, (close,)),
+        PlanStep("insert o t", "i", None, (path, EESetpoints(poses), close)),
+    )
+    plan = Plan(None, None, steps)
+    moved = retargeted(plan, 1, D)
+    assert moved.steps[0] is steps[0] and plan.steps[1].commands[1].T_world_ee.shape == (5, 4, 4)
+    j, sp, g = moved.steps[1].commands
+    assert j is path and g is close  # the joint path and the gripper stand
+    # Held where it is seen, the object follows the planned path.
+    np.testing.assert_allclose(sp.T_world_ee @ T_ee_obj_seen, poses @ T_ee_obj, atol=1e-9)
 
 
 def test_a_missed_grasp_is_seen_and_replanned(library):
