@@ -135,11 +135,17 @@ def _tight(skill: Any, corrections: Any) -> bool:
     return meeting is not None and len(meeting.target) >= corrections.touch_min_points
 
 
-def _takes_check_goal(backend: Any) -> bool:
+def _takes(backend: Any, keyword: str) -> bool:
+    """The backend's ``execute`` takes ``keyword`` (by name or through ``**kwargs``)."""
     try:
-        return "check_goal" in inspect.signature(backend.execute).parameters
+        params = inspect.signature(backend.execute).parameters
     except (TypeError, ValueError):
         return False
+    return keyword in params or any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values())
+
+
+def _takes_check_goal(backend: Any) -> bool:
+    return _takes(backend, "check_goal")
 
 
 @dataclass(frozen=True)
@@ -171,6 +177,7 @@ class _Run:
         self.problem = solution.problem
         self.rng = np.random.default_rng(loop.seed)
         self.judge_kw = _takes_check_goal(self.backend)
+        self.settle_kw = _takes(self.backend, "settle_s")
         self.outcomes: list[Any] = []
         self.judged = False
         self.records: list[ReplanRecord] = []
@@ -191,8 +198,13 @@ class _Run:
             return {}
 
     def _execute(self, commands: Sequence[Any], judge: bool) -> None:
+        # Between skills the arm goes on at once, as in one open-loop call: observing must not change what
+        # the robot does. A backend's hold after each skill (1 s in PyBullet) let a frame settle 8 deg
+        # tilted into its stand before the tool was hung on it (development seeds; open loop 1.8 deg).
         if judge or not self.judge_kw:
             out = self.backend.execute(list(commands))
+        elif self.settle_kw:
+            out = self.backend.execute(list(commands), check_goal=False, settle_s=0.0)
         else:
             out = self.backend.execute(list(commands), check_goal=False)
         self.outcomes.append(out)
