@@ -199,8 +199,8 @@ class _Run:
 
     def _execute(self, commands: Sequence[Any], judge: bool) -> None:
         # Between skills the arm goes on at once, as in one open-loop call: observing must not change what
-        # the robot does. A backend's hold after each skill (1 s in PyBullet) let a frame settle 8 deg
-        # tilted into its stand before the tool was hung on it (development seeds; open loop 1.8 deg).
+        # the robot does. With a backend's hold after each skill (1 s in PyBullet) a frame ended 8 deg
+        # tilted in its stand and the tool's hang missed it (a development seed; without the holds 1.8 deg).
         if judge or not self.judge_kw:
             out = self.backend.execute(list(commands))
         elif self.settle_kw:
