@@ -33,11 +33,12 @@ __all__ = ["CHAMFER_CAP_M", "MIN_GAIN", "InHandFit", "register_in_hand"]
 # in one view and not the other must not dominate it.
 CHAMFER_CAP_M = 0.005
 # A registration is believed when it lowers the Chamfer distance by at least this fraction. Measured on
-# development scenes against the simulator's truth (a frame lying on the table, 8 picks; mugs, 10 picks):
-# the frames had moved 0.7-4.5 mm in the hand (largest point displacement), the fit lowered the distance
-# by 3-34 % -- 19 and 34 % on the two over 3 mm -- and put the cloud within 1.2 mm of the truth; on the
-# mugs, which had moved at most 2.4 mm, the fits that made the pose worse lowered it by at most 1 %, the
-# others by 3-5 %.
+# development scenes against the simulator's truth (python -m nodtamp.bench.in_hand; a frame lying on the
+# table, 8 picks; mugs, 10 picks): the frames had moved 0.7-4.5 mm in the hand (largest point
+# displacement), the fit lowered the distance by 4.5-33 % -- 17 and 33 % on the two over 3 mm -- and the
+# believed fits put the cloud within 1.0 mm of the truth; on the mugs the fits lowered it by at most 6.4 %,
+# those that would have moved a mug that had not moved by 1-3 mm by at most 0, except one mug that had
+# swung about its handle by 20 cm, which a local fit cannot follow (believed at 15 %, still 14 cm off).
 MIN_GAIN = 0.08
 
 

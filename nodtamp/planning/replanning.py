@@ -144,9 +144,6 @@ def _takes(backend: Any, keyword: str) -> bool:
     return keyword in params or any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values())
 
 
-def _takes_check_goal(backend: Any) -> bool:
-    return _takes(backend, "check_goal")
-
 
 @dataclass(frozen=True)
 class ClosedLoop:
@@ -176,7 +173,7 @@ class _Run:
         self.backend = solution.backend
         self.problem = solution.problem
         self.rng = np.random.default_rng(loop.seed)
-        self.judge_kw = _takes_check_goal(self.backend)
+        self.judge_kw = _takes(self.backend, "check_goal")
         self.settle_kw = _takes(self.backend, "settle_s")
         self.outcomes: list[Any] = []
         self.judged = False

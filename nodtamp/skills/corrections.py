@@ -275,8 +275,8 @@ class Corrections:
     # A picked object that sits farther than this (largest displacement of its cloud's points) from where
     # the plan holds it has its placement retargeted (in_hand_registration): half the 5 mm clearance of a
     # peg in its hole, the tightest of the demonstrated placements. Measured on development scenes (a
-    # frame lying on the table, 8 picks): the frame moved 0.7-4.5 mm in the hand, the two over 3 mm are
-    # the two whose insertions met the stand's rim.
+    # frame lying on the table, 8 picks, python -m nodtamp.bench.in_hand): the frame moved 0.7-4.5 mm in
+    # the hand; the two over 3 mm are the two whose insertions met the stand's rim open loop.
     in_hand_tolerance_m: float = 0.0025
 
     def __post_init__(self) -> None:
