@@ -347,8 +347,10 @@ def test_the_next_minimum_reuses_the_random_start_solve(mug_model, demo_mug):
 
     qp, P, traj, Z = _handle_approach(mug_model, demo_mug, 3, np.random.default_rng(4))
     kw = dict(demo_poses=traj, dof="se3", n_starts=6, iters=60)
-    trajectory._LOCALIZE_CACHE.clear()
+    trajectory.clear_localize_cache()
+    best = adapt_trajectory(mug_model, P, Z, qp, rng=np.random.default_rng(5), **kw)
     fresh = adapt_trajectory(mug_model, P, Z, qp, rng=np.random.default_rng(5), rank=1, **kw)
+    assert not np.array_equal(best.poses, fresh.poses)
     assert len(trajectory._LOCALIZE_CACHE[mug_model]) == 1
     rng = np.random.default_rng(5)
     again = adapt_trajectory(mug_model, P, Z, qp, rng=rng, rank=1, **kw)
@@ -367,6 +369,29 @@ def test_the_next_minimum_reuses_the_random_start_solve(mug_model, demo_mug):
     assert mug_model not in trajectory._LOCALIZE_CACHE
     adapt_trajectory(mug_model, P, Z, qp, rng=np.random.default_rng(5), rank=1, **kw)
     assert len(trajectory._LOCALIZE_CACHE[mug_model]) == 1
+
+
+def test_an_adapted_trajectory_is_kept_and_given_again(mug_model, demo_mug):
+    """The same call twice: the second is the first's answer (equal poses and losses, copies a caller may
+    change), no new solve, and the generator left where the solve leaves it; any other input is a new solve."""
+    from nodtamp.ndf import trajectory
+
+    qp, P, traj, Z = _handle_approach(mug_model, demo_mug, 4, np.random.default_rng(4))
+    kw = dict(demo_poses=traj, dof="se3", n_starts=6, iters=40)
+    trajectory.clear_localize_cache()
+    rng_a, rng_b = np.random.default_rng(5), np.random.default_rng(5)
+    first = adapt_trajectory(mug_model, P, Z, qp, rng=rng_a, **kw)
+    first.poses[:] = 0.0  # a caller that writes into its answer does not change the kept one
+    again = adapt_trajectory(mug_model, P, Z, qp, rng=rng_b, **kw)
+    uncached = adapt_trajectory(mug_model, P, Z, qp, rng=np.random.default_rng(5), cached=False, **kw)
+    assert len(trajectory._TRAJECTORY_CACHE[mug_model]) == 1
+    assert rng_a.bit_generator.state == rng_b.bit_generator.state
+    np.testing.assert_allclose(again.poses, uncached.poses, atol=1e-5)  # the reference path, float32 apart
+    np.testing.assert_array_equal(again.losses, adapt_trajectory(mug_model, P, Z, qp, rng=np.random.default_rng(5),
+                                                                 **kw).losses)
+    adapt_trajectory(mug_model, P, Z[:, ::-1].copy(), qp, rng=np.random.default_rng(5), **kw)
+    adapt_trajectory(mug_model, P, Z, qp, rng=np.random.default_rng(5), refine_iters=3, **kw)
+    assert len(trajectory._TRAJECTORY_CACHE[mug_model]) == 3
 
 
 def test_contrastive_consistency_rewards_matching_views_only():

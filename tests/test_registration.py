@@ -102,6 +102,22 @@ def test_coarse_register_finds_the_basin_of_a_thin_part_seen_from_one_side():
         coarse_register(full[:2], seen)
 
 
+@pytest.mark.parametrize("seed", range(3))
+def test_coarse_register_scores_every_shift_as_the_reference_does(seed):
+    """Frames and pegs, turned and shifted at random, other samples, other grids: the lattice scoring gives
+    the reference's starts (one tree query per shift), poses and costs equal to rounding."""
+    rng = np.random.default_rng(seed)
+    src = _standing_frame(seed, half=False) if seed != 1 else _peg(0.2, seed=seed)
+    tgt = transform_points(_yaw_pose(rng.uniform(0, 360), rng.uniform(-0.05, 0.05, 3)),
+                           _standing_frame(seed + 5, half=True) if seed != 1 else _peg(0.2, seed=seed + 5))
+    kw = {} if seed == 0 else {"span_m": 0.03, "step_m": 0.01, "tau_m": 0.01, "turns_deg": range(0, 360, 30)}
+    fast, ref = coarse_register(src, tgt, **kw), coarse_register(src, tgt, reference=True, **kw)
+    assert len(fast) == len(ref) == 3
+    for (c, T), (c_ref, T_ref) in zip(fast, ref, strict=True):
+        assert c == pytest.approx(c_ref, rel=1e-12, abs=1e-15)
+        np.testing.assert_allclose(T, T_ref, rtol=0, atol=1e-12)
+
+
 def test_register_clouds_recovers_a_yaw_and_chamfer_distance():
     """A yawed, shifted copy of the L-shaped frame (same samples) is registered back to within a
     millimetre (its reported distance is between two 600-point subsamples: a couple of millimetres);
@@ -163,3 +179,26 @@ def test_translation_search_breaks_ties_like_the_reference():
     (shift, cost), (shift_ref, cost_ref) = _both_searches(grid, grid + 0.001, grid.mean(0), 0.03, 0.02)
     np.testing.assert_array_equal(shift, shift_ref)
     assert cost == pytest.approx(cost_ref, rel=1e-12, abs=0.0)
+
+
+def test_register_local_keeps_its_answers():
+    """The same inputs twice: one computation, the same answer (a copy the caller may change); other
+    inputs or settings are computed again."""
+    from nodtamp.digest import clear_kept
+    from nodtamp.perception import registration
+
+    rng = np.random.default_rng(0)
+    peg = _peg(0.2, seed=1)
+    moved = transform_points(_yaw_pose(3.0, [0.004, -0.002, 0.0]), peg)
+    centre = peg.mean(0)
+    clear_kept()
+    kept = registration._register_local.cache
+    T1, cost1, n1 = register_local(moved, peg, centre, 0.08)
+    T1[:] = 0.0
+    T2, cost2, n2 = register_local(moved, peg, centre, 0.08)
+    assert len(kept) == 1 and (cost1, n1) == (cost2, n2) and np.abs(T2[:3, :3]).sum() > 0
+    clear_kept()
+    np.testing.assert_array_equal(T2, register_local(moved, peg, centre, 0.08)[0])  # computed again: the same
+    register_local(moved, peg, centre, 0.08, grid_m=0.0)
+    register_local(moved + rng.normal(0, 1e-4, moved.shape), peg, centre, 0.08)
+    assert len(kept) == 3

@@ -252,6 +252,7 @@ def skill_speed(demos: tuple[str, ...] = SPEED_DEMOS, repeats: int = 3, settings
     Returns ``per_skill`` (label -> seconds, cpu_seconds), ``median``, ``max`` (wall) and ``median_cpu``.
     """
     from nodtamp.bench.paths import DEMO_DIR
+    from nodtamp.digest import clear_kept
     from nodtamp.geometry import rot_z
     from nodtamp.ndf.descriptor import clear_encode_cache
     from nodtamp.perception import PointCloud
@@ -271,6 +272,7 @@ def skill_speed(demos: tuple[str, ...] = SPEED_DEMOS, repeats: int = 3, settings
     for r in range(max(int(repeats), 1) + 1):
         clear_encode_cache()
         clear_localize_cache()
+        clear_kept()
         for skills, clouds in chains:
             state: dict = {}
             for skill in skills:

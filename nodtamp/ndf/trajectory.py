@@ -7,7 +7,7 @@ refines all K poses together in one batch (much faster on a CPU than one optimis
 
 from __future__ import annotations
 
-import hashlib
+import dataclasses
 import time
 import weakref
 from collections import OrderedDict
@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from nodtamp.digest import digest
 from nodtamp.errors import InvalidInputError, NodTampError, UnknownNameError
 from nodtamp.geometry import compose, invert_pose
 from nodtamp.ndf.descriptor import DescriptorField, weights_version
@@ -40,30 +41,20 @@ ADAM_REFINE_ITERS = 150
 REFINE_MAX_TURN_RAD = float(np.radians(10.0))
 
 
-# Random-start solves kept per model (see :func:`_localization_key`): a planner asking for the next minimum
+# Random-start solves kept per model (keyed by a digest of its inputs): a planner asking for the next minimum
 # of a key pose (``rank`` 1, 2, ...) gets the distinct minima of the solve it already ran, not a rerun.
 LOCALIZE_CACHE_SIZE = 16
 _LOCALIZE_CACHE: weakref.WeakKeyDictionary[NDFModel, OrderedDict] = weakref.WeakKeyDictionary()
+# Adapted trajectories kept per model (see :func:`adapt_trajectory`, ``cached``).
+TRAJECTORY_CACHE_SIZE = 32
+_TRAJECTORY_CACHE: weakref.WeakKeyDictionary[NDFModel, OrderedDict] = weakref.WeakKeyDictionary()
 
 
 def clear_localize_cache() -> None:
-    """Forget every kept random-start localisation (for timings: a repeat with the same seed would hit it)."""
+    """Forget every kept random-start localisation and adapted trajectory (for timings: a repeat with the
+    same seed would hit them)."""
     _LOCALIZE_CACHE.clear()
-
-
-def _localization_key(*parts: object) -> bytes:
-    """A digest of a random-start solve's inputs: arrays by dtype, shape and bytes, the rest by repr."""
-    h = hashlib.blake2b(digest_size=16)
-    for part in parts:
-        if isinstance(part, (np.ndarray, torch.Tensor)):
-            a = part.detach().cpu().numpy() if isinstance(part, torch.Tensor) else part
-            a = np.ascontiguousarray(a)
-            h.update(f"{a.dtype}{a.shape}".encode())
-            h.update(a.tobytes())
-        else:
-            h.update(repr(part).encode())
-        h.update(b"|")
-    return h.digest()
+    _TRAJECTORY_CACHE.clear()
 
 
 class NoMinimumError(NodTampError):
@@ -121,13 +112,50 @@ def adapt_trajectory(model: NDFModel, cloud: np.ndarray, target_zs: np.ndarray, 
     :func:`solve_field`); Adam by default in both modes.
 
     ``cached`` (default): the cloud's encoding from the per-process cache and the folded decoder path
-    (:meth:`DescriptorField.build`); False encodes afresh by the reference path (the same poses up to
-    float32 round-off; for checks).
+    (:meth:`DescriptorField.build`), and the answer itself kept by a digest of every input and the random
+    generator's state (a hit leaves the generator where the solve would have): a planner that adapts the
+    same skill on the same cloud twice (a look-ahead, then the step) solves once. False encodes afresh by
+    the reference path and keeps nothing (the same poses up to float32 round-off; for checks).
 
     ``rank``: which distinct minimum of the random-start solve the trajectory is built on (0: the best;
     1: the next distinct one, ...; :meth:`OptimizeResult.minima`), for a planner that found the best one
     infeasible. Raises :class:`NoMinimumError` when the starts found no more distinct minima than ``rank``.
     """
+    if not cached:
+        return _adapt_trajectory(model, cloud, target_zs, query_points, demo_poses=demo_poses, mode=mode,
+                                 key_index=key_index, n_starts=n_starts, iters=iters, refine_iters=refine_iters,
+                                 rng=rng, rotation=rotation, dof=dof, tilt_weight=tilt_weight, axis=axis,
+                                 yaw_window=yaw_window, refiner=refiner, localize_refiner=localize_refiner,
+                                 cached=False, rank=rank)
+    t_start = time.perf_counter()
+    rng = rng or np.random.default_rng(0)
+    key = digest(np.asarray(cloud), np.asarray(target_zs), np.asarray(query_points),
+                 None if demo_poses is None else np.asarray(demo_poses), mode, key_index, n_starts, iters, refine_iters,
+                 rotation, dof, tilt_weight, axis, yaw_window, refiner, localize_refiner, rank,
+                 rng.bit_generator.state, weights_version(model))
+    cache = _TRAJECTORY_CACHE.setdefault(model, OrderedDict())
+    hit = cache.get(key)
+    if hit is not None:
+        cache.move_to_end(key)
+        res, rng.bit_generator.state = hit
+        return dataclasses.replace(res, poses=res.poses.copy(), losses=res.losses.copy(),
+                                   seconds=time.perf_counter() - t_start, localize_seconds=0.0)
+    res = _adapt_trajectory(model, cloud, target_zs, query_points, demo_poses=demo_poses, mode=mode,
+                            key_index=key_index, n_starts=n_starts, iters=iters, refine_iters=refine_iters, rng=rng,
+                            rotation=rotation, dof=dof, tilt_weight=tilt_weight, axis=axis, yaw_window=yaw_window,
+                            refiner=refiner, localize_refiner=localize_refiner, cached=True, rank=rank)
+    cache[key] = (dataclasses.replace(res, poses=res.poses.copy(), losses=res.losses.copy()), rng.bit_generator.state)
+    while len(cache) > TRAJECTORY_CACHE_SIZE:
+        cache.popitem(last=False)
+    return res
+
+
+def _adapt_trajectory(model: NDFModel, cloud: np.ndarray, target_zs: np.ndarray, query_points: np.ndarray, *,
+                      demo_poses: np.ndarray | None, mode: str, key_index: int, n_starts: int, iters: int,
+                      refine_iters: int | None, rng: np.random.Generator | None, rotation: str, dof: str,
+                      tilt_weight: float | None, axis, yaw_window: float | None, refiner: str | None,
+                      localize_refiner: str, cached: bool, rank: int) -> TrajectoryResult:
+    """:func:`adapt_trajectory`, computed."""
     if mode not in TRAJECTORY_MODES:
         raise UnknownNameError("trajectory mode", mode, TRAJECTORY_MODES)
     check_dof(dof)
@@ -183,7 +211,7 @@ def adapt_trajectory(model: NDFModel, cloud: np.ndarray, target_zs: np.ndarray, 
             return localize(k)
         cache = _LOCALIZE_CACHE.setdefault(model, OrderedDict())
         demo_k = None if demo_poses is None else demo_poses[k]
-        key = _localization_key(np.asarray(cloud), Z[k], field.query_points, demo_k,
+        key = digest(np.asarray(cloud), Z[k], field.query_points, demo_k,
                                 n_starts, iters, rotation, dof, axis, yaw_window, localize_refiner,
                                 rng.bit_generator.state, weights_version(model))
         hit = cache.get(key)

@@ -12,7 +12,9 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from nodtamp.digest import kept
 from nodtamp.errors import InvalidInputError, UnknownNameError
+from nodtamp.perception.lattice import lattice_nearest_sq
 
 __all__ = [
     "SHIFT_PRICE",
@@ -90,13 +92,27 @@ def register_local(
     +-``grid_m`` (0 skips it) on the truncated two-way Chamfer distance of the balls (5 mm cap per
     point). Returns ``(T, cost_m, n_pairs)``: that distance at ``T`` (comparable between starts) and the
     pairs of the last ICP step; None when fewer than ``min_pairs`` pairs remain either way.
-    """
-    from scipy.spatial import cKDTree
 
+    A pure function of its inputs, so its answers are kept by a digest of them (:func:`nodtamp.digest.kept`):
+    a planner that adapts one skill twice in the same belief (a look-ahead, then the step itself)
+    registers once.
+    """
     src, tgt = np.asarray(source, dtype=float), np.asarray(target, dtype=float)
     if src.ndim != 2 or src.shape[1] != 3 or tgt.ndim != 2 or tgt.shape[1] != 3:
         raise InvalidInputError("register_local inputs", (src.shape, tgt.shape), "two (N, 3) point sets")
     centre = np.asarray(centre, dtype=float)
+    return _register_local(src, tgt, centre, float(radius), dof, int(iters), tuple(map(float, pair_m)),
+                           int(min_pairs), float(grid_m))
+
+
+@kept(128)
+def _register_local(
+    src: np.ndarray, tgt: np.ndarray, centre: np.ndarray, radius: float, dof: str, iters: int,
+    pair_m: tuple[float, float], min_pairs: int, grid_m: float,
+) -> tuple[np.ndarray, float, int] | None:
+    """:func:`register_local` on checked inputs (kept: see there)."""
+    from scipy.spatial import cKDTree
+
     src = src[np.linalg.norm(src - centre, axis=1) <= radius]
     if len(src) < min_pairs:
         return None
@@ -186,8 +202,6 @@ def _best_translation(
     return best, float(costs(best[None])[0])
 
 
-_EPS_M = 1e-9  # metres of slack on every window below: far above rounding (1e-17 m), far below a grid step
-
 
 def _grid_costs(
     s_ball: np.ndarray,
@@ -202,93 +216,21 @@ def _grid_costs(
     ``meshgrid(..., indexing="ij")``), for the source ball ``s_ball`` (N, 3) and the target's candidates
     ``cand`` (C, 3): (n**3,).
 
-    Bit for bit the scores of one tree query per point and shift (:func:`_lattice_nearest_sq` takes the
+    Bit for bit the scores of one tree query per point and shift (:func:`lattice_nearest_sq` takes the
     tree's own floating-point steps) with the sums taken in the same order, so ties break the same way.
     """
     X, Y, Z = (np.asarray(a, dtype=float) for a in axes)
     G, N, C = len(X) * len(Y) * len(Z), len(s_ball), len(cand)
     tau2 = tau_m * tau_m
-    step = float(np.max(np.abs(np.diff(X)))) if len(X) > 1 else tau_m
-    width = int(min(6, 2 + tau_m / max(step, 1e-12)))  # blocks about tau_m across (fastest, measured)
-    d1 = _lattice_nearest_sq(s_ball, cand, (X, Y, Z), tau_m, width).reshape(G, N)  # the shifted source, s + t
+    d1 = lattice_nearest_sq(s_ball, cand, (X, Y, Z), tau_m).reshape(G, N)  # the shifted source, s + t
     c1 = np.minimum(np.where(d1 < tau2, np.sqrt(d1), np.inf), tau_m).mean(1)
-    d2 = _lattice_nearest_sq(cand, s_ball, (-X, -Y, -Z), tau_m, width).reshape(G, C)  # the target moved back, c - t
+    d2 = lattice_nearest_sq(cand, s_ball, (-X, -Y, -Z), tau_m).reshape(G, C)  # the target moved back, c - t
     inside = _inside(cand, centre, radius, X, Y, Z)
     g, _ = np.nonzero(inside)
     d2 = d2[inside]
     n = np.bincount(g, minlength=G)
     c2 = np.bincount(g, weights=np.minimum(np.where(d2 < tau2, np.sqrt(d2), np.inf), tau_m), minlength=G)
     return np.where(n > 0, c1 + c2 / np.maximum(n, 1), 2 * tau_m)
-
-
-def _lattice_nearest_sq(
-    points: np.ndarray,
-    partners: np.ndarray,
-    axes: tuple[np.ndarray, np.ndarray, np.ndarray],
-    tau_m: float,
-    width: int = 3,
-) -> np.ndarray:
-    """Squared distance (m^2) from every ``points[p] + (axes[0][a], axes[1][b], axes[2][c])`` (points (P, 3),
-    axes three evenly spaced (n_k,) arrays) to its nearest of ``partners`` (M, 3) where that is closer
-    than ``tau_m`` (elsewhere: at least ``tau_m**2``, or inf): (n0, n1, n2, P).
-
-    The floating-point steps of ``cKDTree(partners).query`` -- the shifted point rounded first, minus the
-    partner, squares summed x, y, z -- without a tree walk per point and shift: the lattice is cut into
-    blocks of ``width`` nodes a side, every point/partner pair within reach (one tree query) is listed
-    for each block whose box lies within ``tau_m`` of their offset, and each (point, block) takes the
-    running minimum over its partners, all (point, block)s at once, the squares separable per axis.
-    """
-    from scipy.spatial import cKDTree
-
-    n, P = [len(a) for a in axes], len(points)
-    nb = [-(-k // width) for k in n]
-    ext = []  # each axis continued evenly to whole blocks (the extra nodes are cut off at the end)
-    for ax, k, b in zip(axes, n, nb, strict=True):
-        step = (ax[-1] - ax[0]) / (k - 1) if k > 1 else 0.0
-        ext.append(np.concatenate([ax, ax[-1] + step * np.arange(1, b * width - k + 1)]).reshape(b, width))
-    lo = [e.min(1) for e in ext]
-    hi = [e.max(1) for e in ext]
-    tree = cKDTree(partners)
-    blocks, firsts, seconds = [], [], []
-    for blk, (b0, b1, b2) in enumerate(np.ndindex(*nb)):  # the pairs within reach of each block's box
-        box_lo = np.array([lo[0][b0], lo[1][b1], lo[2][b2]])
-        box_hi = np.array([hi[0][b0], hi[1][b1], hi[2][b2]])
-        reach = 0.5 * float(np.max(box_hi - box_lo)) + tau_m + _EPS_M
-        pairs = cKDTree(points + 0.5 * (box_lo + box_hi)).sparse_distance_matrix(
-            tree, reach, p=np.inf, output_type="ndarray"
-        )
-        i, j = pairs["i"].astype(np.intp), pairs["j"].astype(np.intp)
-        gap = np.maximum(0.0, np.maximum(box_lo - (partners[j] - points[i]), (partners[j] - points[i]) - box_hi))
-        keep = np.square(gap[:, 0]) + np.square(gap[:, 1]) + np.square(gap[:, 2]) < (tau_m + _EPS_M) ** 2
-        order = np.argsort(i[keep], kind="stable")  # grouped by (block, point)
-        firsts.append(i[keep][order])
-        seconds.append(j[keep][order])
-        blocks.append(np.full(len(order), blk))
-    blk, i, partner = np.concatenate(blocks), np.concatenate(firsts), np.concatenate(seconds)
-    task = blk * P + i
-    n_tasks = int(np.prod(nb)) * P
-    count = np.bincount(task, minlength=n_tasks)
-    start = np.cumsum(count) - count
-    rows = np.nonzero(count)[0]
-    rows = rows[np.argsort(-count[rows], kind="stable")]  # most partners first: each round is a prefix
-    out = np.full((n_tasks, width, width, width), np.inf)
-    if len(rows):
-        p_r, b_r = rows % P, rows // P
-        bk = np.unravel_index(b_r, nb)
-        # Rows last, so that every sum below runs along the (long) list of active (point, block)s.
-        shifted = [ext[k][bk[k]].T + points[p_r, k][None] for k in range(3)]  # (width, R): p + t, rounded
-        cols = [np.ascontiguousarray(partners[:, k]) for k in range(3)]
-        acc = np.full((width, width, width, len(rows)), np.inf)
-        n_active = np.searchsorted(-count[rows], -np.arange(1, int(count[rows[0]]) + 1), "right")  # count > round
-        for k_round, m in enumerate(n_active):
-            q = partner[start[rows[:m]] + k_round]
-            sq = [np.square(shifted[k][:, :m] - cols[k][q][None]) for k in range(3)]
-            np.minimum(
-                acc[..., :m], (sq[0][:, None, None] + sq[1][None, :, None]) + sq[2][None, None], out=acc[..., :m]
-            )
-        out[rows] = np.moveaxis(acc, -1, 0)
-    out = out.reshape(*nb, P, width, width, width).transpose(0, 4, 1, 5, 2, 6, 3)
-    return np.ascontiguousarray(out.reshape(nb[0] * width, nb[1] * width, nb[2] * width, P)[: n[0], : n[1], : n[2]])
 
 
 def _inside(cand: np.ndarray, centre: np.ndarray, radius: float, X: np.ndarray, Y: np.ndarray, Z: np.ndarray):
@@ -335,6 +277,7 @@ def coarse_register(
     n_points: int = 400,
     keep: int = 3,
     seed: int = 0,
+    reference: bool = False,
 ) -> list[tuple[float, np.ndarray]]:
     """Exhaustive coarse alignment of ``source`` (N, 3) onto ``target`` (M, 3): every turn about the
     vertical through the source's mean (``turns_deg``) times every shift of the aligned means on a grid
@@ -342,7 +285,9 @@ def coarse_register(
     (metres; of the grid's order, so that a thin part a grid step off still scores). Returns the
     ``keep`` best ``(cost_m, T_target_source)``, best first, one per turn: starts for a local
     registration where ICP from the aligned means alone falls into the wrong basin (a thin part seen
-    from other sides than the source, its mean a few centimetres off)."""
+    from other sides than the source, its mean a few centimetres off). All shifts of a turn are scored at
+    once (:func:`lattice_nearest_sq`); ``reference=True`` scores them one tree query per shift (the slower
+    original, the same scores to rounding: kept to check the fast path against)."""
     from scipy.spatial import cKDTree
 
     src, tgt = _registration_inputs("coarse_register", source, target, n_points, seed)
@@ -355,13 +300,22 @@ def coarse_register(
         a = np.radians(turn)
         R = np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]])
         turned = (src - mu_s) @ R.T
-        best = (np.inf, np.zeros(3))
-        for t in shifts:
-            d1, _ = tree_t.query(turned + mu_t + t, distance_upper_bound=tau_m)
-            d2, _ = tree_s.query((tgt - mu_t - t) @ R, distance_upper_bound=tau_m)  # target in the source frame
-            cost = float(np.minimum(d1, tau_m).mean() + np.minimum(d2, tau_m).mean())
-            if cost < best[0]:
-                best = (cost, t)
+        if reference:
+            best = (np.inf, np.zeros(3))
+            for t in shifts:
+                d1, _ = tree_t.query(turned + mu_t + t, distance_upper_bound=tau_m)
+                d2, _ = tree_s.query((tgt - mu_t - t) @ R, distance_upper_bound=tau_m)  # target in the source frame
+                cost = float(np.minimum(d1, tau_m).mean() + np.minimum(d2, tau_m).mean())
+                if cost < best[0]:
+                    best = (cost, t)
+        else:
+            # Every shift at once: the turned source moved by t against the target, and the target moved back
+            # by t against the turned source (the same distances as the target turned into the source's frame).
+            d1 = lattice_nearest_sq(turned + mu_t, tgt, (ax, ax, ax), tau_m).reshape(len(shifts), -1)
+            d2 = lattice_nearest_sq(tgt - mu_t, turned, (-ax, -ax, -ax), tau_m).reshape(len(shifts), -1)
+            costs = np.minimum(np.sqrt(d1), tau_m).mean(1) + np.minimum(np.sqrt(d2), tau_m).mean(1)
+            g = int(np.argmin(costs))  # the first of equal ones, as the loop keeps
+            best = (float(costs[g]), shifts[g])
         T = np.eye(4)
         T[:3, :3] = R
         T[:3, 3] = mu_t + best[1] - R @ mu_s

@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
+from nodtamp.digest import kept
 from nodtamp.geometry import axis_angle_to_matrix, invert_pose
 from nodtamp.skills.corrections import Correction, CorrectionLog, Corrections
 from nodtamp.skills.local_registration import local_fits, near
@@ -101,6 +102,7 @@ def contact_shift(
     return total if np.any(total) else None
 
 
+@kept(64)
 def grasp_registration(
     T_demo_ee: np.ndarray, demo_points: np.ndarray, points: np.ndarray, *, corrections: Corrections | None = None
 ) -> np.ndarray | None:
@@ -112,7 +114,9 @@ def grasp_registration(
     Returns the TCP pose (4, 4), or None when no heading holds anything between the pads.
 
     The second candidate of the grasp check: it matches the part that is grasped, where the registration
-    of a whole mug's body leaves the handle's heading free."""
+    of a whole mug's body leaves the handle's heading free. It does not depend on where the field put the
+    grasp, so a pick adapted again from another minimum of its key pose gets the same answer: kept
+    (:func:`nodtamp.digest.kept`)."""
     c = corrections or Corrections()
     T_demo_ee = np.asarray(T_demo_ee, dtype=float)
     demo_points, points = np.asarray(demo_points, dtype=float), np.asarray(points, dtype=float)
