@@ -6,12 +6,12 @@ import numpy as np
 
 from nodtamp.bench.ndf import (
     approach_trajectory,
-    format_table,
     frame_in_stand,
     placement_transfer,
     skill_speed,
     trajectory_speed,
 )
+from nodtamp.bench.ndf_table import format_table
 from nodtamp.geometry import invert_pose
 from nodtamp.shapes.toolhang import demo_toolhang, toolhang_set
 from nodtamp.skills import AdaptSettings, Corrections
@@ -48,9 +48,11 @@ def test_skill_speed_times_every_skill_of_a_demo_chain():
     speed = {k: 1.0 for k in ("batched_s", "batched_err_mm", "sequential_s", "sequential_err_mm", "ratio",
                               "adapt_only_ratio", "sequential_gn_s", "sequential_gn_err_mm",
                               "batched_gn_localize_s", "batched_gn_localize_err_mm")}
+    budget = {**speed, "ratio": 16.5, "n_starts": 8, "iters": 80}
     text = format_table({"iou_full": 0.5, "iou_partial": 0.4, "invariance_error": 1e-6, "transfer": {},
-                         "speed": {**speed, "s_per_skill": out}})
+                         "speed": {**speed, "s_per_skill": out, "at_solve_budget": budget}})
     assert "seconds per skill" in text and "mug_bin_place" in text
+    assert "at solve's budget (8 starts, 80 iterations)" in text and "ratio 16.5x" in text
 
 
 def test_approach_trajectory_ends_on_the_grasp_and_backs_off_along_its_axis():
@@ -67,13 +69,3 @@ def test_frame_in_stand_puts_the_peg_tip_down_the_hole():
     tip = T_stand_frame @ frame.frame("peg_tip")
     hole = stand.frame("hole")
     assert np.allclose((invert_pose(hole) @ tip)[:3, 3], (0.0, 0.0, 0.03), atol=1e-9)
-
-
-def test_format_table_says_when_a_category_has_no_weights():
-    speed = {k: 1.0 for k in ("batched_s", "batched_err_mm", "sequential_s", "sequential_err_mm", "ratio",
-                              "adapt_only_ratio", "sequential_gn_s", "sequential_gn_err_mm",
-                              "batched_gn_localize_s", "batched_gn_localize_err_mm")}
-    row = {"median_mm": 1.0, "max_mm": 2.0, "median_deg": 3.0, "max_deg": 4.0}
-    text = format_table({"iou_full": 0.5, "iou_partial": 0.4, "invariance_error": 1e-6,
-                         "transfer": {"handle": row, "frame_in_stand": None}, "speed": speed})
-    assert "handle" in text and "no trained weights" in text and "20-pose trajectory" in text

@@ -16,6 +16,7 @@ from tqdm import tqdm
 
 from nodtamp.bench.metrics import axis_tilt_deg, grasp_error, surface_cloud
 from nodtamp.bench.ndf_diagnostics import run_diagnostics
+from nodtamp.bench.ndf_table import format_table
 from nodtamp.geometry import invert_pose, make_pose, pose_distance, random_pose, random_rotation
 from nodtamp.ndf.descriptor import (
     DescriptorField,
@@ -289,11 +290,24 @@ def skill_speed(demos: tuple[str, ...] = SPEED_DEMOS, repeats: int = 3, settings
             "repeats": max(int(repeats), 1), "n_starts": settings.n_starts, "iters": settings.iters}
 
 
-def run_speed_benchmark(json_path: str | Path | None = None, seed: int = 0, repeats: int = 3) -> dict:
-    """Only the ``speed`` figures of :func:`run_ndf_benchmark` (batched vs sequential, seconds per skill);
-    with ``json_path``, merged into that file's ``speed`` (other keys kept) or written as ``{"speed": ...}``."""
-    speed = trajectory_speed(load_model("mug"), np.random.default_rng([seed, 1]), repeats=repeats)
+def speed_figures(model, seed: int = 0, repeats: int = 3) -> dict:
+    """The ``speed`` figures: :func:`trajectory_speed` at the default budget (16 starts, 300 iterations), the
+    same at the budget ``solve`` adapts with (``at_solve_budget``: :data:`nodtamp.solve.FAST_ADAPT`'s starts
+    and iterations), and :func:`skill_speed` (``s_per_skill``). Each from its own random stream."""
+    from nodtamp.solve import FAST_ADAPT
+
+    speed = trajectory_speed(model, np.random.default_rng([seed, 1]), repeats=repeats)
+    speed["at_solve_budget"] = trajectory_speed(model, np.random.default_rng([seed, 1]), n_starts=FAST_ADAPT.n_starts,
+                                                iters=FAST_ADAPT.iters, repeats=repeats)
+    speed["at_solve_budget"].update(n_starts=FAST_ADAPT.n_starts, iters=FAST_ADAPT.iters)
     speed["s_per_skill"] = skill_speed(repeats=repeats)
+    return speed
+
+
+def run_speed_benchmark(json_path: str | Path | None = None, seed: int = 0, repeats: int = 3) -> dict:
+    """Only the ``speed`` figures of :func:`run_ndf_benchmark` (:func:`speed_figures`); with ``json_path``,
+    merged into that file's ``speed`` (other keys kept) or written as ``{"speed": ...}``."""
+    speed = speed_figures(load_model("mug"), seed, repeats)
     if json_path:
         path = Path(json_path)
         figures = json.loads(path.read_text()) if path.exists() else {}
@@ -350,8 +364,7 @@ def run_ndf_benchmark(json_path: str | Path | None = None, seed: int = 0, quick:
         transfer["frame_in_stand"] = transfer["frame_in_stand_upright"] = None
     figures["transfer"] = transfer
     # Its own stream: adding or dropping a section above must not move the speed case (poses, mug).
-    figures["speed"] = trajectory_speed(mug_model, np.random.default_rng([seed, 1]), repeats=1 if quick else 3)
-    figures["speed"]["s_per_skill"] = skill_speed(repeats=1 if quick else 3)
+    figures["speed"] = speed_figures(mug_model, seed, repeats=1 if quick else 3)
     figures["diagnostics"] = run_diagnostics(instances=1 if quick else 3, seed=seed)
     figures["total_s"] = time.time() - t0
     print(format_table(figures))
@@ -359,42 +372,3 @@ def run_ndf_benchmark(json_path: str | Path | None = None, seed: int = 0, quick:
         Path(json_path).parent.mkdir(parents=True, exist_ok=True)
         Path(json_path).write_text(json.dumps(figures, indent=2) + "\n")
     return figures
-
-
-def format_table(f: dict) -> str:
-    lines = [
-        f"occupancy IoU, held-out mugs: full {f['iou_full']:.3f}  partial {f['iou_partial']:.3f}",
-        f"invariance error (max relative): {f['invariance_error']:.2e}",
-        "transfer                 median mm  max mm  median deg  max deg",
-    ]
-    rows = list(f["transfer"].items()) + [(f"full-cloud {k}", v) for k, v in f.get("transfer_full", {}).items()]
-    rows += [(f"ood {k}", v) for k, v in f.get("transfer_ood", {}).items()]
-    for k, v in rows:
-        if v is None:
-            lines.append(f"  {k:<22} (no trained weights for this category)")
-        else:
-            tilt = (f"   (modulo the free axis; full angle median {v['median_full_deg']:.1f}, "
-                    f"max {v['max_full_deg']:.1f} deg; across the axis median {v['median_radial_mm']:.1f}, "
-                    f"max {v['max_radial_mm']:.1f} mm)" if "median_full_deg" in v else "")
-            lines.append(f"  {k:<22} {v['median_mm']:9.1f} {v['max_mm']:7.1f} {v['median_deg']:11.1f} "
-                         f"{v['max_deg']:8.1f}{tilt}")
-    s = f["speed"]
-    lines.append(f"20-pose trajectory: batched {s['batched_s']:.2f} s ({s['batched_err_mm']:.1f} mm), "
-                 f"sequential {s['sequential_s']:.2f} s ({s['sequential_err_mm']:.1f} mm), "
-                 f"ratio {s['ratio']:.1f}x (adaptation after localisation: {s['adapt_only_ratio']:.1f}x); "
-                 f"sequential with Gauss-Newton {s['sequential_gn_s']:.2f} s ({s['sequential_gn_err_mm']:.1f} mm); "
-                 f"batched with a Gauss-Newton localisation {s['batched_gn_localize_s']:.2f} s "
-                 f"({s['batched_gn_localize_err_mm']:.1f} mm)")
-    if s.get("s_per_skill"):
-        k = s["s_per_skill"]
-        lines.append(f"seconds per skill (solve's budget): median {k['median']:.2f}, max {k['max']:.2f} "
-                     f"(median CPU {k['median_cpu']:.2f}); " + ", ".join(
-                         f"{name} {v['seconds']:.2f}" for name, v in k["per_skill"].items()))
-    if f.get("diagnostics"):
-        lines.append("latent spectrum (s1 s2 s3) and decoder-frame spread over resamples, median / max deg")
-        for cat, d in f["diagnostics"].items():
-            sp, fs = d["latent_spectrum"], d["frame_spread_deg"]
-            full, part = fs["full"], fs["partial"]
-            lines.append(f"  {cat:<8} {sp[0]:.2f} {sp[1]:.3f} {sp[2]:.3f}   full {full['median']:5.1f} / "
-                         f"{full['max']:5.1f}   partial {part['median']:5.1f} / {part['max']:5.1f}")
-    return "\n".join(lines)
