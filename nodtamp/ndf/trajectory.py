@@ -121,17 +121,15 @@ def adapt_trajectory(model: NDFModel, cloud: np.ndarray, target_zs: np.ndarray, 
     1: the next distinct one, ...; :meth:`OptimizeResult.minima`), for a planner that found the best one
     infeasible. Raises :class:`NoMinimumError` when the starts found no more distinct minima than ``rank``.
     """
+    kw = dict(demo_poses=demo_poses, mode=mode, key_index=key_index, n_starts=n_starts, iters=iters,
+              refine_iters=refine_iters, rotation=rotation, dof=dof, tilt_weight=tilt_weight, axis=axis,
+              yaw_window=yaw_window, refiner=refiner, localize_refiner=localize_refiner, rank=rank)
     if not cached:
-        return _adapt_trajectory(model, cloud, target_zs, query_points, demo_poses=demo_poses, mode=mode,
-                                 key_index=key_index, n_starts=n_starts, iters=iters, refine_iters=refine_iters,
-                                 rng=rng, rotation=rotation, dof=dof, tilt_weight=tilt_weight, axis=axis,
-                                 yaw_window=yaw_window, refiner=refiner, localize_refiner=localize_refiner,
-                                 cached=False, rank=rank)
+        return _adapt_trajectory(model, cloud, target_zs, query_points, rng=rng, cached=False, **kw)
     t_start = time.perf_counter()
     rng = rng or np.random.default_rng(0)
     key = digest(np.asarray(cloud), np.asarray(target_zs), np.asarray(query_points),
-                 None if demo_poses is None else np.asarray(demo_poses), mode, key_index, n_starts, iters, refine_iters,
-                 rotation, dof, tilt_weight, axis, yaw_window, refiner, localize_refiner, rank,
+                 *(np.asarray(v) if k == "demo_poses" and v is not None else v for k, v in kw.items()),
                  rng.bit_generator.state, weights_version(model))
     cache = _TRAJECTORY_CACHE.setdefault(model, OrderedDict())
     hit = cache.get(key)
@@ -140,10 +138,7 @@ def adapt_trajectory(model: NDFModel, cloud: np.ndarray, target_zs: np.ndarray, 
         res, rng.bit_generator.state = hit
         return dataclasses.replace(res, poses=res.poses.copy(), losses=res.losses.copy(),
                                    seconds=time.perf_counter() - t_start, localize_seconds=0.0)
-    res = _adapt_trajectory(model, cloud, target_zs, query_points, demo_poses=demo_poses, mode=mode,
-                            key_index=key_index, n_starts=n_starts, iters=iters, refine_iters=refine_iters, rng=rng,
-                            rotation=rotation, dof=dof, tilt_weight=tilt_weight, axis=axis, yaw_window=yaw_window,
-                            refiner=refiner, localize_refiner=localize_refiner, cached=True, rank=rank)
+    res = _adapt_trajectory(model, cloud, target_zs, query_points, rng=rng, cached=True, **kw)
     cache[key] = (dataclasses.replace(res, poses=res.poses.copy(), losses=res.losses.copy()), rng.bit_generator.state)
     while len(cache) > TRAJECTORY_CACHE_SIZE:
         cache.popitem(last=False)
