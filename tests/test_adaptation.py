@@ -25,6 +25,7 @@ from nodtamp.skills import (
     segment_demo,
 )
 from nodtamp.skills.adaptation import bind_parameters, observed_points
+from nodtamp.skills.corrections import Correction
 
 torch.set_num_threads(1)
 
@@ -199,3 +200,49 @@ def test_rigid_copy_gives_back_the_moved_insert(demos, mode):
     for a, s in zip(out, skills, strict=True):
         mm, deg = _rigid_errors(a.T_world_ee, A_RIGID @ s.traj)
         assert mm <= 5.0 and deg <= 5.0, (s.label, mm, deg)
+
+
+def test_rigid_approach_refines_the_key_pose_alone(demos, small_model):
+    """With the rigid approach the pick's other poses follow the key pose, so they are not refined: the grasp is
+    the one the whole refinement gives, the others the demo's moved onto it, and the log says so."""
+    demo = demos["mug_rim_bin"]
+    pick = extract_skill(demo, segment_demo(demo)[0], lambda c: small_model)
+    clouds = _moved_clouds(demo, A_RIGID)
+
+    def adapted(**flags):
+        c = Corrections(grasp_check=False, contact_shift=False, **flags)
+        s = AdaptSettings(n_starts=3, iters=6, refine_iters=4, corrections=c)
+        return adapt_skill(pick, clouds, model_provider=lambda c: small_model, settings=s)
+
+    rigid, whole = adapted(), adapted(rigid_approach=False)
+    np.testing.assert_allclose(rigid.T_world_grasp, whole.T_world_grasp, atol=1e-5)
+    assert abs(rigid.losses[-1] - whole.losses[-1]) < 1e-5
+    np.testing.assert_allclose(invert_pose(rigid.T_world_grasp) @ rigid.T_world_ee,
+                               invert_pose(pick.traj[-1]) @ pick.traj, atol=1e-9)
+    assert not np.allclose(rigid.T_world_ee[:-1], whole.T_world_ee[:-1], atol=1e-4)
+    uses = {u.name: u for u in rigid.corrections_used}
+    assert uses[Correction.RIGID_APPROACH].taken and "max_move_m" not in uses[Correction.RIGID_APPROACH].detail
+
+
+@pytest.mark.parametrize("name", ["frame_stand", "mug_rim_bin"])
+def test_placement_refines_the_whole_trajectory_only_where_no_correction_took_the_key_pose(demos, monkeypatch, name):
+    """A placement whose key pose a correction may replace refines that pose first, and the rest only where
+    none did (the frame's insertion: target heading and local refinement take it; the mug set into the bin:
+    neither applies), with the same answer and the same corrections as refining every pose from the start."""
+    import nodtamp.skills.adaptation as adaptation
+
+    demo = demos[name] if name in demos else read_demo(DEMO_DIR / f"{name}.npz")
+    _require_weights(*{c.category for c in demo.clouds.values()})
+    skills = [extract_skill(demo, s, load_model) for s in segment_demo(demo)]
+    clouds = _moved_clouds(demo, A_RIGID)
+    for c in (Corrections(), Corrections(target_registration=False, target_heading=False)):
+        kw = dict(settings=AdaptSettings(n_starts=3, iters=6, refine_iters=4, corrections=c))
+        lazy = adapt_sequence([(s, None) for s in skills], clouds, **kw)[1]
+        with monkeypatch.context() as m:
+            m.setattr(adaptation, "key_corrections_on", lambda c: False)
+            eager = adapt_sequence([(s, None) for s in skills], clouds, **kw)[1]
+        np.testing.assert_allclose(lazy.T_world_ee, eager.T_world_ee, atol=1e-5)
+        assert lazy.corrections_used == eager.corrections_used
+        took_key = any(u.taken and u.name in (Correction.TARGET_HEADING, Correction.LOCAL_REFINEMENT)
+                       for u in lazy.corrections_used)
+        assert took_key == (name == "frame_stand"), lazy.corrections_used

@@ -8,7 +8,7 @@ import trimesh
 
 from nodtamp.backend import CameraFrame, Observation
 from nodtamp.errors import InvalidInputError, UnknownNameError
-from nodtamp.geometry import make_pose, transform_points
+from nodtamp.geometry import make_pose, rot_z, transform_points
 from nodtamp.perception.clouds import (
     ObjectNotVisibleError,
     PointCloud,
@@ -133,3 +133,13 @@ def test_voxel_downsample_and_fusion():
     seg = np.array([[1, 2], [1, -1]])
     f = CameraFrame(np.zeros((2, 2, 3), np.uint8), depth, seg, np.eye(3), np.eye(4), "c")
     assert len(frame_points(f, [1])) == 2 and len(frame_points(f, [1, 2])) == 3
+
+
+def test_a_cloud_moved_rigidly_keeps_its_name_and_shape():
+    c = PointCloud("mug_0", "mug", np.random.default_rng(0).normal(size=(50, 3)).astype(np.float32))
+    T = make_pose(rot_z(0.5), np.array([0.1, -0.2, 0.03]))
+    m = c.moved(T)
+    assert (m.name, m.category, m.points.dtype) == ("mug_0", "mug", np.float32)
+    np.testing.assert_allclose(m.points, c.points @ T[:3, :3].T + T[:3, 3], atol=1e-6)
+    np.testing.assert_allclose(np.linalg.norm(m.points - m.centroid, axis=1),
+                               np.linalg.norm(c.points - c.centroid, axis=1), atol=1e-5)

@@ -12,7 +12,7 @@ import torch
 from nodtamp.bench.metrics import grasp_error, surface_cloud
 from nodtamp.bench.ndf import approach_trajectory
 from nodtamp.errors import InvalidInputError, UnknownNameError
-from nodtamp.geometry import axis_angle_to_matrix, make_pose, pose_distance, random_pose, random_rotation
+from nodtamp.geometry import axis_angle_to_matrix, invert_pose, make_pose, pose_distance, random_pose, random_rotation
 from nodtamp.ndf import (
     DescriptorField,
     NDFConfig,
@@ -254,6 +254,27 @@ def test_gauss_newton_refinement_converges_in_few_steps_and_keeps_its_bounds(mug
         adapt_trajectory(mug_model, P, z[None], qp, refiner="newton")
 
 
+
+def test_gauss_newton_refines_each_pose_as_if_alone(mug_model, demo_mug):
+    """A batch of poses, some near their minimum and some far (they need more steps), comes out pose for pose
+    as each refined alone -- in the full and the restricted family, with a tilt prior and yaw bounds."""
+    rng = np.random.default_rng(12)
+    qp, P, T_grasp, z = _handle_grasp_descriptor(mug_model, demo_mug, rng)
+    field = DescriptorField.build(mug_model, P, qp)
+    init = np.stack([make_pose(axis_angle_to_matrix(np.radians(d) * np.array([0.6, 0.0, 0.8])), [s, -s, s]) @ T_grasp
+                     for d, s in ((0.5, 0.0005), (6.0, 0.006), (15.0, 0.02), (2.0, 0.002))])
+    zt = torch.as_tensor(np.tile(z, (len(init), 1)), dtype=torch.float32)
+    for kw in ({}, {"tilt_weight": 0.5}, {"dof": "xyz_yaw", "max_turn": 0.1, "yaw_anchor": T_grasp}):
+        batch, batch_loss = gauss_newton_poses(field, zt, init, 8, **kw)
+        alone = [gauss_newton_poses(field, zt[i : i + 1], init[i : i + 1], 8, **kw) for i in range(len(init))]
+        assert np.allclose(batch, np.concatenate([a[0] for a in alone]), atol=1e-5), kw
+        assert np.allclose(batch_loss, np.concatenate([a[1] for a in alone]), atol=1e-5), kw
+    # the far pose needs more steps than the near one: cut to two steps, only the far one ends elsewhere
+    full, _ = gauss_newton_poses(field, zt, init, 8)
+    few, _ = gauss_newton_poses(field, zt, init, 2)
+    moved_mm = pose_distance(few, full)[0] * 1000
+    assert moved_mm[2] > 0.1 and moved_mm[0] < 0.01, moved_mm
+
 def descriptor_distance(field, z, T) -> float:
     with torch.no_grad():
         return float((field(torch.as_tensor(T, dtype=torch.float32)) - z).norm(dim=-1)[0])
@@ -282,6 +303,16 @@ def test_batched_trajectory_follows_a_moved_cloud(mug_model, demo_mug):
     assert np.max(pose_distance(gn.poses, g @ traj)[0]) < 0.01
     with pytest.raises(UnknownNameError, match="localize|pose refiner"):
         adapt_trajectory(mug_model, moved, Z, qp, demo_poses=traj, localize_refiner="lbfgs")
+    # The key pose refined alone, the others carried rigidly onto it: the same key pose, the demo's shape.
+    rigid = adapt_trajectory(mug_model, moved, Z, qp, demo_poses=traj, rng=np.random.default_rng(5), dof="se3",
+                             others="rigid")
+    np.testing.assert_allclose(rigid.poses[-1], res.poses[-1], atol=1e-5)
+    assert abs(rigid.losses[-1] - res.losses[-1]) < 1e-5 and np.all(rigid.losses >= 0)
+    np.testing.assert_allclose(invert_pose(rigid.poses[-1]) @ rigid.poses, invert_pose(traj[-1]) @ traj, atol=1e-6)
+    with pytest.raises(UnknownNameError, match="other poses"):
+        adapt_trajectory(mug_model, moved, Z, qp, demo_poses=traj, others="frozen")
+    with pytest.raises(InvalidInputError, match="others"):
+        adapt_trajectory(mug_model, moved, Z, qp, demo_poses=traj, mode="sequential", others="rigid")
 
 
 def test_yaw_window_keeps_the_starts_near_the_reference_heading():

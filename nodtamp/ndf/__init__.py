@@ -5,7 +5,13 @@ from nodtamp.ndf.model import NDFConfig, NDFModel
 from nodtamp.ndf.optimize import REFINERS, OptimizeResult, ndf_optimize
 from nodtamp.ndf.poses import DOFS
 from nodtamp.ndf.training import TrainConfig, train
-from nodtamp.ndf.trajectory import TRAJECTORY_MODES, NoMinimumError, TrajectoryResult, adapt_trajectory
+from nodtamp.ndf.trajectory import (
+    TRAJECTORY_MODES,
+    NoMinimumError,
+    OtherPoses,
+    TrajectoryResult,
+    adapt_trajectory,
+)
 from nodtamp.ndf.weights import WEIGHTS_DIR, available_categories, load_model
 
 __all__ = [
@@ -18,6 +24,7 @@ __all__ = [
     "NDFModel",
     "NoMinimumError",
     "OptimizeResult",
+    "OtherPoses",
     "TrainConfig",
     "TrajectoryResult",
     "adapt_trajectory",

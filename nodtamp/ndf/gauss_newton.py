@@ -23,8 +23,8 @@ GN_STEP_RAD = 1e-2
 GN_MAX_STEP_M = 0.01
 GN_MAX_STEP_RAD = 0.1
 GAUSS_NEWTON_ITERS = 8
-# Gauss-Newton stops early once no pose's squared residual fell by more than this fraction in a step
-# (measured on 20-pose handle approaches: the loss settles to 1e-5 within 2-3 steps).
+# A pose's Gauss-Newton refinement stops once its squared residual fell by no more than this fraction in a
+# step (measured on 20-pose handle approaches: the loss settles to 1e-5 within 2-3 steps).
 GN_REL_TOL = 1e-4
 
 
@@ -45,8 +45,10 @@ def gauss_newton_poses(field: DescriptorField, targets: torch.Tensor, init_poses
     The tilt prior enters as extra residuals weighted ``2 * tilt_weight * |psi - z|``, the distance taken at
     the init pose and then held, so that near the init the stationary points are about those of Adam's
     ``|psi - z| + tilt_weight * tilt^2``. Returned losses are the
-    descriptor distances alone. ``iters >= 0`` is the most steps; it stops sooner once no pose's squared
-    residual falls by more than ``rel_tol`` of itself in a step. 0 returns the init poses with their losses.
+    descriptor distances alone. ``iters >= 0`` is the most steps; each pose stops sooner, on its own, once its squared
+    residual fell by no more than ``rel_tol`` of itself in a step (a refused step included), and leaves the
+    batch: every pose comes out as it would refined alone (up to float32 round-off), and a batch costs
+    what its slowest poses need. 0 returns the init poses with their losses.
     """
     check_dof(dof)
     T = torch.as_tensor(np.asarray(init_poses), dtype=torch.float32).clone()
@@ -73,38 +75,44 @@ def gauss_newton_poses(field: DescriptorField, targets: torch.Tensor, init_poses
         out[:, :3, 3] = T[:, :3, 3] + dx[:, :3]
         return out
 
-    def residuals(T: torch.Tensor, copies: int = 1) -> tuple[torch.Tensor, torch.Tensor]:
-        """Residuals (M, D [+ 3]) and descriptor distances (M,) of poses T (M = B * copies, 4, 4), pose b's
-        copies in rows b * copies .. (b + 1) * copies - 1."""
+    def residuals(T: torch.Tensor, idx: torch.Tensor, copies: int = 1) -> tuple[torch.Tensor, torch.Tensor]:
+        """Residuals (M, D [+ 3]) and descriptor distances (M,) of poses T (M = len(idx) * copies, 4, 4) of
+        the poses ``idx``, pose idx[j]'s copies in rows j * copies .. (j + 1) * copies - 1."""
+        m = len(idx)
         # Pose b's copies against its own target by broadcasting: the same numbers as repeating the targets,
-        # without a (B * copies, D) copy of them.
-        r = (field(T).view(B, copies, -1) - targets[:, None]).view(B * copies, -1)
+        # without a (m * copies, D) copy of them.
+        r = (field(T).view(m, copies, -1) - targets[idx][:, None]).view(m * copies, -1)
         dist = r.norm(dim=-1)
         if tilt_w is not None:
             up = T[:, :3, :3].transpose(1, 2) @ a
-            tilt = (up - up0.repeat_interleave(copies, 0)) * tilt_w.sqrt().repeat_interleave(copies)[:, None]
+            tilt = (up - up0[idx].repeat_interleave(copies, 0)) * tilt_w[idx].sqrt().repeat_interleave(copies)[:, None]
             r = torch.cat([r, tilt], dim=1)
         return r, dist
 
     steps = torch.tensor([GN_STEP_M] * 3 + [GN_STEP_RAD] * (n - 3))
     eye = torch.eye(n)
-    dX = (eye * steps).repeat(B, 1)  # (B*n, n): pose b's copies b*n .. b*n + n - 1, the same every step
     lam = torch.full((B,), 1e-3)
+    every = torch.arange(B)
     with torch.no_grad():
         tilt_w = None
-        r, dist = residuals(T)
+        r, dist = residuals(T, every)
         if penalise:
             tilt_w = 2 * tilt_weight * dist.clamp_min(1e-6)
-            r, dist = residuals(T)
+            r, dist = residuals(T, every)
+        active = every  # the poses still improving; each stops on its own, as it would alone
         for _ in range(int(iters)):
-            cost = r.pow(2).sum(-1)
-            Tp = moved(T.repeat_interleave(n, 0), dX)
-            rp, _ = residuals(Tp, n)
-            J = ((rp.view(B, n, -1) - r[:, None]) / steps[None, :, None]).transpose(1, 2)  # (B, D, n)
+            if len(active) == 0:
+                break
+            m = len(active)
+            Ta, ra = T[active], r[active]
+            cost = ra.pow(2).sum(-1)
+            Tp = moved(Ta.repeat_interleave(n, 0), (eye * steps).repeat(m, 1))
+            rp, _ = residuals(Tp, active, n)
+            J = ((rp.view(m, n, -1) - ra[:, None]) / steps[None, :, None]).transpose(1, 2)  # (m, D, n)
             H = J.transpose(1, 2) @ J
-            g = (J.transpose(1, 2) @ r[..., None])[..., 0]
+            g = (J.transpose(1, 2) @ ra[..., None])[..., 0]
             diag = torch.diagonal(H, dim1=1, dim2=2)
-            A = H + (lam[:, None] * diag + 1e-9)[..., None] * eye
+            A = H + (lam[active][:, None] * diag + 1e-9)[..., None] * eye
             dx = -torch.linalg.solve(A, g)
             # trust region on the translation and rotation parts
             st = dx[:, :3].norm(dim=1, keepdim=True)
@@ -112,18 +120,17 @@ def gauss_newton_poses(field: DescriptorField, targets: torch.Tensor, init_poses
             sr = dx[:, 3:].norm(dim=1, keepdim=True)
             dx[:, 3:] *= (GN_MAX_STEP_RAD / sr.clamp_min(1e-12)).clamp(max=1.0)
             if lo is not None:
-                dx[:, 3] = (turned + dx[:, 3]).clamp(lo, hi) - turned
-            Tn = moved(T, dx)
-            rn, dn = residuals(Tn)
+                dx[:, 3] = (turned[active] + dx[:, 3]).clamp(lo[active], hi[active]) - turned[active]
+            Tn = moved(Ta, dx)
+            rn, dn = residuals(Tn, active)
             new_cost = rn.pow(2).sum(-1)
             better = new_cost < cost
-            settled = not bool(((cost - new_cost) > rel_tol * cost).any())
-            T = torch.where(better[:, None, None], Tn, T)
-            r = torch.where(better[:, None], rn, r)
-            dist = torch.where(better, dn, dist)
+            going = (cost - new_cost) > rel_tol * cost
+            T[active] = torch.where(better[:, None, None], Tn, Ta)
+            r[active] = torch.where(better[:, None], rn, ra)
+            dist[active] = torch.where(better, dn, dist[active])
             if restricted:
-                turned = torch.where(better, turned + dx[:, 3], turned)
-            lam = torch.where(better, (lam / 3).clamp_min(1e-7), (lam * 4).clamp_max(1e7))
-            if settled:
-                break
+                turned[active] = torch.where(better, turned[active] + dx[:, 3], turned[active])
+            lam[active] = torch.where(better, (lam[active] / 3).clamp_min(1e-7), (lam[active] * 4).clamp_max(1e7))
+            active = active[going]
     return T.double().numpy(), dist.double().numpy()

@@ -8,6 +8,7 @@ refines all K poses together in one batch (much faster on a CPU than one optimis
 from __future__ import annotations
 
 import dataclasses
+import enum
 import time
 import weakref
 from collections import OrderedDict
@@ -34,6 +35,24 @@ from nodtamp.ndf.optimize import (
 from nodtamp.ndf.poses import WORLD_UP, check_dof, random_start_poses, yaw_start_poses
 
 TRAJECTORY_MODES = ("batched", "sequential")
+
+
+class OtherPoses(str, enum.Enum):
+    """How a batched adaptation gets the poses other than the key pose: ``REFINED``, each refined toward its
+    own feature (Algorithm 1); ``RIGID``, the demo's poses carried rigidly onto the refined key pose -- for a
+    caller that replaces them so anyway (a pick's rigid approach, a placement's registered key pose), which
+    then refines one pose instead of K. Every pose is refined as if alone
+    (:func:`~nodtamp.ndf.gauss_newton.gauss_newton_poses`), so the key pose is the same either way."""
+
+    REFINED = "refined"
+    RIGID = "rigid"
+
+    @classmethod
+    def parse(cls, value: str | OtherPoses) -> OtherPoses:
+        try:
+            return cls(value)
+        except ValueError:
+            raise UnknownNameError("other poses", value, tuple(m.value for m in cls)) from None
 
 # Adam steps of a trajectory refinement (the paper's gradient-descent reference).
 ADAM_REFINE_ITERS = 150
@@ -86,7 +105,8 @@ def adapt_trajectory(model: NDFModel, cloud: np.ndarray, target_zs: np.ndarray, 
                      rng: np.random.Generator | None = None, rotation: str = "axis_angle",
                      dof: str = "se3", tilt_weight: float | None = None, axis=WORLD_UP,
                      yaw_window: float | None = None, refiner: str | None = None,
-                     localize_refiner: str = "adam", cached: bool = True, rank: int = 0) -> TrajectoryResult:
+                     localize_refiner: str = "adam", cached: bool = True, rank: int = 0,
+                     others: str | OtherPoses = OtherPoses.REFINED) -> TrajectoryResult:
     """Adapt a feature trajectory Z (K, Q*D) to a new cloud: poses (K, 4, 4) T_world_query.
 
     ``batched`` (default): solve the key pose (where contact happens, ``key_index``) from random
@@ -120,10 +140,17 @@ def adapt_trajectory(model: NDFModel, cloud: np.ndarray, target_zs: np.ndarray, 
     ``rank``: which distinct minimum of the random-start solve the trajectory is built on (0: the best;
     1: the next distinct one, ...; :meth:`OptimizeResult.minima`), for a planner that found the best one
     infeasible. Raises :class:`NoMinimumError` when the starts found no more distinct minima than ``rank``.
+
+    ``others`` (:class:`OtherPoses`, ``batched`` with ``demo_poses`` only): ``rigid`` refines the key pose alone
+    and carries the demo's other poses rigidly onto it (their losses are the descriptor distances there).
     """
+    others = OtherPoses.parse(others)
+    if others is OtherPoses.RIGID and (mode != "batched" or demo_poses is None):
+        raise InvalidInputError("others", others.value, "'refined', or 'rigid' in batched mode with demo_poses")
     kw = dict(demo_poses=demo_poses, mode=mode, key_index=key_index, n_starts=n_starts, iters=iters,
               refine_iters=refine_iters, rotation=rotation, dof=dof, tilt_weight=tilt_weight, axis=axis,
-              yaw_window=yaw_window, refiner=refiner, localize_refiner=localize_refiner, rank=rank)
+              yaw_window=yaw_window, refiner=refiner, localize_refiner=localize_refiner, rank=rank,
+              others=others.value)
     if not cached:
         return _adapt_trajectory(model, cloud, target_zs, query_points, rng=rng, cached=False, **kw)
     t_start = time.perf_counter()
@@ -149,7 +176,7 @@ def _adapt_trajectory(model: NDFModel, cloud: np.ndarray, target_zs: np.ndarray,
                       demo_poses: np.ndarray | None, mode: str, key_index: int, n_starts: int, iters: int,
                       refine_iters: int | None, rng: np.random.Generator | None, rotation: str, dof: str,
                       tilt_weight: float | None, axis, yaw_window: float | None, refiner: str | None,
-                      localize_refiner: str, cached: bool, rank: int) -> TrajectoryResult:
+                      localize_refiner: str, cached: bool, rank: int, others: str) -> TrajectoryResult:
     """:func:`adapt_trajectory`, computed."""
     if mode not in TRAJECTORY_MODES:
         raise UnknownNameError("trajectory mode", mode, TRAJECTORY_MODES)
@@ -230,6 +257,18 @@ def _adapt_trajectory(model: NDFModel, cloud: np.ndarray, target_zs: np.ndarray,
         minima[:] = [res.poses[i] for i in order]
         return res.poses[order[rank]]
 
+    def trajectory(init: np.ndarray, key: int) -> tuple[np.ndarray, np.ndarray]:
+        """Poses (K, 4, 4) and losses (K,) from ``init`` (K, 4, 4): all refined, or the key pose alone."""
+        if others == OtherPoses.REFINED.value:
+            return refined(init, Z)
+        T, loss = refined(init[key : key + 1], Z[key : key + 1])
+        poses = compose(T[0] @ invert_pose(demo_poses[key]), demo_poses)
+        poses[key] = T[0]
+        with torch.no_grad():
+            losses = (field(torch.as_tensor(poses, dtype=torch.float32)) - Z).norm(dim=-1).double().numpy()
+        losses[key] = loss[0]
+        return poses, losses
+
     minima: list[np.ndarray] = []  # rank > 0: the distinct minima of the key pose's solve, best first
     if mode == "batched":
         key = key_index % K
@@ -239,7 +278,7 @@ def _adapt_trajectory(model: NDFModel, cloud: np.ndarray, target_zs: np.ndarray,
             T_key = minima[r] if minima else T_key
             init = np.tile(T_key, (K, 1, 1)) if demo_poses is None else compose(
                 T_key @ invert_pose(demo_poses[key]), demo_poses)
-            poses, losses = refined(init, Z)
+            poses, losses = trajectory(init, key)
             # A next minimum that the refinement carries back into the best one's basin is the best again.
             if not minima or not same_minimum(poses[key], minima[0]):
                 break

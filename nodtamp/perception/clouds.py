@@ -83,6 +83,11 @@ class PointCloud:
         """(3,) mean point (metres)."""
         return self.points.mean(axis=0).astype(float)
 
+    def moved(self, T: np.ndarray) -> PointCloud:
+        """The same object's cloud moved rigidly by ``T`` (4, 4), world frame (a plan carried it there)."""
+        pts = np.asarray(self.points, dtype=float) @ T[:3, :3].T + T[:3, 3]
+        return PointCloud(self.name, self.category, pts.astype(np.float32))
+
 
 # ------------------------------------------------------------------------------------------------ cameras
 

@@ -4,17 +4,43 @@ which of them to try first: the one whose next skill the arm can carry out with 
 
 from __future__ import annotations
 
-from collections.abc import Mapping
-from typing import Any
+from collections.abc import Callable, Mapping
+from typing import Any, TypeVar
 
 import numpy as np
 
 from nodtamp.planning.sweep import follow_ik, ik_or_none
 from nodtamp.skills import GRIPPER, HAND_OBJECT, AdaptationError, grasp_relation
 
-__all__ = ["HALF_TURN_Z", "order_by_next_reach", "tracks"]
+__all__ = ["HALF_TURN_Z", "first_carried_out", "order_by_next_reach", "tracks"]
 
 HALF_TURN_Z = np.diag([-1.0, -1.0, 1.0, 1.0])  # a TCP frame turned by pi about its approach (z) axis
+
+R = TypeVar("R")
+
+
+def first_carried_out(
+    n: int, reach: Callable[[int], R], carried_out: Callable[[R], bool], order: Callable[[], list[int]] | None,
+) -> tuple[int, R]:
+    """The first of ``n`` variants that the arm can carry out, in the order ``order()`` gives (None: 0, 1, ...):
+    its index and ``reach(index)``; where none can, the last one tried and its reach. ``reach`` is called at
+    most once per variant. Which one comes first matters only where both can be carried out, so ``order``
+    (a look-ahead, an adaptation of the next skill) is asked only once variant 0 can be: a pick the arm
+    cannot carry out either way costs no look-ahead, and the answer is that of ordering first."""
+    reaches: dict[int, R] = {}
+
+    def reach_of(k: int) -> R:
+        if k not in reaches:
+            reaches[k] = reach(k)
+        return reaches[k]
+
+    ks = list(range(n))
+    if order is not None and n > 1 and carried_out(reach_of(0)):
+        ks = order()
+    for k in ks:
+        if carried_out(reach_of(k)):
+            return k, reaches[k]
+    return ks[-1], reaches[ks[-1]]
 
 
 def tracks(kin: Any, poses: np.ndarray, q: np.ndarray, seed: int) -> bool:

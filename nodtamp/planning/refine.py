@@ -24,9 +24,8 @@ import numpy as np
 
 from nodtamp.backend import EESetpoints, GripperCommand
 from nodtamp.geometry import invert_pose
-from nodtamp.perception import PointCloud
 from nodtamp.plan import PlanStep, StageTimer
-from nodtamp.planning.grasp_variants import HALF_TURN_Z, order_by_next_reach
+from nodtamp.planning.grasp_variants import HALF_TURN_Z, first_carried_out, order_by_next_reach
 from nodtamp.planning.motion import PlanningScene, to_joint_path
 from nodtamp.planning.pre_pose import after_skill, approach_pose, demo_direction, line, pre_poses
 from nodtamp.planning.step_failure import RefineFailure, StepFailure
@@ -108,12 +107,6 @@ class _Reach:
     reason: RefineFailure | None = None
     message: str = ""
     after: np.ndarray | None = None  # where the lift or retreat ends (4, 4), when it was shortened
-
-
-def _moved_cloud(cloud: Any, T: np.ndarray) -> Any:
-    """A PointCloud moved rigidly by T (4, 4) (the plan carried its object from grasp to release)."""
-    pts = np.asarray(cloud.points, dtype=float) @ T[:3, :3].T + T[:3, 3]
-    return PointCloud(cloud.name, cloud.category, pts.astype(np.float32))
 
 
 class _Refiner:
@@ -211,24 +204,28 @@ class _Refiner:
         half_turned = poses @ HALF_TURN_Z
         variants = [poses, half_turned] if pick else [poses]
         self.lookahead = None
-        if pick and next_cand is not None:
+
+        def ordered() -> list[int]:
+            nonlocal t0
             t_look = time.perf_counter()
-            variants, look = order_by_next_reach(
+            ordered, look = order_by_next_reach(
                 variants, next_cand, target, self.clouds, self.state, self.adapt, self.kin, self.q, self.seed
             )
             self.lookahead = None if look is None else (i_step + 1, self.state, look)
             dt = time.perf_counter() - t_look
             self.timer.add("adaptation", dt)
             t0 += dt  # counted as adaptation, not motion
-        for variant in variants:
-            reach = self._connect(variant, pick, target, direction, after_ignore)
-            if reach.reason is None:
-                if variant is half_turned:
-                    poses = variant
-                    self.state = dict(self.state)
-                    self.state[(target, GRIPPER)] = grasp_relation(poses[-1], np.asarray(self.clouds[target].points))
-                    self.messages.append(f"{action}: the grasp turned half a turn about its approach axis")
-                break
+            return [next(k for k, v in enumerate(variants) if v is o) for o in ordered]
+
+        k, reach = first_carried_out(
+            len(variants), lambda k: self._connect(variants[k], pick, target, direction, after_ignore),
+            lambda r: r.reason is None, ordered if pick and next_cand is not None else None,
+        )
+        if reach.reason is None and k == 1:
+            poses = half_turned
+            self.state = dict(self.state)
+            self.state[(target, GRIPPER)] = grasp_relation(poses[-1], np.asarray(self.clouds[target].points))
+            self.messages.append(f"{action}: the grasp turned half a turn about its approach axis")
         if reach.reason is not None:
             self.timer.add("motion", time.perf_counter() - t0)
             self.messages.append(f"motion to {action} ({cand.label}) failed: {reach.message}")
@@ -282,7 +279,7 @@ class _Refiner:
             self.scene.gripper_width = OPEN_GRIPPER_WIDTH_M
             held = a.bindings[cand.skill.params[0]]
             if self.T_world_ee_grasp is not None:
-                self.clouds[held] = _moved_cloud(self.clouds[held], poses[-1] @ invert_pose(self.T_world_ee_grasp))
+                self.clouds[held] = self.clouds[held].moved(poses[-1] @ invert_pose(self.T_world_ee_grasp))
             self.T_world_ee_grasp = None
         self.timer.add("motion", time.perf_counter() - t0)
         self.steps.append(

@@ -35,13 +35,18 @@ import numpy as np
 
 from nodtamp.errors import InvalidInputError, NodTampError, UnknownNameError
 from nodtamp.geometry import invert_pose
-from nodtamp.ndf import REFINERS, TRAJECTORY_MODES, NoMinimumError, adapt_trajectory, ndf_optimize
+from nodtamp.ndf import REFINERS, TRAJECTORY_MODES, NoMinimumError, OtherPoses, adapt_trajectory, ndf_optimize
 from nodtamp.ndf.descriptor import centroid_frame
 from nodtamp.perception import PointCloud, register_clouds
 from nodtamp.skills.corrections import Correction, CorrectionLog, Corrections, CorrectionUse
 from nodtamp.skills.grasp_correction import correct_grasp
 from nodtamp.skills.modes import GRIPPER, HAND_OBJECT
-from nodtamp.skills.placement_correction import correct_held_frame, correct_placement, meeting_regions
+from nodtamp.skills.placement_correction import (
+    correct_held_frame,
+    correct_placement,
+    key_corrections_on,
+    meeting_regions,
+)
 from nodtamp.skills.skill import ModelProvider, Skill, default_model_provider, resolve_model
 
 __all__ = [
@@ -212,15 +217,19 @@ def _solve_trajectory(
     settings: AdaptSettings,
     rng: np.random.Generator,
     rank: int = 0,
+    rigid: bool = False,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Feature trajectory Z (K, Q*D) -> poses (K, 4, 4), losses (K,) on ``cloud``, built on the ``rank``-th
-    distinct minimum of the key pose (AdaptationError when there is none)."""
+    distinct minimum of the key pose (AdaptationError when there is none). ``rigid`` (batched mode): the key
+    pose refined alone, the other poses the demo's carried onto it (:class:`~nodtamp.ndf.OtherPoses`), for a
+    caller that replaces them so anyway."""
+    others = OtherPoses.RIGID if rigid and settings.mode == "batched" else OtherPoses.REFINED
     try:
         res = adapt_trajectory(
             model, cloud, Z, query_points, demo_poses=demo_poses, mode=settings.mode, n_starts=settings.n_starts,
             iters=settings.iters, refine_iters=settings.refine_iters, refiner=settings.refiner, rng=rng,
             dof=settings.corrections.dof, tilt_weight=settings.tilt_weight, yaw_window=_yaw_window(settings),
-            rank=rank,
+            rank=rank, others=others,
         )
     except NoMinimumError as e:
         raise AdaptationError(str(e)) from None
@@ -293,10 +302,14 @@ def _adapt_hand_object(
     P = observed_points(clouds, obj)
     model = resolve_model(provider, skill.feature_category, skill.label)
     demo_traj = _recentred(skill.traj, skill.clouds[skill.params[0]], P, settings.reference)
-    poses, losses = _solve_trajectory(model, P, skill.features, skill.query_points, demo_traj, settings, rng, rank)
+    # The rigid approach keeps the key pose alone and moves the demo's approach onto it: the other poses
+    # need no refinement of their own.
+    rigid = settings.corrections.rigid_approach and settings.mode == "batched"
+    poses, losses = _solve_trajectory(model, P, skill.features, skill.query_points, demo_traj, settings, rng, rank,
+                                      rigid=rigid)
     poses = _clean(poses)
     demo_o = np.asarray(skill.clouds[skill.params[0]].points, dtype=float)
-    poses, meta = correct_grasp(skill.traj, demo_o, poses, P, settings.corrections, log)
+    poses, meta = correct_grasp(skill.traj, demo_o, poses, P, settings.corrections, log, others_refined=not rigid)
     c_acc[(obj, GRIPPER)] = grasp_relation(poses[-1], P)
     return AdaptedSkill(skill, b, poses, losses, c_acc, time.perf_counter() - t0, settings.mode, meta=meta,
                         corrections_used=log.uses())
@@ -346,8 +359,24 @@ def _adapt_object_object(
     T_obj_q = invert_pose(centroid_frame(P_h)) @ T_world_q0
     T_ee_q = invert_pose(T_obj_ee) @ T_obj_q
     demo_q = _recentred(skill.T_world_query, skill.clouds[skill.params[1]], P_t, settings.reference)
-    poses, losses = _solve_trajectory(model_t, P_t, skill.features, skill.query_points, demo_q, settings, rng, rank)
-    T_world_query = correct_placement(skill, meeting, _clean(poses), losses, T_world_q0, P_h, P_t, c, log, meta)
+    # Where a correction of the key pose may take the placement over (and then moves the demo's motion rigidly
+    # onto it), the key pose is refined first and the whole trajectory only if none did.
+    key_first = meeting is not None and key_corrections_on(c) and settings.mode == "batched"
+    rng_state = rng.bit_generator.state
+    poses, losses = _solve_trajectory(model_t, P_t, skill.features, skill.query_points, demo_q, settings, rng, rank,
+                                      rigid=key_first)
+    whole = None
+    if key_first:
+        rng_after = rng.bit_generator.state
+
+        def whole() -> tuple[np.ndarray, np.ndarray]:
+            rng.bit_generator.state = rng_state  # the same solve, its localisation kept (a cache hit)
+            p, l_ = _solve_trajectory(model_t, P_t, skill.features, skill.query_points, demo_q, settings, rng, rank)
+            rng.bit_generator.state = rng_after
+            return _clean(p), l_
+
+    T_world_query, losses = correct_placement(skill, meeting, _clean(poses), losses, T_world_q0, P_h, P_t, c, log,
+                                              meta, whole=whole)
     T_world_ee = T_world_query @ invert_pose(T_ee_q)
     return AdaptedSkill(
         skill,

@@ -174,13 +174,15 @@ def correct_grasp(
     points: np.ndarray,
     corrections: Corrections,
     log: CorrectionLog,
+    others_refined: bool = True,
 ) -> tuple[np.ndarray, dict]:
     """A pick's TCP poses (K, 4, 4), as Algorithm 1 gave them on the observed object ``points`` (M, 3), with
     the enabled grasp corrections applied: rigid approach, contact shift, grasp check (see
     :class:`~nodtamp.skills.corrections.Corrections`). ``demo_traj`` (K, 4, 4): the demo's TCP poses;
     ``demo_points`` (N, 3): its object's cloud. Returns the poses and ``meta`` (``contact_shift_m`` (3,),
     ``grasp_mismatch_m`` {field, registration}, ``grasp_registration`` (4, 4) where taken); ``log`` records
-    what fired."""
+    what fired. ``others_refined``: whether the poses before the key pose were refined by the field (False:
+    they already follow the key pose rigidly, and the rigid approach's move is not measured)."""
     c = corrections
     T_demo_ee = demo_traj[-1]
     if c.rigid_approach:
@@ -189,8 +191,11 @@ def correct_grasp(
         # open hand sweeping through the object on its way down (on ToolHang the tool pushed 65 mm). The
         # demo's approach moved rigidly onto the key pose keeps the line.
         rigid = poses[-1] @ invert_pose(T_demo_ee) @ demo_traj
-        log.taken(Correction.RIGID_APPROACH,
-                  max_move_m=float(np.linalg.norm(rigid[:, :3, 3] - poses[:, :3, 3], axis=1).max()))
+        if others_refined:
+            log.taken(Correction.RIGID_APPROACH,
+                      max_move_m=float(np.linalg.norm(rigid[:, :3, 3] - poses[:, :3, 3], axis=1).max()))
+        else:
+            log.taken(Correction.RIGID_APPROACH)
         poses = rigid
     meta: dict = {}
 

@@ -11,6 +11,7 @@ poses ``(4, 4)``, trajectories ``(K, 4, 4)``.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -24,6 +25,7 @@ __all__ = [
     "MeetingRegions",
     "correct_held_frame",
     "correct_placement",
+    "key_corrections_on",
     "meeting_regions",
     "support_correction",
     "support_height",
@@ -37,6 +39,13 @@ _PLACEMENT = (
     Correction.TARGET_REGISTRATION,
     Correction.SUPPORT_CORRECTION,
 )
+# The corrections that replace a placement's key pose and then carry the demo's motion rigidly onto it.
+_KEY = (Correction.TARGET_REGISTRATION, Correction.TARGET_HEADING, Correction.LOCAL_REFINEMENT)
+
+
+def key_corrections_on(corrections: Corrections) -> bool:
+    """Whether a correction that may replace a placement's key pose (and with it the whole trajectory) is on."""
+    return any(corrections.enabled(x) for x in _KEY)
 
 
 def support_height(
@@ -200,15 +209,22 @@ def correct_placement(
     corrections: Corrections,
     log: CorrectionLog,
     meta: dict,
-) -> np.ndarray:
+    whole: Callable[[], tuple[np.ndarray, np.ndarray]] | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
     """The query-frame trajectory (K, 4, 4) Algorithm 1 solved on the observed ``target_points`` (M, 3)
     (descriptor distances ``losses`` (K,)), with target registration or target heading, local refinement
-    and support correction applied where on; ``T_world_q0`` (4, 4): the query frame on the observed
-    ``held_points``. Writes ``target_registration`` / ``target_heading`` / ``target_correction`` (4, 4) and
+    and support correction applied where on, and its losses; ``T_world_q0`` (4, 4): the query frame on the
+    observed ``held_points``. ``whole``: where ``T_world_query`` has only its key pose (the last) refined,
+    the fully refined trajectory and its losses, asked for only where no correction replaced the key pose.
+    Writes ``target_registration`` / ``target_heading`` / ``target_correction`` (4, 4) and
     ``support_shift_m`` to ``meta``; ``log`` records what fired."""
     c = corrections
+
+    def field_answer() -> tuple[np.ndarray, np.ndarray]:
+        return (T_world_query, losses) if whole is None else whole()
+
     if meeting is None:
-        return T_world_query
+        return field_answer()
     demo_t = np.asarray(skill.clouds[skill.params[1]].points, dtype=float)
     if len(meeting.target) >= c.touch_min_points:
         T_demo_key = skill.T_world_query[-1]
@@ -244,8 +260,10 @@ def correct_placement(
             # The registered key pose is good to a few mm; the poses before it, each refined on its own,
             # carry the field's noise of the same size, which tilts a short insertion's line by many
             # degrees. The demo's motion moved rigidly onto the key pose keeps the line straight.
-            T_world_query = T_key @ invert_pose(T_demo_key) @ skill.T_world_query
-    elif c.support_correction:
+            return T_key @ invert_pose(T_demo_key) @ skill.T_world_query, losses
+        return field_answer()
+    T_world_query, losses = field_answer()
+    if c.support_correction:
         # A held object set into a container it touches in few points: only its height above the surface
         # it rests on is corrected.
         log.fired(Correction.SUPPORT_CORRECTION)
@@ -259,4 +277,4 @@ def correct_placement(
             T_world_query = T_world_query.copy()
             T_world_query[:, 2, 3] += dz
             meta["support_shift_m"] = dz
-    return T_world_query
+    return T_world_query, losses
