@@ -105,6 +105,11 @@ def register_local(
                            int(min_pairs), float(grid_m))
 
 
+# A local ICP step that moves the source by less than this (metres, and rotation-matrix entries) with the
+# gate at its final width has reached its fixed point (such steps are round-off, ~1e-16).
+ICP_FIXED_POINT = 1e-12
+
+
 @kept(128)
 def _register_local(
     src: np.ndarray, tgt: np.ndarray, centre: np.ndarray, radius: float, dof: str, iters: int,
@@ -133,7 +138,10 @@ def _register_local(
             return None
         A = np.concatenate([moved[keep_s], moved[j_ts[keep_t]]])
         B = np.concatenate([piece[j_st[keep_s]], piece[keep_t]])
-        T = rigid_fit(A, B, dof) @ T
+        dT = rigid_fit(A, B, dof)
+        T = dT @ T
+        if k >= iters // 2 and np.abs(dT - np.eye(4)).max() < ICP_FIXED_POINT:
+            break  # the gate no longer shrinks and the pairs no longer move: every further step is this one
     moved = src @ T[:3, :3].T + T[:3, 3]
     shift, cost = _best_translation(moved, tgt, T[:3, :3] @ centre + T[:3, 3], radius, grid_m)
     T[:3, 3] += shift
