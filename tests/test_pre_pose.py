@@ -34,6 +34,10 @@ def test_line_lift_and_retreat():
     T1 = make_pose(None, [0.5, 0.1, 0.3])
     poses = line(T0, T1)
     assert len(poses) == 10 and np.allclose(poses[-1], T1) and not np.allclose(poses[0], T0)
+    # A length of whole steps gives that many set-points however its float rounds (0.05 m: 5, never 6).
+    for dy in (0.05 * (1 - 1e-12), 0.05, 0.05 * (1 + 1e-12), 0.3 - 0.25):
+        assert len(line(T0, make_pose(None, [0.5, dy, 0.3]))) == 5, dy
+    assert len(line(T0, make_pose(None, [0.5, 0.0501, 0.3]))) == 6
     # After a pick the TCP goes straight up; after a top-down release (approach axis down) it goes up too.
     down = make_pose(np.diag([1.0, -1.0, -1.0]), [0.5, 0.0, 0.1])
     assert np.allclose(after_skill(down, True, 0.12, 0.1)[:3, 3], [0.5, 0.0, 0.22])

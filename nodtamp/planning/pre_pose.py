@@ -28,9 +28,15 @@ __all__ = [
 FAR_PRE_POSE_M = (0.12, 0.16)
 
 
+# Lengths within this many steps of a whole number of steps count as that number (float round-off of a
+# distance set to whole steps must not add a set-point).
+LINE_ROUNDING = 1e-6
+
+
 def line(T0: np.ndarray, T1: np.ndarray, step_m: float = 0.01) -> np.ndarray:
-    """(n, 4, 4) TCP set-points from T0 (excluded) to T1, about ``step_m`` apart."""
-    n = max(2, int(math.ceil(np.linalg.norm(T1[:3, 3] - T0[:3, 3]) / step_m)))
+    """(n, 4, 4) TCP set-points from T0 (excluded) to T1, about ``step_m`` apart (at most that: a length of
+    whole steps, as a pre-pose 5 cm back is, gives that many, whichever way its float rounds)."""
+    n = max(2, int(math.ceil(np.linalg.norm(T1[:3, 3] - T0[:3, 3]) / step_m - LINE_ROUNDING)))
     return interpolate_poses(T0, T1, np.arange(1, n + 1) / n)
 
 
