@@ -25,6 +25,7 @@ import numpy as np
 
 from nodtamp.errors import InvalidInputError, NodTampError
 from nodtamp.geometry import matrix_to_axis_angle, pos_quat_xyzw_from_pose
+from nodtamp.sim.dls import dls_starts
 
 __all__ = [
     "HOME_JOINTS",
@@ -221,15 +222,23 @@ class PandaKinematics:
     # --------------------------------------------------------------------------------------------- IK
 
     def _dls(
-        self, T_target: np.ndarray, q0: np.ndarray, iters: int, tol_pos: float, tol_rot: float
+        self, T_target: np.ndarray, q0: np.ndarray, iters: int, tol_pos: float, tol_rot: float,
+        reference: bool = False,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Damped least squares from every start in q0 (B, 7); returns q, position and rotation errors.
+
+        In a compiled loop (:func:`nodtamp.sim.dls.dls_starts`), start by start; ``reference=True``: the numpy
+        batch below (the original, kept to check the compiled loop against; the same answers to round-off).
 
         Converged starts are frozen and dropped from the batch, and so are stalled ones: a start whose
         residual ``|e_p| + 0.2 |e_r|`` is still above ``_STALL_RATIO`` times what it was ``_STALL_WINDOW``
         iterations before (stuck at a joint limit or a singularity; converging ones shrink it several-fold in
         that many). Late iterations only pay for the starts still moving (``tests/test_kinematics.py``: the same
         targets reached with and without the rule)."""
+        if not reference:
+            return dls_starts(np.ascontiguousarray(T_target, dtype=float), np.ascontiguousarray(q0, dtype=float),
+                              self.lower, self.upper, self.T_world_base, _T_ORIGINS, _T_LINK7_HAND, T_HAND_TCP,
+                              int(iters), float(tol_pos), float(tol_rot), _STALL_WINDOW, _STALL_RATIO)
         q = np.clip(q0, self.lower, self.upper)
         B = q.shape[0]
         ep_n = np.full(B, np.inf)
