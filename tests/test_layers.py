@@ -66,7 +66,7 @@ def test_the_command_prints_the_graph_and_passes():
     assert "planning" in r.stdout and "->" in r.stdout
 
 
-ROBOT_MODEL = ("nodtamp.sim.kinematics", "nodtamp.sim.client", "nodtamp.sim.robot")
+ROBOT_MODEL = ("nodtamp.sim.kinematics", "nodtamp.sim.dls", "nodtamp.sim.client", "nodtamp.sim.robot")
 
 
 def test_importing_the_planning_path_loads_no_ground_truth():

@@ -34,7 +34,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("errors", "digest"),
     ("geometry", "geometry_torch", "backend", "plan"),
     ("shapes",),
-    ("ndf", "perception", "sim.kinematics", "sim.client", "sim.robot"),
+    ("ndf", "perception", "sim.kinematics", "sim.dls", "sim.client", "sim.robot"),
     ("skills",),
     ("planning",),
     ("methods",),
@@ -60,6 +60,7 @@ ALLOWED: tuple[tuple[str, str], ...] = (
     ("ndf.training_run", "shapes"),
     ("ndf.inspect", "shapes"),
     ("", "sim.kinematics"),
+    ("", "sim.dls"),
     ("", "sim.client"),
     ("", "sim.robot"),
 )
