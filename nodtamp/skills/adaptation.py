@@ -341,18 +341,10 @@ def _adapt_object_object(
     P_h, P_t = observed_points(clouds, held), observed_points(clouds, target)
     model_h = resolve_model(provider, skill.categories[skill.params[0]], skill.label)
     model_t = resolve_model(provider, skill.feature_category, skill.label)
-    query = ndf_optimize(
-        model_h,
-        P_h,
-        skill.z_q,
-        skill.query_points_q,
-        n_starts=settings.n_starts,
-        iters=settings.iters,
-        rng=rng,
-        dof=c.dof,
-        reference_pose=_recentred(skill.T_world_query0, skill.clouds[skill.params[0]], P_h, settings.reference),
-        yaw_window=_yaw_window(settings),
-    )
+    reference_q0 = _recentred(skill.T_world_query0, skill.clouds[skill.params[0]], P_h, settings.reference)
+    query = ndf_optimize(model_h, P_h, skill.z_q, skill.query_points_q, n_starts=settings.n_starts,
+                         iters=settings.iters, rng=rng, dof=c.dof, reference_pose=reference_q0,
+                         yaw_window=_yaw_window(settings))
     meta: dict = {}
     meeting = meeting_regions(skill, c)
     T_world_q0 = correct_held_frame(skill, meeting, _clean(query.best_pose), P_h, query.best_loss, c, log, meta)
@@ -365,9 +357,8 @@ def _adapt_object_object(
     rng_state = rng.bit_generator.state
     poses, losses = _solve_trajectory(model_t, P_t, skill.features, skill.query_points, demo_q, settings, rng, rank,
                                       rigid=key_first)
-    whole = None
+    whole, rng_after = None, rng.bit_generator.state
     if key_first:
-        rng_after = rng.bit_generator.state
 
         def whole() -> tuple[np.ndarray, np.ndarray]:
             rng.bit_generator.state = rng_state  # the same solve, its localisation kept (a cache hit)
