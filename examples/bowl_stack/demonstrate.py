@@ -30,9 +30,9 @@ def demonstrate(view):
     T_ee_top = view.T_ee_obj("bowl_top")  # where the bowl actually sits in the hand
     top, base = view.instance("bowl_top"), view.instance("bowl_base")
     T_world_base = view.T_world_obj("bowl_base")
-    # Coaxial with the lower bowl, 2.5 cm above the height at which it nests (it drops in and centres
-    # itself), keeping its heading.
-    T_goal = T_world_base @ make_pose(t=(0.0, 0.0, top.nesting_height(base) + 0.025))
+    # Coaxial with the lower bowl, 1 cm above the height at which it nests (it drops in and centres
+    # itself), keeping its heading. From higher up (2.5 cm) it sometimes bounced off the lower bowl's rim.
+    T_goal = T_world_base @ make_pose(t=(0.0, 0.0, top.nesting_height(base) + 0.01))
     T_goal[:3, :3] = view.T_world_obj("bowl_top")[:3, :3]
     yield MoveTo(lifted(T_goal, 0.12) @ invert_pose(T_ee_top), duration_s=3.0, joint_space=True)
     yield MoveTo(T_goal @ invert_pose(T_ee_top), duration_s=2.0)

@@ -144,6 +144,17 @@ class PyBulletBackend:
 
     # ----------------------------------------------------------------------------------------- execute
 
+    def settle(self, settle_s: float, *, until_rest: bool = True) -> float:
+        """Hold still ``settle_s`` seconds, then (``until_rest``) on until every loose object is at rest, at
+        most ``settle_max_s`` seconds in all; returns the seconds held."""
+        if settle_s > 0:
+            self.controller.hold(settle_s)
+        waited = max(settle_s, 0.0)
+        while until_rest and waited < self.settle_max_s and not self._scene_at_rest():
+            self.controller.hold(REST_CHECK_S)
+            waited += REST_CHECK_S
+        return waited
+
     def execute(
         self, steps: Sequence[Step], *, check_goal: bool = True, settle_s: float | None = None
     ) -> Outcome:
@@ -163,13 +174,7 @@ class PyBulletBackend:
             if not rep.completed:
                 messages.append(f"step {i} ({rep.kind}) aborted: {rep.message}")
                 break
-        if settle_s > 0:
-            self.controller.hold(settle_s)
-        judge = self.goal is not None and check_goal
-        waited = settle_s
-        while judge and waited < self.settle_max_s and not self._scene_at_rest():
-            self.controller.hold(REST_CHECK_S)
-            waited += REST_CHECK_S
+        self.settle(settle_s, until_rest=self.goal is not None and check_goal)
         n_ctrl = max(1, self.controller.step_index - n0)
         self.timings["control_step_s"].append((time.perf_counter() - t0) / n_ctrl)
         completed = all(r.completed for r in reports)

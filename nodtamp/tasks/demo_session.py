@@ -207,12 +207,15 @@ class DemoSession:
         "type": "stack", "horizon": 60}`` (``type``: the skill type, default the name's last word;
         ``horizon``: control rows the skill keeps before its switch). ``goal``: atoms such as
         ``("stacked", "bowl_top", "bowl_base")`` judged by the simulator's predicates (default: the
-        scene's goal). Raises ``NodTampError`` when the goal is not reached or the labels do not fit.
+        scene's goal), after a hold of ``settle_s`` seconds and then once every loose object is at rest (at
+        most the backend's ``settle_max_s``). Raises ``NodTampError`` when the goal is not reached or the
+        labels do not fit.
         """
         if self._done:
             raise InvalidInputError("finish", "called twice", "one finish() per session")
         self._done = True
-        self.backend.execute([], check_goal=False, settle_s=settle_s)
+        # Judged at rest, as a trial is: a stacked bowl may still rock a little after the hold.
+        self.backend.settle(settle_s, until_rest=True)
         steps = self.recorder.stop()
         atoms = tuple(tuple(a) for a in (goal if goal is not None else self.scene.goal))
         for atom in atoms:
