@@ -208,14 +208,13 @@ class _Refiner:
         def ordered() -> list[int]:
             nonlocal t0
             t_look = time.perf_counter()
-            ordered, look = order_by_next_reach(
+            in_order, look = order_by_next_reach(
                 variants, next_cand, target, self.clouds, self.state, self.adapt, self.kin, self.q, self.seed
             )
             self.lookahead = None if look is None else (i_step + 1, self.state, look)
-            dt = time.perf_counter() - t_look
-            self.timer.add("adaptation", dt)
+            self.timer.add("adaptation", dt := time.perf_counter() - t_look)
             t0 += dt  # counted as adaptation, not motion
-            return [next(k for k, v in enumerate(variants) if v is o) for o in ordered]
+            return [0, 1] if in_order[0] is variants[0] else [1, 0]
 
         k, reach = first_carried_out(
             len(variants), lambda k: self._connect(variants[k], pick, target, direction, after_ignore),

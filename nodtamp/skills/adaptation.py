@@ -220,16 +220,14 @@ def _solve_trajectory(
     rigid: bool = False,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Feature trajectory Z (K, Q*D) -> poses (K, 4, 4), losses (K,) on ``cloud``, built on the ``rank``-th
-    distinct minimum of the key pose (AdaptationError when there is none). ``rigid`` (batched mode): the key
-    pose refined alone, the other poses the demo's carried onto it (:class:`~nodtamp.ndf.OtherPoses`), for a
-    caller that replaces them so anyway."""
-    others = OtherPoses.RIGID if rigid and settings.mode == "batched" else OtherPoses.REFINED
+    distinct minimum of the key pose (AdaptationError when there is none). ``rigid`` (batched mode only): the
+    key pose refined alone, the others the demo's carried onto it (:class:`~nodtamp.ndf.OtherPoses`)."""
     try:
         res = adapt_trajectory(
             model, cloud, Z, query_points, demo_poses=demo_poses, mode=settings.mode, n_starts=settings.n_starts,
             iters=settings.iters, refine_iters=settings.refine_iters, refiner=settings.refiner, rng=rng,
             dof=settings.corrections.dof, tilt_weight=settings.tilt_weight, yaw_window=_yaw_window(settings),
-            rank=rank, others=others,
+            rank=rank, others=OtherPoses.RIGID if rigid else OtherPoses.REFINED,
         )
     except NoMinimumError as e:
         raise AdaptationError(str(e)) from None
@@ -302,8 +300,7 @@ def _adapt_hand_object(
     P = observed_points(clouds, obj)
     model = resolve_model(provider, skill.feature_category, skill.label)
     demo_traj = _recentred(skill.traj, skill.clouds[skill.params[0]], P, settings.reference)
-    # The rigid approach keeps the key pose alone and moves the demo's approach onto it: the other poses
-    # need no refinement of their own.
+    # The rigid approach moves the demo's approach onto the key pose: the other poses need no refinement.
     rigid = settings.corrections.rigid_approach and settings.mode == "batched"
     poses, losses = _solve_trajectory(model, P, skill.features, skill.query_points, demo_traj, settings, rng, rank,
                                       rigid=rigid)
