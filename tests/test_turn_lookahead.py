@@ -1,5 +1,5 @@
-"""A placement turned about its symmetry axis so that a later skill on the placed object is in reach
-(real Panda kinematics; stand-like clouds drawn here; fake adapted skills)."""
+"""A placement turned about its symmetry axis so that it and a later skill on the placed object are in
+reach (real Panda kinematics; stand-like clouds drawn here; fake adapted skills)."""
 
 from __future__ import annotations
 
@@ -109,11 +109,12 @@ def test_the_later_skill_is_the_one_that_puts_the_next_picked_object_onto_the_pl
     assert later_skill_on([PICK_FRAME, INSERT, PICK_TOOL, other], 1, "frame") is None
 
 
-def _look(stand, hang_xy):
-    """choose_turn on a placement at the hole (in reach at any heading) whose later skill is a top-down
-    pose at ``hang_xy`` (before any turn)."""
+def _look(stand, hang_xy, hand_offset_m=0.0):
+    """choose_turn on a placement at the hole whose later skill is a top-down pose at ``hang_xy`` (before
+    any turn); the hand holds the placed object ``hand_offset_m`` along +x from the hole's axis (0: on the
+    axis, in reach at any heading)."""
     kin = PandaKinematics()
-    place = make_pose(TOP_DOWN, [AXIS[0], AXIS[1], TOP_Z + 0.12])[None]
+    place = make_pose(TOP_DOWN, [AXIS[0] + hand_offset_m, AXIS[1], TOP_Z + 0.12])[None]
     hang = make_pose(TOP_DOWN, [hang_xy[0], hang_xy[1], 0.25])[None]
     clouds = {"frame": PointCloud("frame", "frame", _frame().astype(np.float32)),
               "stand": PointCloud("stand", "stand", stand.astype(np.float32))}
@@ -130,11 +131,11 @@ def _look(stand, hang_xy):
     trackable = functools.partial(tracked_from_pre_pose, kin, HOME_JOINTS, 0, 0.08, 0.12, 0.10)
     turn = choose_turn(adapted(INSERT.skill, place), "frame", "stand", clouds, place[-1], (PICK_TOOL, HANG), adapt,
                        trackable)
-    return turn, hang, trackable
+    return turn, hang, trackable, place
 
 
 def test_a_later_skill_in_reach_leaves_the_placement_as_it_is():
-    turn, _, _ = _look(_stand(), (0.6, 0.1))
+    turn, _, _, _ = _look(_stand(), (0.6, 0.1))
     assert turn is not None and not turn.fired and turn.theta_rad == 0.0
 
 
@@ -151,7 +152,7 @@ def test_the_turn_taken_is_the_middle_of_the_widest_run_read_around_the_circle()
 @pytest.mark.parametrize("notch", [False, True])
 def test_a_later_skill_out_of_reach_turns_a_round_hole_placement_into_the_turns_that_reach(notch):
     far = (1.05, 0.1)  # 1.05 m ahead of the robot's base: beyond the Panda's reach
-    turn, hang, trackable = _look(_stand(notch=notch), far)
+    turn, hang, trackable, _ = _look(_stand(notch=notch), far)
     assert turn is not None and turn.fired
     if notch:
         assert turn.theta_rad == 0.0  # not symmetric: left as it is
@@ -159,6 +160,20 @@ def test_a_later_skill_out_of_reach_turns_a_round_hole_placement_into_the_turns_
     assert turn.theta_rad != 0.0
     down = np.array([0.0, 0.0, 0.05])
     reach = [trackable(turned(hang, turn.axis_xy, np.radians(15.0 * k)), down, False) for k in range(24)]
+    k = int(round(np.degrees(turn.theta_rad) / 15.0)) % 24
+    assert reach[k] and not reach[0]
+    assert k == widest_run_middle(reach)
+
+
+def test_a_placement_out_of_reach_at_its_heading_is_turned_where_it_and_the_later_skill_reach():
+    """The later skill is on the axis (in reach at every turn), but the hand holds the placed object 40 cm
+    out along +x: at the planned heading it would have to reach 0.9 m ahead of the base. The placement is
+    turned to the middle of the turns from which its own pre-poses can be tracked."""
+    turn, _, trackable, place = _look(_stand(), tuple(AXIS), hand_offset_m=0.4)
+    down = np.array([0.0, 0.0, 0.05])
+    assert not trackable(place, down, False)
+    assert turn is not None and turn.fired and turn.theta_rad != 0.0
+    reach = [trackable(turned(place, turn.axis_xy, np.radians(15.0 * k)), down, False) for k in range(24)]
     k = int(round(np.degrees(turn.theta_rad) / 15.0)) % 24
     assert reach[k] and not reach[0]
     assert k == widest_run_middle(reach)

@@ -1,12 +1,12 @@
-"""A placement turned about a vertical axis it is symmetric about -- a peg in a round hole -- so that a
-later skill on the placed object is in reach (the ``turn_lookahead`` correction).
+"""A placement turned about a vertical axis it is symmetric about -- a peg in a round hole -- so that it
+and a later skill on the placed object are in reach (the ``turn_lookahead`` correction).
 
 A frame whose peg stands in a round hole can stand at any heading; the field and the target registration
 give it one (the demo's, relative to the stand), and the tool hung on it later must be reached at that
-heading. Where the later skill cannot be carried out as planned, the placement is turned about the
-inserted part's vertical axis by a turn that brings the later skill into reach -- when the
-target's cloud around that axis looks the same after the turn (a round hole turned is the same hole; a
-square one is not).
+heading. Where the later skill, or the placement itself from its own direction, cannot be carried out as
+planned, the placement is turned about the inserted part's vertical axis by a turn that brings both into
+reach -- when the target's cloud around that axis looks the same after the turn (a round hole turned is
+the same hole; a square one is not).
 
 Looked ahead by adapting the later skills once on the belief after the placement (the placed object's
 cloud moved as the plan moves it): the pick of the object the later skill carries, then the later skill.
@@ -155,9 +155,9 @@ def choose_turn(
     adapt: Any, trackable: Trackable,
 ) -> Turn | None:
     """The turn of the adapted placement ``a`` (of ``held`` on ``target``) in the middle of the widest run of
-    turns that keep it on the target's symmetry and bring the ``later`` skills (:func:`later_skill_on`)
-    into reach, as ``trackable`` judges set-points (:func:`widest_run_middle`); a Turn of 0 with
-    ``fired=False`` when they are in reach as planned, and with ``fired=True`` when no turn helps; None when
+    turns that keep it on the target's symmetry and bring it (from its own direction) and the ``later``
+    skills (:func:`later_skill_on`) into reach, as ``trackable`` judges set-points
+    (:func:`widest_run_middle`); a Turn of 0 with ``fired=False`` when all are in reach as planned, and with ``fired=True`` when no turn helps; None when
     the look-ahead cannot tell (no inserted part, the later skills not adapted). ``clouds``: the belief
     before the placement; ``T_world_ee_grasp``: the held object's grasp."""
     poses = a.T_world_ee
@@ -182,7 +182,12 @@ def choose_turn(
         H_theta, d = turned(H, axis, theta), rot_z(theta) @ H_dir
         return trackable(H_theta, d, False) or trackable(H_theta @ HALF_TURN_Z, d, False)
 
-    if later_reaches(0.0):
+    # The placement itself must be reachable too, from its own direction: where the arm can only reach the
+    # insertion's line at a heading that puts the hand crosswise, the only pre-poses left back off along
+    # the TCP axis, beside the hole, and the motion drives the peg sideways into the post (measured on
+    # ToolHang: no IK for any pre-pose 3-16 cm above the hole at the planned heading, all of them at
+    # 30 deg or more either way).
+    if later_reaches(0.0) and trackable(poses, place_dir, False):
         return Turn(0.0, axis, poses, fired=False)
     # Every turn either way, steps of TURN_STEP_DEG around the circle; the look-ahead's later skill is
     # adapted once, and the real one will be adapted again on the turned frame, so the turn taken is the
@@ -244,7 +249,7 @@ def turn_for_later(
     if not taken:
         return dataclasses.replace(a, corrections_used=used), None
     T_world_query = None if a.T_world_query is None else turned(a.T_world_query, turn.axis_xy, turn.theta_rad)
-    message = (f"turned {detail['turn_deg']:+.0f} deg about the inserted part's axis, so that "
-               f"{later[1].label} is in reach")
+    message = (f"turned {detail['turn_deg']:+.0f} deg about the inserted part's axis, so that it and "
+               f"{later[1].label} are in reach")
     a = dataclasses.replace(a, T_world_ee=turn.T_world_ee, T_world_query=T_world_query, corrections_used=used)
     return a, message
