@@ -157,9 +157,10 @@ def choose_turn(
     """The turn of the adapted placement ``a`` (of ``held`` on ``target``) in the middle of the widest run of
     turns that keep it on the target's symmetry and bring it (from its own direction) and the ``later``
     skills (:func:`later_skill_on`) into reach, as ``trackable`` judges set-points
-    (:func:`widest_run_middle`); a Turn of 0 with ``fired=False`` when all are in reach as planned, and with ``fired=True`` when no turn helps; None when
-    the look-ahead cannot tell (no inserted part, the later skills not adapted). ``clouds``: the belief
-    before the placement; ``T_world_ee_grasp``: the held object's grasp."""
+    (:func:`widest_run_middle`); a Turn of 0 with ``fired=False`` when all are in reach as planned, and
+    with ``fired=True`` when no turn helps; None when the look-ahead cannot tell (no inserted part, the
+    later skills not adapted). ``clouds``: the belief before the placement; ``T_world_ee_grasp``: the held
+    object's grasp."""
     poses = a.T_world_ee
     P_held = np.asarray(clouds[held].points, dtype=float)
     T_move = poses[-1] @ invert_pose(T_world_ee_grasp)
