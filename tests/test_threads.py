@@ -64,5 +64,5 @@ def test_two_threads_give_the_numbers_of_one(restore_threads):
     np.testing.assert_array_equal(icp1[0], icp2[0])
     assert icp1[1:] == icp2[1:]
     assert [c for c, _ in coarse1] == [c for c, _ in coarse2]
-    for (_, T1), (_, T2) in zip(coarse1, coarse2, strict=True):
+    for (_, T1), (_, T2) in zip(coarse1, coarse2):
         np.testing.assert_array_equal(T1, T2)

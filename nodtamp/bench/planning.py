@@ -1,8 +1,7 @@
 """``nodtamp bench planning``: how long planning (not execution) takes, stage by stage.
 
 For each seed, ``nodtamp.solve`` plans the problem (default TableClearHard's, from this checkout's
-``problems/``) in its drawn scene with the given number of CPU threads (torch, the k-d tree queries and the
-compiled registration loops: :mod:`nodtamp.threads`) and nothing is executed.
+``problems/``) in its drawn scene with the given number of CPU threads (torch, the k-d tree queries and the compiled registration loops: :mod:`nodtamp.threads`) and nothing is executed.
 Figures (JSON keys):
 
 * ``problem``, ``threads``, ``seeds``;
@@ -30,8 +29,8 @@ from nodtamp.errors import InvalidInputError
 from nodtamp.plan import Status
 from nodtamp.planning.problem import load_problem
 from nodtamp.solve import solve
-from nodtamp.tasks import make_backend
 from nodtamp.threads import set_threads
+from nodtamp.tasks import make_backend
 
 __all__ = ["STAGES", "run_planning_benchmark"]
 
