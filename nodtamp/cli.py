@@ -78,9 +78,9 @@ def _cmd_solve(args: argparse.Namespace) -> int:
     from nodtamp.tasks import make_backend
 
     if args.threads:
-        from nodtamp.threads import set_threads
+        import torch
 
-        set_threads(args.threads)
+        torch.set_num_threads(args.threads)
     settings = SolveSettings(planner=args.planner, noise_sigma_m=args.noise_cm / 100.0)
     def backend_factory(problem, seed):
         return make_backend(problem, seed, grasp_mode=args.grasp)
@@ -183,8 +183,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--problem", default=None,
                    help="planning: a task name or a .pddl file (default TableClearHard, from this checkout)")
     p.add_argument("--planning-seeds", type=int, default=4, help="planning: scenes (seeds 0..N-1)")
-    p.add_argument("--threads", type=int, default=2,
-                   help="planning: CPU threads (torch, k-d tree queries, compiled registration loops)")
+    p.add_argument("--threads", type=int, default=2, help="planning: torch CPU threads")
     p.add_argument("--toolhang-seeds", type=int, default=6, help="toolhang: scenes (seeds 0..N-1)")
     p.set_defaults(func=_cmd_bench)
 
@@ -202,8 +201,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--replan", type=int, default=0,
                    help="closed loop: replan up to N times where a skill's effect is not seen (0: open loop)")
     p.add_argument("--threads", type=int, default=1,
-                   help="CPU threads for torch, k-d tree queries and compiled registration loops (default 1: on 2 "
-                        "shared cores more threads stall; 0 = torch's choice, the others one)")
+                   help="torch CPU threads (default 1: on 2 shared cores more threads stall; 0 = torch's choice)")
     p.add_argument("--grasp", default="constraint", choices=("constraint", "friction"), help=GRASP_HELP)
     p.set_defaults(func=_cmd_solve)
 

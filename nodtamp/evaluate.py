@@ -139,10 +139,11 @@ def run_trial(
     (``Solution.execute(replan=...)``; 0 = open loop). ``grasp_mode``: how the simulator holds grasps
     (``constraint`` or ``friction``, see ``nodtamp.sim.grasp``). ``ndf_weights``: a folder of descriptor-field
     weights to plan with instead of the shipped ones (categories it lacks use the shipped files)."""
-    from nodtamp.planning.problem import load_problem
-    from nodtamp.threads import set_threads
+    import torch
 
-    set_threads(1)  # trials run side by side on few cores
+    from nodtamp.planning.problem import load_problem
+
+    torch.set_num_threads(1)  # trials run side by side on few cores
     t0 = time.perf_counter()
     problem = load_problem(problem or problem_path(task))
     rec: dict[str, Any] = {

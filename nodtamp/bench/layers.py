@@ -31,7 +31,7 @@ PACKAGE_DIR = Path(__file__).resolve().parents[1]
 #: Layers, bottom first. A unit name is matched against a module's dotted name (without ``nodtamp.``)
 #: by longest prefix: ``sim.kinematics`` before ``sim``.
 LAYERS: tuple[tuple[str, ...], ...] = (
-    ("errors", "digest", "threads"),
+    ("errors", "digest"),
     ("geometry", "geometry_torch", "backend", "plan"),
     ("shapes",),
     ("ndf", "perception", "sim.kinematics", "sim.dls", "sim.client", "sim.robot"),

@@ -1,7 +1,7 @@
 """``nodtamp bench planning``: how long planning (not execution) takes, stage by stage.
 
 For each seed, ``nodtamp.solve`` plans the problem (default TableClearHard's, from this checkout's
-``problems/``) in its drawn scene with the given number of CPU threads (torch, the k-d tree queries and the compiled registration loops: :mod:`nodtamp.threads`) and nothing is executed.
+``problems/``) in its drawn scene with the given number of torch threads and nothing is executed.
 Figures (JSON keys):
 
 * ``problem``, ``threads``, ``seeds``;
@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch
 from tqdm import tqdm
 
 from nodtamp.bench.paths import bench_problem
@@ -29,7 +30,6 @@ from nodtamp.errors import InvalidInputError
 from nodtamp.plan import Status
 from nodtamp.planning.problem import load_problem
 from nodtamp.solve import solve
-from nodtamp.threads import set_threads
 from nodtamp.tasks import make_backend
 
 __all__ = ["STAGES", "run_planning_benchmark"]
@@ -50,11 +50,11 @@ def run_planning_benchmark(
     json_path: str | os.PathLike[str] | None = None,
     progress: bool = True,
 ) -> dict[str, Any]:
-    """Plan ``problem`` (a benchmark task name or a ``.pddl`` path) for seeds 0..seeds-1 with ``threads`` CPU
-    threads (:func:`nodtamp.threads.set_threads`); print and return the figures."""
+    """Plan ``problem`` (a benchmark task name or a ``.pddl`` path) for seeds 0..seeds-1 with ``threads`` torch
+    threads; print and return the figures."""
     if int(seeds) < 1 or int(threads) < 1:
         raise InvalidInputError("seeds/threads", (seeds, threads), "integers >= 1")
-    set_threads(int(threads))
+    torch.set_num_threads(int(threads))
     prob = load_problem(bench_problem(problem))
     trials = []
     for seed in tqdm(range(int(seeds)), desc=f"planning {prob.name}", disable=not progress):
@@ -82,7 +82,7 @@ def run_planning_benchmark(
         "solved_planning_total_s": _summary(solved),
         "stage_median_s": {k: round(float(np.median([t["timings"][k] for t in trials])), 3) for k in STAGES},
     }
-    print(f"{prob.name}: planning with {threads} CPU thread(s), seeds 0-{int(seeds) - 1}")
+    print(f"{prob.name}: planning with {threads} torch thread(s), seeds 0-{int(seeds) - 1}")
     for t in trials:
         stages = ", ".join(f"{k} {t['timings'][k]:.2f}" for k in STAGES)
         print(f"  seed {t['seed']}: {t['status']}; {stages}")

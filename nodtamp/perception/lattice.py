@@ -13,66 +13,51 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from nodtamp.threads import threads
-
 __all__ = ["lattice_nearest_sq"]
 
 _EPS_M = 1e-9  # metres of slack on the reach: far above rounding (1e-17 m), far below a grid step
 
 
 @numba.njit(cache=True, nogil=True)
-def _scan_point(p, points, partners, X, Y, Z, start, pair_j, tau2, out):  # pragma: no cover - compiled
+def _scan(points, partners, X, Y, Z, start, pair_j, tau2, out):  # pragma: no cover - compiled
     """out[a, b, c, p] = min over p's listed partners q of the squared distance of points[p] + (X[a], Y[b],
     Z[c]) to q, where below ``tau2`` (out starts at inf and keeps it elsewhere)."""
     n0, n1, n2 = len(X), len(Y), len(Z)
     dx2 = np.empty(n0)
     dy2 = np.empty(n1)
     dz2 = np.empty(n2)
-    best = np.full((n0, n1, n2), np.inf)
-    px, py, pz = points[p, 0], points[p, 1], points[p, 2]
-    for k in range(start[p], start[p + 1]):
-        q = pair_j[k]
-        qx, qy, qz = partners[q, 0], partners[q, 1], partners[q, 2]
-        for a in range(n0):
-            d = (px + X[a]) - qx
-            dx2[a] = d * d
-        for b in range(n1):
-            d = (py + Y[b]) - qy
-            dy2[b] = d * d
-        for c in range(n2):
-            d = (pz + Z[c]) - qz
-            dz2[c] = d * d
-        for a in range(n0):
-            if dx2[a] >= tau2:
-                continue
-            for b in range(n1):
-                s = dx2[a] + dy2[b]
-                if s >= tau2:
-                    continue
-                for c in range(n2):
-                    v = s + dz2[c]
-                    if v < best[a, b, c]:
-                        best[a, b, c] = v
-    for a in range(n0):
-        for b in range(n1):
-            for c in range(n2):
-                if best[a, b, c] < tau2:
-                    out[a, b, c, p] = best[a, b, c]
-
-
-@numba.njit(cache=True, nogil=True)
-def _scan(points, partners, X, Y, Z, start, pair_j, tau2, out):  # pragma: no cover - compiled
-    """:func:`_scan_point` for every point, one after another."""
+    best = np.empty((n0, n1, n2))
     for p in range(points.shape[0]):
-        _scan_point(p, points, partners, X, Y, Z, start, pair_j, tau2, out)
-
-
-@numba.njit(cache=True, nogil=True, parallel=True)
-def _scan_threads(points, partners, X, Y, Z, start, pair_j, tau2, out):  # pragma: no cover - compiled
-    """:func:`_scan_point` for every point, the points shared out over numba's threads (each writes only
-    its own ``out[..., p]``, so the numbers are those of :func:`_scan`)."""
-    for p in numba.prange(points.shape[0]):
-        _scan_point(p, points, partners, X, Y, Z, start, pair_j, tau2, out)
+        best[:] = np.inf
+        px, py, pz = points[p, 0], points[p, 1], points[p, 2]
+        for k in range(start[p], start[p + 1]):
+            q = pair_j[k]
+            qx, qy, qz = partners[q, 0], partners[q, 1], partners[q, 2]
+            for a in range(n0):
+                d = (px + X[a]) - qx
+                dx2[a] = d * d
+            for b in range(n1):
+                d = (py + Y[b]) - qy
+                dy2[b] = d * d
+            for c in range(n2):
+                d = (pz + Z[c]) - qz
+                dz2[c] = d * d
+            for a in range(n0):
+                if dx2[a] >= tau2:
+                    continue
+                for b in range(n1):
+                    s = dx2[a] + dy2[b]
+                    if s >= tau2:
+                        continue
+                    for c in range(n2):
+                        v = s + dz2[c]
+                        if v < best[a, b, c]:
+                            best[a, b, c] = v
+        for a in range(n0):
+            for b in range(n1):
+                for c in range(n2):
+                    if best[a, b, c] < tau2:
+                        out[a, b, c, p] = best[a, b, c]
 
 
 def lattice_nearest_sq(
@@ -104,10 +89,5 @@ def lattice_nearest_sq(
     order = np.argsort(i, kind="stable")
     count = np.bincount(i, minlength=len(points))
     start = np.concatenate([[0], np.cumsum(count)]).astype(np.intp)
-    n_threads = min(threads(), numba.config.NUMBA_NUM_THREADS)
-    if n_threads > 1 and len(points) > 1:
-        numba.set_num_threads(n_threads)
-        _scan_threads(points, partners, X, Y, Z, start, j[order], float(tau_m) ** 2, out)
-    else:
-        _scan(points, partners, X, Y, Z, start, j[order], float(tau_m) ** 2, out)
+    _scan(points, partners, X, Y, Z, start, j[order], float(tau_m) ** 2, out)
     return out

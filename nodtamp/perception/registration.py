@@ -15,7 +15,6 @@ import numpy as np
 from nodtamp.digest import kept
 from nodtamp.errors import InvalidInputError, UnknownNameError
 from nodtamp.perception.lattice import lattice_nearest_sq
-from nodtamp.threads import threads
 
 __all__ = [
     "SHIFT_PRICE",
@@ -123,7 +122,6 @@ def _register_local(
     if len(src) < min_pairs:
         return None
     tree_all = cKDTree(tgt)
-    workers = threads()
     T = np.eye(4)
     n = 0
     for k in range(iters):
@@ -132,8 +130,8 @@ def _register_local(
         piece = tgt[tree_all.query_ball_point(T[:3, :3] @ centre + T[:3, 3], radius)]
         if len(piece) < min_pairs:
             return None
-        d_st, j_st = cKDTree(piece).query(moved, workers=workers)
-        d_ts, j_ts = cKDTree(moved).query(piece, workers=workers)
+        d_st, j_st = cKDTree(piece).query(moved)
+        d_ts, j_ts = cKDTree(moved).query(piece)
         keep_s, keep_t = d_st <= gate, d_ts <= gate
         n = int(min(keep_s.sum(), keep_t.sum()))
         if n < min_pairs:
