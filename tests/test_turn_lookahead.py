@@ -89,6 +89,36 @@ def test_a_round_hole_maps_onto_itself_under_any_turn_and_a_notched_one_does_not
         assert not symmetric_under_turn(_stand(notch=True), AXIS, np.radians(deg))
 
 
+def _seen_stand(notch: bool, seed: int) -> np.ndarray:
+    """A round hole's post as the cameras see it: its top face sampled sparsely (pixel footprints 2.5 mm
+    apart, 0.5 mm noise), the hole's inside wall only on the side facing away from the cameras (a third of
+    the way round, 2 cm deep); ``notch``: a block standing on the top face at the rim, seen from above too."""
+    rng = np.random.default_rng(seed)
+    hole, half = 0.012, 0.02
+    g = np.arange(-half, half + 1e-9, 0.0025)
+    top = np.stack(np.meshgrid(g, g), -1).reshape(-1, 2) + rng.uniform(-0.001, 0.001, 2)
+    top = top[np.hypot(top[:, 0], top[:, 1]) > hole]
+    top = np.column_stack([top, np.full(len(top), TOP_Z)])
+    a = rng.uniform(np.radians(120), np.radians(240), 60)
+    wall = np.column_stack([hole * np.cos(a), hole * np.sin(a), TOP_Z - rng.uniform(0.002, 0.02, 60)])
+    pts = [top, wall]
+    if notch:
+        pts.append(np.column_stack([rng.uniform(hole + 0.001, hole + 0.005, 30), rng.uniform(-0.004, 0.004, 30),
+                                    TOP_Z + rng.uniform(0.0, 0.01, 30)]))
+    return np.vstack(pts) + rng.normal(0.0, 0.0005, (sum(map(len, pts)), 3)) + [AXIS[0], AXIS[1], 0.0]
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_a_round_hole_seen_sparsely_and_from_one_side_still_maps_onto_itself(seed):
+    """Only the rim's top, which every camera above sees, has to map onto itself, and a sparse sample may
+    leave a few turned points between samples; the axis estimated 1.5 mm off. A block on the rim still
+    breaks the symmetry."""
+    off = AXIS + [0.0015, 0.0]
+    for deg in (45, 90, 180):
+        assert symmetric_under_turn(_seen_stand(False, seed), off, np.radians(deg))
+        assert not symmetric_under_turn(_seen_stand(True, seed), off, np.radians(deg))
+
+
 def _cand(mode, params, bindings, label):
     return SimpleNamespace(skill=SimpleNamespace(mode=mode, params=params, target=params[-1], label=label),
                            bindings=bindings, label=label)

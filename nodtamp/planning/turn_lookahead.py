@@ -42,11 +42,16 @@ TURN_STEP_DEG = 15.0
 INSERT_DEPTH_M = 0.005
 FOOTPRINT_M = 0.01
 # The target's points around the axis that must map onto themselves under a turn: those within this band
-# beyond the target's nearest points to the axis (a hole's rim), at least SYMMETRY_MIN_POINTS of them,
-# each turned point within SYMMETRY_TOL_M of one (or of twice the points' own spacing, where wider).
+# beyond the target's nearest points to the axis (a hole's rim) and within SYMMETRY_TOP_M of the highest of
+# them (the rim's top, which every camera above sees; the hole's inside wall is seen through the opening
+# from one side only), at least SYMMETRY_MIN_POINTS of them, all but SYMMETRY_MISS_FRACTION of the turned
+# points within SYMMETRY_TOL_M of one (or of twice the points' own spacing, where wider: a sparse sample
+# of a rim leaves a few turned points between samples).
 SYMMETRY_BAND_M = 0.005
+SYMMETRY_TOP_M = 0.003
 SYMMETRY_MIN_POINTS = 8
 SYMMETRY_TOL_M = 0.002
+SYMMETRY_MISS_FRACTION = 0.1
 # Pre-poses the look-ahead tries (each costs an IK with restarts): the far ones and the configured distance.
 LOOKAHEAD_PRE_POSES = 3
 
@@ -99,19 +104,52 @@ def insertion_axis(P_held: np.ndarray, P_target: np.ndarray) -> np.ndarray | Non
     return centre
 
 
-def symmetric_under_turn(P_target: np.ndarray, axis_xy: np.ndarray, theta: float) -> bool:
-    """Whether the target's points (M, 3) nearest the vertical axis through ``axis_xy`` (2,) -- a band
-    beyond the nearest of them, the rim of a hole -- map onto themselves turned by ``theta`` (rad) about
-    it, each within a tolerance of one."""
-    r = np.linalg.norm(P_target[:, :2] - axis_xy, axis=1)
+def _rim(P_target: np.ndarray, centre_xy: np.ndarray) -> np.ndarray:
+    """The target's points (M, 3) of the band nearest the vertical through ``centre_xy`` (2,) (beyond the
+    nearest of them by ``SYMMETRY_BAND_M``), and of those the top (``SYMMETRY_TOP_M``)."""
+    r = np.linalg.norm(P_target[:, :2] - centre_xy, axis=1)
     near = P_target[r < np.percentile(r, 1) + SYMMETRY_BAND_M]
+    return near[near[:, 2] >= near[:, 2].max() - SYMMETRY_TOP_M] if len(near) else near
+
+
+def _hole_centre(rim: np.ndarray, axis_xy: np.ndarray, sectors: int = 24) -> np.ndarray:
+    """Centre (2,) of the hole a rim's points (M, 3) surround: the circle through the innermost point of
+    each angular sector about ``axis_xy`` (2,) (the hole's edge), twice, the second time about the first
+    answer."""
+    centre = np.asarray(axis_xy, dtype=float)
+    for _ in range(2):
+        d = rim[:, :2] - centre
+        k = ((np.arctan2(d[:, 1], d[:, 0]) + np.pi) / (2 * np.pi) * sectors).astype(int) % sectors
+        r = np.linalg.norm(d, axis=1)
+        edge = [rim[k == s][np.argmin(r[k == s]), :2] for s in range(sectors) if np.any(k == s)]
+        if len(edge) < SYMMETRY_MIN_POINTS:
+            return np.asarray(axis_xy, dtype=float)
+        centre = circle_centre(np.asarray(edge))
+    return centre
+
+
+def symmetric_under_turn(P_target: np.ndarray, axis_xy: np.ndarray, theta: float) -> bool:
+    """Whether the target's points (M, 3) nearest the vertical axis through ``axis_xy`` (2,) -- the top of
+    the band beyond the nearest of them, the rim of a hole -- map onto themselves turned by ``theta`` (rad)
+    about the rim's centre, all but a few (``SYMMETRY_MISS_FRACTION``) within a tolerance of one."""
+    axis_xy = np.asarray(axis_xy, dtype=float)
+    near = _rim(P_target, axis_xy)
     if len(near) < SYMMETRY_MIN_POINTS:
         return False
+    # About the rim's own centre: the axis comes from the inserted part, which may stand a millimetre or
+    # two off the hole's centre, and both the band cut about it and a turn about it would be lopsided.
+    centre = _hole_centre(near, axis_xy)
+    if np.linalg.norm(centre - axis_xy) <= SYMMETRY_BAND_M:
+        near = _rim(P_target, centre)
+        if len(near) < SYMMETRY_MIN_POINTS:
+            return False
+    else:
+        centre = axis_xy
     tree = cKDTree(near)
     spacing = float(np.median(tree.query(near, k=2)[0][:, 1]))
-    M = turned(np.eye(4), axis_xy, theta)
+    M = turned(np.eye(4), centre, theta)
     d, _ = tree.query(near @ M[:3, :3].T + M[:3, 3])
-    return bool(np.all(d <= max(SYMMETRY_TOL_M, 2.0 * spacing)))
+    return bool(np.mean(d > max(SYMMETRY_TOL_M, 2.0 * spacing)) <= SYMMETRY_MISS_FRACTION)
 
 
 def later_skill_on(candidates: Sequence[Any], i_step: int, placed: str) -> tuple[Any, Any] | None:
