@@ -10,6 +10,7 @@ from nodtamp.planning.motion import PlanningScene
 from nodtamp.planning.pre_pose import line, retreat
 from nodtamp.planning.sweep import (
     SWEEP_MESSAGE,
+    arm_hits_table,
     ends_in,
     follow_ik,
     ik_or_none,
@@ -89,3 +90,21 @@ def test_a_retreat_that_would_end_in_the_table_stops_short_of_it():
         q_up = follow_ik(kin, HOME_JOINTS, line(T_down, retreat(T_down, 0.10)), down)
         q_e, path_e, end_e, hits_e = retreat_clear_of_table(kin, scene, HOME_JOINTS, T_down, down, 0.10)
         assert end_e is None and hits_e == () and path_e is down and np.allclose(q_e, q_up)
+
+
+def test_the_arm_alone_against_the_table():
+    """A top-down hand lowered from 30 cm to 3 cm below the table top: its fingers end in the table, which
+    arm_hits_table finds; a box seen beside the path is left out, and the path stopped at 15 cm is free."""
+    kin = PandaKinematics()
+    down = np.diag([1.0, -1.0, -1.0])
+    T_high, T_low, T_mid = (make_pose(down, [0.5, 0.0, z]) for z in (0.30, -0.03, 0.15))
+    q = kin.ik(T_high, HOME_JOINTS).q
+    low: list = []
+    mid: list = []
+    assert follow_ik(kin, q, line(T_high, T_low), low) is not None
+    assert follow_ik(kin, q, line(T_high, T_mid), mid) is not None
+    box = (np.array([0.5, 0.0, 0.2]) + np.random.default_rng(0).uniform(-0.03, 0.03, (500, 3))).astype(np.float32)
+    with PlanningScene([PointCloud("box", "bin", box)]) as scene:
+        assert sweep_collisions(scene, mid, ("table",))  # the box is in the way of the whole hand
+        assert arm_hits_table(scene, low)
+        assert not arm_hits_table(scene, mid)

@@ -30,6 +30,7 @@ from nodtamp.planning.motion import PlanningScene, to_joint_path
 from nodtamp.planning.pre_pose import after_skill, approach_pose, demo_direction, line, pre_poses
 from nodtamp.planning.step_failure import RefineFailure, StepFailure
 from nodtamp.planning.sweep import (
+    arm_hits_table,
     follow_ik,
     ik_or_none,
     retreat_clear_of_table,
@@ -239,8 +240,9 @@ class _Refiner:
             return a
         t0 = time.perf_counter()
         s = self.settings
+        hits = functools.partial(arm_hits_table, self.scene) if s.plan_motion else None
         trackable = functools.partial(tracked_from_pre_pose, self.kin, self.q, self.seed, s.approach_m, s.lift_m,
-                                      s.retreat_m)
+                                      s.retreat_m, arm_hits=hits)
         a, message = turn_for_later(a, i_step, self.candidates, self.clouds, self.T_world_ee_grasp, self.adapt,
                                     trackable)
         self.timer.add("adaptation", time.perf_counter() - t0)

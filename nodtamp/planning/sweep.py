@@ -18,6 +18,7 @@ from nodtamp.planning.pre_pose import line, retreat
 __all__ = [
     "RETREAT_FRACTIONS",
     "SWEEP_MESSAGE",
+    "arm_hits_table",
     "ends_in",
     "follow_ik",
     "ik_or_none",
@@ -72,6 +73,13 @@ def sweep_collisions(
         np.asarray(path, dtype=float), ignore=ignore, attached=None if empty_hand else SCENE_ATTACHMENT
     )
     return () if hit is None else hit[1]
+
+
+def arm_hits_table(scene: Any, path: list) -> bool:
+    """Whether the empty arm hits the table (or itself) anywhere on ``path`` ((M, 7) joints tracked by IK)
+    in the planning scene, every object left out (a look-ahead's objects are not where its belief puts
+    them yet)."""
+    return bool(sweep_collisions(scene, path, tuple(scene.object_names), empty_hand=True))
 
 
 def ends_in(scene: Any, path: list, name: str) -> tuple[Any, ...]:

@@ -172,19 +172,23 @@ Trackable = Callable[[np.ndarray, "np.ndarray | None", bool], bool]
 
 def tracked_from_pre_pose(
     kin: Any, q: np.ndarray, seed: int, approach_m: float, lift_m: float, retreat_m: float, poses: np.ndarray,
-    direction: np.ndarray | None, pick: bool,
+    direction: np.ndarray | None, pick: bool, *, arm_hits: Callable[[list], bool] | None = None,
 ) -> bool:
     """Whether one of the first pre-poses (:func:`pre_poses`) of set-points ``poses`` (K, 4, 4) has IK
     (seeded at ``q`` (7,)) from which the approach, the set-points and the lift or retreat are tracked as
-    refinement tracks them: a look-ahead's check, without the motion to the pre-pose or the sweep."""
+    refinement tracks them: a look-ahead's check, without the motion to the pre-pose. ``arm_hits``: given
+    the tracked joints ((7,) each, in order), whether the arm collides on the way (a turned hang can swing
+    the elbow into the table); None checks no collisions."""
     after = after_skill(poses[-1], pick, lift_m, retreat_m)
     for pre in pre_poses(poses, approach_m, pick, direction)[:LOOKAHEAD_PRE_POSES]:
         way = np.concatenate([line(pre, poses[0]), poses, line(poses[-1], after)])
         # Two IK branches for the pre-pose: the motion planner's may be another than the first found.
         for s in (seed, seed + 1):
             q_pre = ik_or_none(kin, pre, q, s)
-            if q_pre is not None and follow_ik(kin, q_pre, way) is not None:
-                return True
+            path: list = []
+            if q_pre is not None and follow_ik(kin, q_pre, way, path) is not None:
+                if arm_hits is None or not arm_hits(path):
+                    return True
     return False
 
 
