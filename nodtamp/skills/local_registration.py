@@ -174,6 +174,9 @@ def target_heading(
     return polish[0][2] @ chosen if polish else chosen
 
 
+POLISH_PASSES = 3  # local registration passes of target_registration's final, full-pose polish
+
+
 def target_registration(
     demo_points: np.ndarray,
     T_demo: np.ndarray,
@@ -184,7 +187,8 @@ def target_registration(
     """A key pose (4, 4) from the demo relation on the registered target: the demo's whole target cloud
     ``demo_points`` (N, 3) registered onto the observed ``points`` (M, 3) -- the best ``fallback_starts`` of
     a coarse search over headings and shifts (:func:`nodtamp.perception.coarse_register`), each refined
-    locally (``xyz_yaw``), the lowest cost polished -- and ``T_demo`` carried by that transform. None when
+    locally (``xyz_yaw``), the lowest cost polished in the full pose (``se3``: the target may lean) -- and
+    ``T_demo`` carried by that transform. None when
     no start registers within the gates of :func:`local_correction`.
 
     The fallback for a key pose the field got wholly wrong: a frame seen lying on the table and moved by
@@ -207,5 +211,9 @@ def target_registration(
         return None
     T_start, (_, _, C) = min(fits, key=lambda f: f[1][1])
     T_best = C @ T_start
-    polish = local_fits(demo_points, demo_points, T_demo, T_best, points, "xyz_yaw", (0.0,), corrections=c)
+    # The polish may tilt: a target that was itself put down (a frame in its stand's 5 mm clearance) leans
+    # by a few degrees, differently in the demo and here, and a relation carried upright from the demo's
+    # leaning target is that many degrees off on this one (a hang's ring pitched 7 deg against the hook).
+    polish = local_fits(demo_points, demo_points, T_demo, T_best, points, "se3", (0.0,), passes=POLISH_PASSES,
+                        grid_m=0.0, corrections=c)
     return polish[0][2] @ T_best if polish else T_best
