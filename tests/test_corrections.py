@@ -117,7 +117,9 @@ def small_scene(small_model):
 
 
 # T_world_ee[-1] of the pick and the insert on small_scene, batched, with the default corrections, as
-# adapt_skill gave them before the corrections moved out of adaptation.py (the same seed, same poses).
+# adapt_skill gave them before the corrections moved out of adaptation.py (the same seed, same poses), to
+# 1e-4: the encoder's channel mixing as one matrix product (VNLinear) rounds float32 sums in another
+# order, which moved them by 2e-5.
 BEFORE = {
     "pick": [
         [0.5567020021142541, 0.14740717021178665, 0.8175292086599315, 0.15145404585981478],
@@ -137,8 +139,8 @@ BEFORE = {
 def test_default_corrections_give_the_poses_of_before(small_scene):
     _, adapt = small_scene
     pick, ins = adapt()
-    np.testing.assert_allclose(pick.T_world_ee[-1], BEFORE["pick"], atol=1e-6)
-    np.testing.assert_allclose(ins.T_world_ee[-1], BEFORE["insert"], atol=1e-6)
+    np.testing.assert_allclose(pick.T_world_ee[-1], BEFORE["pick"], atol=1e-4)
+    np.testing.assert_allclose(ins.T_world_ee[-1], BEFORE["insert"], atol=1e-4)
     used = pick.corrections_summary()
     assert json.loads(json.dumps(used)) == used
     assert used["upright_prior"] == used["rigid_approach"] == {"fired": True, "taken": True}
