@@ -31,8 +31,8 @@ from nodtamp.planning.sweep import follow_ik, ik_or_none
 from nodtamp.skills import HAND_OBJECT, AdaptationError, Correction, CorrectionUse
 
 __all__ = [
-    "Trackable", "Turn", "choose_turn", "circle_centre", "insertion_axis", "later_skill_on", "symmetric_under_turn",
-    "tracked_from_pre_pose", "turn_for_later", "turned", "widest_run_middle",
+    "Trackable", "Turn", "choose_turn", "circle_centre", "insertion_axis", "later_skill_on", "rim_symmetry",
+    "symmetric_under_turn", "tracked_from_pre_pose", "turn_for_later", "turned", "widest_run_middle",
 ]
 
 # Turns tried: every TURN_STEP_DEG around the circle.
@@ -128,28 +128,38 @@ def _hole_centre(rim: np.ndarray, axis_xy: np.ndarray, sectors: int = 24) -> np.
     return centre
 
 
-def symmetric_under_turn(P_target: np.ndarray, axis_xy: np.ndarray, theta: float) -> bool:
+def rim_symmetry(P_target: np.ndarray, axis_xy: np.ndarray) -> Callable[[float], bool]:
     """Whether the target's points (M, 3) nearest the vertical axis through ``axis_xy`` (2,) -- the top of
-    the band beyond the nearest of them, the rim of a hole -- map onto themselves turned by ``theta`` (rad)
-    about the rim's centre, all but a few (``SYMMETRY_MISS_FRACTION``) within a tolerance of one."""
+    the band beyond the nearest of them, the rim of a hole -- map onto themselves turned by a given angle
+    (rad) about the rim's centre, all but a few (``SYMMETRY_MISS_FRACTION``) within a tolerance of one: the
+    rim, its centre and its tree found once, for every turn asked about."""
     axis_xy = np.asarray(axis_xy, dtype=float)
     near = _rim(P_target, axis_xy)
     if len(near) < SYMMETRY_MIN_POINTS:
-        return False
+        return lambda theta: False
     # About the rim's own centre: the axis comes from the inserted part, which may stand a millimetre or
     # two off the hole's centre, and both the band cut about it and a turn about it would be lopsided.
     centre = _hole_centre(near, axis_xy)
     if np.linalg.norm(centre - axis_xy) <= SYMMETRY_BAND_M:
         near = _rim(P_target, centre)
         if len(near) < SYMMETRY_MIN_POINTS:
-            return False
+            return lambda theta: False
     else:
         centre = axis_xy
     tree = cKDTree(near)
-    spacing = float(np.median(tree.query(near, k=2)[0][:, 1]))
-    M = turned(np.eye(4), centre, theta)
-    d, _ = tree.query(near @ M[:3, :3].T + M[:3, 3])
-    return bool(np.mean(d > max(SYMMETRY_TOL_M, 2.0 * spacing)) <= SYMMETRY_MISS_FRACTION)
+    tol = max(SYMMETRY_TOL_M, 2.0 * float(np.median(tree.query(near, k=2)[0][:, 1])))
+
+    def symmetric(theta: float) -> bool:
+        M = turned(np.eye(4), centre, theta)
+        d, _ = tree.query(near @ M[:3, :3].T + M[:3, 3])
+        return bool(np.mean(d > tol) <= SYMMETRY_MISS_FRACTION)
+
+    return symmetric
+
+
+def symmetric_under_turn(P_target: np.ndarray, axis_xy: np.ndarray, theta: float) -> bool:
+    """:func:`rim_symmetry` of ``P_target`` (M, 3) about ``axis_xy`` (2,) for the one turn ``theta`` (rad)."""
+    return rim_symmetry(P_target, axis_xy)(theta)
 
 
 def later_skill_on(candidates: Sequence[Any], i_step: int, placed: str) -> tuple[Any, Any] | None:
@@ -235,11 +245,12 @@ def choose_turn(
     # Every turn either way, steps of TURN_STEP_DEG around the circle; the look-ahead's later skill is
     # adapted once, and the real one will be adapted again on the turned frame, so the turn taken is the
     # middle of the widest run of turns that pass, not the edge of one.
+    symmetric = rim_symmetry(P_target, axis)
     n = int(round(360.0 / TURN_STEP_DEG))
     thetas = np.radians(TURN_STEP_DEG) * np.array([k if k <= n // 2 else k - n for k in range(n)])
 
     def passes(theta: float) -> bool:
-        return (theta != 0.0 and symmetric_under_turn(P_target, axis, theta) and later_reaches(theta)
+        return (theta != 0.0 and symmetric(theta) and later_reaches(theta)
                 and trackable(turned(poses, axis, theta), rot_z(theta) @ place_dir, False))
 
     k = widest_run_middle([passes(float(t)) for t in thetas])
