@@ -187,6 +187,32 @@ def test_widen_gives_another_order_of_the_same_actions(domain, tch):
     assert [str(a) for a in second][0] == "pick mug_1"
 
 
+def test_widening_needs_no_second_solvability_probe(domain, tch, monkeypatch):
+    """The one-shot plan on the same blocked facts already proves the task solvable: the widened SymK
+    search starts without calling Fast Downward again; a block() changes the facts and probes anew."""
+    from nodtamp.planning import skeleton as skeleton_mod
+
+    calls = []
+    real = skeleton_mod.SkeletonGenerator._oneshot
+
+    def spy(self, problem, name):
+        calls.append(name)
+        return real(self, problem, name)
+
+    monkeypatch.setattr(skeleton_mod.SkeletonGenerator, "_oneshot", spy)
+    gen = SkeletonGenerator(domain, tch, planner="fast-downward")
+    first = gen.next()
+    gen.widen()
+    second = gen.next()
+    assert second.actions != first.actions and calls == ["fast-downward"]
+    gen.block(second.actions[0])
+    try:
+        gen.next()
+    except NoSkeletonError:
+        pass
+    assert calls == ["fast-downward", "fast-downward"]
+
+
 def test_a_symk_run_stopped_at_its_limit_does_not_end_the_search(domain, tch, monkeypatch):
     """A SymK run that hits its time limit (under load it sometimes stalls after one plan) gives no proof that
     the plans it returned are all there are: the next request runs SymK again instead of giving up."""

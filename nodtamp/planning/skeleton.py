@@ -170,6 +170,9 @@ class SkeletonGenerator:
         self._exhausted = False
         self._k_next = self.k
         self._note = ""
+        # The blocked actions of the last one-shot call that found a plan, and that plan: a SymK run on the
+        # same blocked facts (after widen()) needs no solvability probe.
+        self._solvable: tuple[tuple[GroundAction, ...], Skeleton] | None = None
         self._ops = {op.name: op for op in domain.operators}
         r = relaxed_reachability(domain, problem, up=self.up)
         if not r.ok:
@@ -261,6 +264,8 @@ class SkeletonGenerator:
             return self._replan_symk(problem)
         plan, status = self._oneshot(problem, self.planner)
         self._exhausted = True  # one plan per set of blocked actions; block() re-opens
+        if plan is not None:
+            self._solvable = (tuple(self.blocked), plan)
         if plan is None:
             self._note = f"{self.planner}: {status}"
             return False
@@ -278,8 +283,14 @@ class SkeletonGenerator:
 
     def _replan_symk(self, problem: Any) -> bool:
         # SymK's top-k search can run until its timeout on unsolvable tasks the translator does not
-        # prune, so Fast Downward (lama-first, fractions of a second) first proves or disproves a plan.
-        probe, status = self._oneshot(problem, "fast-downward")
+        # prune, so Fast Downward (lama-first, fractions of a second) first proves or disproves a plan --
+        # unless a one-shot call on the same blocked facts already found one (a skeleton widened to top-k).
+        if self._solvable is not None and self._solvable[0] == tuple(self.blocked):
+            probe, status = self._solvable[1], "SOLVED"
+        else:
+            probe, status = self._oneshot(problem, "fast-downward")
+            if probe is not None:
+                self._solvable = (tuple(self.blocked), probe)
         if probe is None:
             self._exhausted = True
             self._note = f"fast-downward: {status}"
