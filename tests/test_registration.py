@@ -202,3 +202,47 @@ def test_register_local_keeps_its_answers():
     register_local(moved, peg, centre, 0.08, grid_m=0.0)
     register_local(moved + rng.normal(0, 1e-4, moved.shape), peg, centre, 0.08)
     assert len(kept) == 3
+
+
+def _plain_icp(src, tgt, centre, radius, dof="xyz_yaw", iters=30, pair_m=(0.025, 0.006), min_pairs=20):
+    """register_local's ICP written plainly (unbounded searches, every tree built afresh each step)."""
+    from scipy.spatial import cKDTree
+
+    src = src[np.linalg.norm(src - centre, axis=1) <= radius]
+    tree_all, T = cKDTree(tgt), np.eye(4)
+    for k in range(iters):
+        gate = pair_m[0] + (pair_m[1] - pair_m[0]) * min(1.0, k / max(1, iters // 2))
+        moved = src @ T[:3, :3].T + T[:3, 3]
+        piece = tgt[tree_all.query_ball_point(T[:3, :3] @ centre + T[:3, 3], radius)]
+        if len(piece) < min_pairs:
+            return None
+        d_st, j_st = cKDTree(piece).query(moved)
+        d_ts, j_ts = cKDTree(moved).query(piece)
+        keep_s, keep_t = d_st <= gate, d_ts <= gate
+        if min(keep_s.sum(), keep_t.sum()) < min_pairs:
+            return None
+        A = np.concatenate([moved[keep_s], moved[j_ts[keep_t]]])
+        B = np.concatenate([piece[j_st[keep_s]], piece[keep_t]])
+        dT = rigid_fit(A, B, dof)
+        T = dT @ T
+        if k >= iters // 2 and np.abs(dT - np.eye(4)).max() < 1e-12:
+            break
+    return T
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_local_icp_pairs_as_a_plain_icp_does(seed):
+    """The gated searches, the source's tree queried with the piece moved back, and a piece's tree kept while
+    the ball cuts the same points change nothing: the pose of a plain ICP to round-off."""
+    rng = np.random.default_rng(seed)
+    shape = _peg(rng.uniform(0.15, 0.25), seed=seed) if seed % 2 else _standing_frame(seed, half=bool(seed % 3))
+    other = _peg(0.22, seed=seed + 10) if seed % 2 else _standing_frame(seed + 10, half=True)
+    src = transform_points(_yaw_pose(rng.uniform(-8, 8), rng.uniform(-0.012, 0.012, 3)), shape)
+    centre = shape[rng.integers(len(shape))] + rng.normal(0, 0.01, 3)
+    radius = rng.uniform(0.05, 0.1)
+    dof = ("xyz_yaw", "se3")[seed % 2]
+    fit = register_local(src, other, centre, radius, dof=dof, grid_m=0.0)
+    ref = _plain_icp(src, other, centre, radius, dof)
+    assert (fit is None) == (ref is None)
+    if ref is not None:
+        np.testing.assert_allclose(fit[0], ref, atol=1e-12)

@@ -121,17 +121,25 @@ def _register_local(
     src = src[np.linalg.norm(src - centre, axis=1) <= radius]
     if len(src) < min_pairs:
         return None
-    tree_all = cKDTree(tgt)
+    tree_all, tree_src = cKDTree(tgt), cKDTree(src)
     T = np.eye(4)
     n = 0
+    cut, tree_piece = None, None
     for k in range(iters):
         gate = pair_m[0] + (pair_m[1] - pair_m[0]) * min(1.0, k / max(1, iters // 2))
         moved = src @ T[:3, :3].T + T[:3, 3]
-        piece = tgt[tree_all.query_ball_point(T[:3, :3] @ centre + T[:3, 3], radius)]
+        ball = tree_all.query_ball_point(T[:3, :3] @ centre + T[:3, 3], radius)
+        if ball != cut:  # most steps cut the same piece as the last: its tree is kept
+            cut, piece = ball, tgt[ball]
+            tree_piece = cKDTree(piece)
         if len(piece) < min_pairs:
             return None
-        d_st, j_st = cKDTree(piece).query(moved)
-        d_ts, j_ts = cKDTree(moved).query(piece)
+        # Pairs beyond the gate are dropped, so each search stops at the gate (a hair wider, so a pair at
+        # exactly the gate is found as by an unbounded search); nearer partners come out the same.
+        bound = gate * (1.0 + 1e-9)
+        d_st, j_st = tree_piece.query(moved, distance_upper_bound=bound)
+        # The moved source's nearest points to the piece are the source's nearest to the piece moved back.
+        d_ts, j_ts = tree_src.query((piece - T[:3, 3]) @ T[:3, :3], distance_upper_bound=bound)
         keep_s, keep_t = d_st <= gate, d_ts <= gate
         n = int(min(keep_s.sum(), keep_t.sum()))
         if n < min_pairs:
