@@ -3,6 +3,7 @@ reach (real Panda kinematics; stand-like clouds drawn here; fake adapted skills)
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from types import SimpleNamespace
 
@@ -12,6 +13,7 @@ import pytest
 from nodtamp.geometry import make_pose
 from nodtamp.perception import PointCloud
 from nodtamp.planning.turn_lookahead import (
+    Foreseen,
     choose_turn,
     circle_centre,
     insertion_axis,
@@ -26,6 +28,19 @@ from nodtamp.sim.kinematics import PandaKinematics
 from nodtamp.skills import HAND_OBJECT, OBJECT_OBJECT
 
 AXIS = np.array([0.5, 0.1])
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class _Adapted:
+    """The fields of an AdaptedSkill the look-ahead reads."""
+
+    skill: object
+    T_world_ee: np.ndarray
+    T_world_query: np.ndarray | None = None
+    constraints: dict = dataclasses.field(default_factory=dict)
+    bindings: dict = dataclasses.field(default_factory=dict)
+    corrections_used: tuple = ()
+    meta: dict = dataclasses.field(default_factory=dict)
 TOP_Z = 0.15
 TOP_DOWN = np.diag([1.0, -1.0, -1.0])
 
@@ -152,8 +167,7 @@ def _look(stand, hang_xy, hand_offset_m=0.0):
     def adapted(skill, poses):
         # Straight down onto the key pose, as the demo moved (demo_direction reads the query frames).
         down = np.stack([poses[-1] @ make_pose(np.eye(3), [0, 0, -0.05]), poses[-1]])
-        return SimpleNamespace(skill=SimpleNamespace(T_world_query=down), T_world_query=down, T_world_ee=poses,
-                               constraints={("tool", "gripper"): np.eye(4)}, bindings={}, corrections_used=())
+        return _Adapted(SimpleNamespace(T_world_query=down), poses, down, {("tool", "gripper"): np.eye(4)})
 
     def adapt(skill, clouds, bindings, constraints):
         return adapted(skill, hang if skill.mode != HAND_OBJECT else make_pose(TOP_DOWN, [0.4, -0.2, 0.1])[None])
@@ -207,3 +221,29 @@ def test_a_placement_out_of_reach_at_its_heading_is_turned_where_it_and_the_late
     k = int(round(np.degrees(turn.theta_rad) / 15.0)) % 24
     assert reach[k] and not reach[0]
     assert k == widest_run_middle(reach)
+
+
+def test_the_plan_takes_the_later_skill_as_the_turned_look_ahead_foresaw_it():
+    """The turned hang whose reach the look-ahead checked is the one given for that skill in the grasp it was
+    adapted in; another grasp, another minimum, or after keep(None), the skill is adapted afresh."""
+    turn, hang, _, _ = _look(_stand(), (1.05, 0.1))
+    assert turn.theta_rad != 0.0
+    np.testing.assert_allclose(turn.later.T_world_ee, turned(hang, turn.axis_xy, turn.theta_rad))
+    calls = []
+
+    def adapt(skill, clouds, bindings, state, rank=0):
+        calls.append(rank)
+        return _Adapted(skill, hang)
+
+    foreseen = Foreseen(adapt)
+    skill = turn.later.skill  # the demo skill the look-ahead adapted (a plan's candidates hold one each)
+    foreseen.keep(turn)
+    state = {("tool", "gripper"): np.eye(4) + 1e-12}
+    got = foreseen(skill, {}, {}, state)
+    assert calls == [] and got.meta["foreseen"] == 1.0
+    np.testing.assert_array_equal(got.T_world_ee, turn.later.T_world_ee)
+    other_grasp = {("tool", "gripper"): np.diag([-1.0, -1.0, 1.0, 1.0])}
+    assert foreseen(skill, {}, {}, other_grasp).T_world_ee is hang
+    assert foreseen(skill, {}, {}, state, rank=1).T_world_ee is hang
+    foreseen.keep(None)
+    assert foreseen(skill, {}, {}, state).T_world_ee is hang and calls == [0, 1, 0]

@@ -38,19 +38,13 @@ from nodtamp.planning.sweep import (
     sweep_collisions,
     sweep_message,
 )
-from nodtamp.planning.turn_lookahead import tracked_from_pre_pose, turn_for_later
+from nodtamp.planning.turn_lookahead import Foreseen, tracked_from_pre_pose, turn_for_later
 from nodtamp.sim.kinematics import PandaKinematics
 from nodtamp.skills import GRIPPER, HAND_OBJECT, AdaptationError, grasp_relation
 
 __all__ = [
-    "HALF_TURN_Z",
-    "HELD_GRIPPER_WIDTH_M",
-    "OPEN_GRIPPER_WIDTH_M",
-    "Refinement",
-    "RefineFailure",
-    "RefineSettings",
-    "StepFailure",
-    "refine_plan",
+    "HALF_TURN_Z", "HELD_GRIPPER_WIDTH_M", "OPEN_GRIPPER_WIDTH_M", "Refinement", "RefineFailure", "RefineSettings",
+    "StepFailure", "refine_plan",
 ]
 
 # Finger opening the planning scene assumes while an object is held (the plan is open loop: the true
@@ -118,7 +112,9 @@ class _Refiner:
         self, clouds: Mapping[str, Any], q_start: np.ndarray, adapt: Adapt, settings: RefineSettings,
         timer: StageTimer, messages: list[str], seed: int,
     ):
-        self.adapt, self.settings, self.timer, self.messages, self.seed = adapt, settings, timer, messages, seed
+        # A later skill a turn look-ahead adapted is taken as it foresaw it (turn_lookahead.Foreseen).
+        self.adapt = Foreseen(adapt)
+        self.settings, self.timer, self.messages, self.seed = settings, timer, messages, seed
         self.kin = PandaKinematics()
         self.steps: list[PlanStep] = []
         self.state: Mapping = {}
@@ -243,8 +239,10 @@ class _Refiner:
         hits = functools.partial(arm_hits_table, self.scene) if s.plan_motion else None
         trackable = functools.partial(tracked_from_pre_pose, self.kin, self.q, self.seed, s.approach_m, s.lift_m,
                                       s.retreat_m, arm_hits=hits)
-        a, message = turn_for_later(a, i_step, self.candidates, self.clouds, self.T_world_ee_grasp, self.adapt,
-                                    trackable)
+        self.adapt.keep(None)  # the look-ahead adapts on its own belief
+        a, message, turn = turn_for_later(a, i_step, self.candidates, self.clouds, self.T_world_ee_grasp,
+                                          self.adapt, trackable)
+        self.adapt.keep(turn)
         self.timer.add("adaptation", time.perf_counter() - t0)
         if message:
             self.messages.append(f"{action}: {message}")

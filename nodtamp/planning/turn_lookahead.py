@@ -10,7 +10,9 @@ the same hole; a square one is not).
 
 Looked ahead by adapting the later skills once on the belief after the placement (the placed object's
 cloud moved as the plan moves it): the pick of the object the later skill carries, then the later skill.
-Turning the placement turns the placed object, and the later skill with it.
+Turning the placement turns the placed object, and the later skill with it. That turned later skill is
+the one the plan then uses (:class:`Foreseen`): adapted again on the turned belief, it came out another
+way than the one whose reach the look-ahead had checked, often enough to miss the hook.
 """
 
 from __future__ import annotations
@@ -31,7 +33,7 @@ from nodtamp.planning.sweep import follow_ik, ik_or_none
 from nodtamp.skills import HAND_OBJECT, AdaptationError, Correction, CorrectionUse
 
 __all__ = [
-    "Trackable", "Turn", "choose_turn", "circle_centre", "insertion_axis", "later_skill_on", "rim_symmetry",
+    "Foreseen", "Trackable", "Turn", "choose_turn", "circle_centre", "insertion_axis", "later_skill_on", "rim_symmetry",
     "symmetric_under_turn", "tracked_from_pre_pose", "turn_for_later", "turned", "widest_run_middle",
 ]
 
@@ -59,12 +61,16 @@ LOOKAHEAD_PRE_POSES = 3
 @dataclass(frozen=True, eq=False)
 class Turn:
     """A placement turned by ``theta_rad`` about the vertical through ``axis_xy`` (2,) metres (world):
-    its TCP set-points ``T_world_ee`` (K, 4, 4); ``fired``: the later skill was out of reach as planned."""
+    its TCP set-points ``T_world_ee`` (K, 4, 4); ``fired``: the later skill was out of reach as planned.
+    ``later``: the later skill as the look-ahead adapted it, turned with the placement, and ``later_state``
+    the accumulated constraints it was adapted in (the look-ahead's pick of the object it carries)."""
 
     theta_rad: float
     axis_xy: np.ndarray
     T_world_ee: np.ndarray
     fired: bool = True
+    later: Any = None
+    later_state: Mapping | None = None
 
 
 def turned(T: np.ndarray, axis_xy: np.ndarray, theta: float) -> np.ndarray:
@@ -241,7 +247,7 @@ def choose_turn(
     # ToolHang: no IK for any pre-pose 3-16 cm above the hole at the planned heading, all of them at
     # 30 deg or more either way).
     if later_reaches(0.0) and trackable(poses, place_dir, False):
-        return Turn(0.0, axis, poses, fired=False)
+        return Turn(0.0, axis, poses, fired=False, later=a_later, later_state=a_pick.constraints)
     # Every turn either way, steps of TURN_STEP_DEG around the circle; the look-ahead's later skill is
     # adapted once, and the real one will be adapted again on the turned frame, so the turn taken is the
     # middle of the widest run of turns that pass, not the edge of one.
@@ -255,8 +261,49 @@ def choose_turn(
 
     k = widest_run_middle([passes(float(t)) for t in thetas])
     if k is None:
-        return Turn(0.0, axis, poses)
-    return Turn(float(thetas[k]), axis, turned(poses, axis, float(thetas[k])))
+        return Turn(0.0, axis, poses, later=a_later, later_state=a_pick.constraints)
+    theta = float(thetas[k])
+    return Turn(theta, axis, turned(poses, axis, theta), later=turned_skill(a_later, axis, theta),
+                later_state=a_pick.constraints)
+
+
+def turned_skill(a: Any, axis_xy: np.ndarray, theta: float) -> Any:
+    """The adapted skill ``a`` with its TCP and query-frame trajectories turned by ``theta`` (rad) about the
+    vertical through ``axis_xy`` (2,): the same skill on its target turned so (the held object's query frame
+    ``T_world_query0`` is not on the target and stays)."""
+    T_world_query = None if a.T_world_query is None else turned(a.T_world_query, axis_xy, theta)
+    return dataclasses.replace(a, T_world_ee=turned(a.T_world_ee, axis_xy, theta), T_world_query=T_world_query)
+
+
+class Foreseen:
+    """``adapt`` (the planner's skill adaptation, see ``nodtamp.planning.refine.Adapt``), except for the one
+    later skill a turn look-ahead adapted (:meth:`keep`): asked for that skill, with the same bindings, in
+    the accumulated constraints it was adapted in (the same grasp of the object it carries), the turned
+    look-ahead's answer is given, marked ``meta["foreseen"]``. The belief it was adapted on is the one the
+    plan reaches by then: the placed object's cloud moved by the turned placement, nothing else moved."""
+
+    def __init__(self, adapt: Callable[..., Any]):
+        self._adapt = adapt
+        self._kept: Turn | None = None
+
+    def __call__(self, skill: Any, clouds: Mapping[str, Any], bindings: Mapping[str, str], state: Mapping,
+                 rank: int = 0) -> Any:
+        t = self._kept
+        if (rank == 0 and t is not None and skill is t.later.skill and dict(bindings) == dict(t.later.bindings)
+                and _same_state(state, t.later_state)):
+            return dataclasses.replace(t.later, meta={**t.later.meta, "foreseen": 1.0})
+        if rank:
+            return self._adapt(skill, clouds, bindings, state, rank=rank)
+        return self._adapt(skill, clouds, bindings, state)
+
+    def keep(self, turn: Turn | None) -> None:
+        """Give ``turn.later`` from now on (None: forget the one kept)."""
+        self._kept = turn if turn is not None and turn.later is not None else None
+
+
+def _same_state(a: Mapping, b: Mapping | None) -> bool:
+    """Whether two accumulated-constraint maps hold the same relations (4x4 poses within 1e-9)."""
+    return b is not None and set(a) == set(b) and all(np.allclose(a[k], b[k], rtol=0.0, atol=1e-9) for k in a)
 
 
 def widest_run_middle(ok: Sequence[bool]) -> int | None:
@@ -286,24 +333,24 @@ def widest_run_middle(ok: Sequence[bool]) -> int | None:
 def turn_for_later(
     a: Any, i_step: int, candidates: Sequence[Any], clouds: Mapping[str, Any], T_world_ee_grasp: np.ndarray,
     adapt: Any, trackable: Trackable,
-) -> tuple[Any, str | None]:
+) -> tuple[Any, str | None, Turn | None]:
     """The adapted placement ``a`` of step ``i_step`` of a plan's ``candidates``, turned by
     :func:`choose_turn` where a later skill on the placed object needs it, with the ``turn_lookahead``
-    correction recorded on it where the look-ahead ran; and a message saying so where it was turned."""
+    correction recorded on it where the look-ahead ran; a message saying so where it was turned; and the
+    Turn (None where the look-ahead could not tell), whose ``later`` skill the plan is to use."""
     later = later_skill_on(candidates, i_step, a.bindings[a.skill.params[0]])
     if later is None:
-        return a, None
+        return a, None, None
     turn = choose_turn(a, a.bindings[a.skill.params[0]], a.bindings[a.skill.target], clouds, T_world_ee_grasp, later,
                        adapt, trackable)
     if turn is None:
-        return a, None
+        return a, None, None
     taken = turn.theta_rad != 0.0
     detail = {"turn_deg": float(np.degrees(turn.theta_rad))} if taken else {}
     used = (*a.corrections_used, CorrectionUse(Correction.TURN_LOOKAHEAD, turn.fired, taken, detail))
     if not taken:
-        return dataclasses.replace(a, corrections_used=used), None
-    T_world_query = None if a.T_world_query is None else turned(a.T_world_query, turn.axis_xy, turn.theta_rad)
+        return dataclasses.replace(a, corrections_used=used), None, turn
     message = (f"turned {detail['turn_deg']:+.0f} deg about the inserted part's axis, so that it and "
                f"{later[1].label} are in reach")
-    a = dataclasses.replace(a, T_world_ee=turn.T_world_ee, T_world_query=T_world_query, corrections_used=used)
-    return a, message
+    a = dataclasses.replace(turned_skill(a, turn.axis_xy, turn.theta_rad), corrections_used=used)
+    return a, message, turn
