@@ -37,6 +37,7 @@ class _Adapted:
     skill: object
     T_world_ee: np.ndarray
     T_world_query: np.ndarray | None = None
+    T_ee_query: np.ndarray | None = None
     constraints: dict = dataclasses.field(default_factory=dict)
     bindings: dict = dataclasses.field(default_factory=dict)
     corrections_used: tuple = ()
@@ -167,7 +168,7 @@ def _look(stand, hang_xy, hand_offset_m=0.0):
     def adapted(skill, poses):
         # Straight down onto the key pose, as the demo moved (demo_direction reads the query frames).
         down = np.stack([poses[-1] @ make_pose(np.eye(3), [0, 0, -0.05]), poses[-1]])
-        return _Adapted(SimpleNamespace(T_world_query=down), poses, down, {("tool", "gripper"): np.eye(4)})
+        return _Adapted(SimpleNamespace(T_world_query=down), poses, down, constraints={("tool", "gripper"): np.eye(4)})
 
     def adapt(skill, clouds, bindings, constraints):
         return adapted(skill, hang if skill.mode != HAND_OBJECT else make_pose(TOP_DOWN, [0.4, -0.2, 0.1])[None])
@@ -225,7 +226,8 @@ def test_a_placement_out_of_reach_at_its_heading_is_turned_where_it_and_the_late
 
 def test_the_plan_takes_the_later_skill_as_the_turned_look_ahead_foresaw_it():
     """The turned hang whose reach the look-ahead checked is the one given for that skill in the grasp it was
-    adapted in; another grasp, another minimum, or after keep(None), the skill is adapted afresh."""
+    adapted in (or that grasp turned half a turn, the hang's TCP turned with it); another grasp, another
+    minimum, or after keep(None), the skill is adapted afresh."""
     turn, hang, _, _ = _look(_stand(), (1.05, 0.1))
     assert turn.theta_rad != 0.0
     np.testing.assert_allclose(turn.later.T_world_ee, turned(hang, turn.axis_xy, turn.theta_rad))
@@ -242,7 +244,10 @@ def test_the_plan_takes_the_later_skill_as_the_turned_look_ahead_foresaw_it():
     got = foreseen(skill, {}, {}, state)
     assert calls == [] and got.meta["foreseen"] == 1.0
     np.testing.assert_array_equal(got.T_world_ee, turn.later.T_world_ee)
-    other_grasp = {("tool", "gripper"): np.diag([-1.0, -1.0, 1.0, 1.0])}
+    half_turn = np.diag([-1.0, -1.0, 1.0, 1.0])
+    variant = foreseen(skill, {}, {}, {("tool", "gripper"): half_turn})  # the pick's other grasp variant
+    np.testing.assert_allclose(variant.T_world_ee, turn.later.T_world_ee @ half_turn)
+    other_grasp = {("tool", "gripper"): make_pose(np.eye(3), [0.0, 0.0, 0.01])}
     assert foreseen(skill, {}, {}, other_grasp).T_world_ee is hang
     assert foreseen(skill, {}, {}, state, rank=1).T_world_ee is hang
     foreseen.keep(None)

@@ -278,8 +278,9 @@ def turned_skill(a: Any, axis_xy: np.ndarray, theta: float) -> Any:
 class Foreseen:
     """``adapt`` (the planner's skill adaptation, see ``nodtamp.planning.refine.Adapt``), except for the one
     later skill a turn look-ahead adapted (:meth:`keep`): asked for that skill, with the same bindings, in
-    the accumulated constraints it was adapted in (the same grasp of the object it carries), the turned
-    look-ahead's answer is given, marked ``meta["foreseen"]``. The belief it was adapted on is the one the
+    the accumulated constraints it was adapted in (the same grasp of the object it carries, or that grasp
+    turned half a turn about its approach axis, whose TCP poses turn the same way), the turned look-ahead's
+    answer is given, marked ``meta["foreseen"]``. The belief it was adapted on is the one the
     plan reaches by then: the placed object's cloud moved by the turned placement, nothing else moved."""
 
     def __init__(self, adapt: Callable[..., Any]):
@@ -289,9 +290,14 @@ class Foreseen:
     def __call__(self, skill: Any, clouds: Mapping[str, Any], bindings: Mapping[str, str], state: Mapping,
                  rank: int = 0) -> Any:
         t = self._kept
-        if (rank == 0 and t is not None and skill is t.later.skill and dict(bindings) == dict(t.later.bindings)
-                and _same_state(state, t.later_state)):
-            return dataclasses.replace(t.later, meta={**t.later.meta, "foreseen": 1.0})
+        if rank == 0 and t is not None and skill is t.later.skill and dict(bindings) == dict(t.later.bindings):
+            flipped = _grasps_flipped(state, t.later_state)
+            if flipped is not None:
+                a = t.later
+                if flipped:  # the carried object held by the other grasp variant: its TCP turned with it
+                    T_ee_query = None if a.T_ee_query is None else HALF_TURN_Z @ a.T_ee_query
+                    a = dataclasses.replace(a, T_world_ee=a.T_world_ee @ HALF_TURN_Z, T_ee_query=T_ee_query)
+                return dataclasses.replace(a, meta={**a.meta, "foreseen": 1.0})
         if rank:
             return self._adapt(skill, clouds, bindings, state, rank=rank)
         return self._adapt(skill, clouds, bindings, state)
@@ -301,9 +307,20 @@ class Foreseen:
         self._kept = turn if turn is not None and turn.later is not None else None
 
 
-def _same_state(a: Mapping, b: Mapping | None) -> bool:
-    """Whether two accumulated-constraint maps hold the same relations (4x4 poses within 1e-9)."""
-    return b is not None and set(a) == set(b) and all(np.allclose(a[k], b[k], rtol=0.0, atol=1e-9) for k in a)
+def _grasps_flipped(a: Mapping, b: Mapping | None) -> bool | None:
+    """Whether the accumulated-constraint maps ``a`` and ``b`` hold the same relations (4x4 poses within 1e-9):
+    False where they do, True where they do but for one grasp turned half a turn about its approach axis
+    (``a[k] = b[k] @ HALF_TURN_Z``, the other grasp variant of a pick), None otherwise."""
+    if b is None or set(a) != set(b):
+        return None
+    n_turned = 0
+    for k in a:
+        if np.allclose(a[k], b[k], rtol=0.0, atol=1e-9):
+            continue
+        if not np.allclose(a[k], np.asarray(b[k]) @ HALF_TURN_Z, rtol=0.0, atol=1e-9):
+            return None
+        n_turned += 1
+    return None if n_turned > 1 else n_turned == 1
 
 
 def widest_run_middle(ok: Sequence[bool]) -> int | None:
