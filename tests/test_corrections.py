@@ -211,11 +211,11 @@ def test_contact_shift_recentres_the_points_between_the_fingers():
     assert contact_shift(T_demo, wall, far, wall) is None
 
 
-def _pick_scene(demo_file: str, problem_file: str, seed: int, name: str):
-    """The first skill of ``demo_file``, the segmented clouds of ``problem_file``'s scene at ``seed``, and
-    the ground-truth pose (4, 4) and instance of its object ``name``."""
+def _pick_scene(demo_file: str, problem_file: str, seed: int, name: str, provider=load_model):
+    """The first skill of ``demo_file`` (its features from ``provider``'s fields), the segmented clouds of
+    ``problem_file``'s scene at ``seed``, and the ground-truth pose (4, 4) and instance of its object ``name``."""
     demo = read_demo(DEMO_DIR / demo_file)
-    pick = extract_skill(demo, segment_demo(demo)[0], load_model)
+    pick = extract_skill(demo, segment_demo(demo)[0], provider)
     problem = nodtamp.load_problem(ROOT / "problems" / problem_file)
     backend = make_backend(problem, seed)
     try:
@@ -417,18 +417,25 @@ def test_target_registration_recovers_a_key_pose_on_a_thin_target_seen_from_one_
 
 
 def test_a_grasp_the_field_puts_beside_the_object_falls_back_to_the_registered_demo_grasp():
-    """ToolHang seed 8, the tool lying flat as the cameras see it: the tool field's grasp lands beside the
-    handle bar (nothing between the pads, 54 mm / 150 deg off the ground-truth handle grasp); the fallback
-    takes the demo grasp on the registered tool cloud, within 15 mm (along the bar, where the grasp may
-    slide) and 5 deg."""
-    _require_weights("tool")
+    """ToolHang seed 8, the tool lying flat as the cameras see it, with the latent-frame tool field shipped
+    before the pca one (kept in results/issue23/weights/tool-random-views/; the shipped field grasps this
+    tool well): its grasp lands beside the handle bar (nothing between the pads, 54 mm / 150 deg off the
+    ground-truth handle grasp); the fallback takes the demo grasp on the registered tool cloud, within 15 mm
+    (along the bar, where the grasp may slide) and 5 deg."""
+    import functools
+
     from nodtamp.tasks.tool_hang import tool_grasp_tcp
 
-    pick, clouds, T_world_tool, tool = _pick_scene("tool_hang.npz", "tool_hang.pddl", 8, "tool")
+    old = ROOT / "results" / "issue23" / "weights" / "tool-random-views"
+    if not (old / "tool.pt").exists():
+        pytest.skip("the latent-frame tool field is not in this checkout")
+    provider = functools.partial(load_model, weights_dir=old)
+    pick, clouds, T_world_tool, tool = _pick_scene("tool_hang.npz", "tool_hang.pddl", 8, "tool", provider)
     want = T_world_tool @ tool_grasp_tcp(tool)
     errors = {}
     for on in (True, False):
-        a = adapt_skill(pick, clouds, settings=AdaptSettings(corrections=Corrections(grasp_check=on)))
+        a = adapt_skill(pick, clouds, model_provider=provider,
+                        settings=AdaptSettings(corrections=Corrections(grasp_check=on)))
         assert ("grasp_registration" in a.meta) is on
         assert a.corrections_summary().get("grasp_check") == ({"fired": True, "taken": True} if on else None)
         dt, dr = pose_distance(a.T_world_ee[-1], want)
