@@ -11,8 +11,8 @@ the same hole; a square one is not).
 Looked ahead by adapting the later skills once on the belief after the placement (the placed object's
 cloud moved as the plan moves it): the pick of the object the later skill carries, then the later skill.
 Turning the placement turns the placed object, and the later skill with it. That turned later skill is
-the one the plan then uses (:class:`Foreseen`): adapted again on the turned belief, it came out another
-way than the one whose reach the look-ahead had checked, often enough to miss the hook.
+the one the plan then uses (:class:`Foreseen`): adapting it again on the turned belief cost one more
+adaptation and gave another answer than the one whose reach the look-ahead had checked.
 """
 
 from __future__ import annotations
