@@ -63,7 +63,8 @@ class EncodedCloud:
     latent: (B, C, 3) equivariant latent; centre: (B, 3) cloud mean in metres (world frame);
     frame: (B, 3, 3) the cloud's principal frame for models with ``frame="pca"``, else None;
     points (B, N, 3) the centred cloud in network units and point_feats (B, N, C_l, 3) its per-point
-    equivariant features, for the local design (else None).
+    equivariant features, for the local design (else None); turn: (B, 3, 3) the latent frame's turn in its
+    own coordinates, settled on this cloud (``NDFConfig.frame_fit``), else None.
     """
 
     latent: torch.Tensor
@@ -71,3 +72,4 @@ class EncodedCloud:
     frame: torch.Tensor | None = None
     points: torch.Tensor | None = None
     point_feats: torch.Tensor | None = None
+    turn: torch.Tensor | None = None

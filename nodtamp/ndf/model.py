@@ -11,19 +11,17 @@ internally so its inputs are of order one.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import replace
 
 import torch
 from torch import nn
 
 from nodtamp.errors import InvalidInputError
+from nodtamp.ndf.config import NDFConfig
 from nodtamp.ndf.encoding import DecoderContext, EncodedCloud, LocalContext, linear_per_cloud
+from nodtamp.ndf.frame_fit import fit_spin
 from nodtamp.ndf.layers import VNLinear, VNLinearLeakyReLU, edge_features
 from nodtamp.ndf.local_features import gather_points, interpolation_weights
-
-FRAMES = ("latent", "pca")
-LOCAL_INVARIANTS = ("frame", "free")
-
 
 def principal_frame(points: torch.Tensor) -> torch.Tensor:
     """(B, 3, 3) rotations (columns: axes of decreasing spread) of centred clouds ``points`` (B, N, 3).
@@ -40,74 +38,6 @@ def principal_frame(points: torch.Tensor) -> torch.Tensor:
         axes = axes * torch.where(skew >= 0, 1.0, -1.0).to(axes.dtype)[:, None, :]
         third = torch.cross(axes[..., 0], axes[..., 1], dim=-1)
         return torch.stack([axes[..., 0], axes[..., 1], third], -1).to(points.dtype)
-
-
-@dataclass(frozen=True)
-class NDFConfig:
-    """Architecture of one NDF model.
-
-    latent_channels: C, vector channels of the latent (C, 3).
-    hidden: decoder width H; descriptor size per query point is ``n_blocks * H``.
-    k: neighbours for the local edge features.
-    coord_scale: metres -> network units (objects of ~0.1 m become ~1).
-    fourier_scale: frequency (per network unit) of the sinusoidal embedding of the query invariants.
-    iso_level_m: the predicted-distance level taken as the surface for occupancy, calibrated on
-        training shapes after training (a field still blurrier than a 4 mm wall puts its best
-        level slightly above zero).
-    frame: the equivariant frame the decoder reads the query in. "latent": Gram-Schmidt of two
-        learned latent directions (the weights shipped first). "pca": the cloud's principal axes,
-        signed by the third moment along each. A near-symmetric shape (cabinet, bin, stand) has a
-        near rank-1 latent, so the latent frame's second axis is noise: with the first cabinet
-        weights it turned a median 139 deg between 512-point resamples of one cabinet in one
-        pose, and in a 200-step probe the decoder could not fit
-        even that one cabinet (training accuracy below the all-empty rate after 200 steps, where
-        world coordinates fit it to 0.86). The principal axes are set by the whole cloud's
-        spread; their signs are not (a symmetric shape's third moments are zero), so the decoder
-        reads the query's unsigned coordinates along them. See ``nodtamp.bench.ndf_diagnostics``.
-    local_channels: C_l, vector channels kept per cloud point and read at each query from its
-        ``local_k`` nearest points (the "local" design, :mod:`nodtamp.ndf.local_features`); 0: the
-        global design (one latent per cloud, the first shipped weights).
-    local_invariants: how the decoder reads the local features: "frame", their coordinates (and the
-        query's offset from its patch) in the decoder frame F; "free", without any global frame: the
-        offset's products with each feature vector, their squared norms and the products of consecutive
-        channels (a frame that turns between views of one object does not reach these).
-    """
-
-    latent_channels: int = 64
-    edge_channels: int = 32
-    encoder_channels: int = 64
-    encoder_layers: int = 3
-    hidden: int = 96
-    n_blocks: int = 3
-    k: int = 10
-    coord_scale: float = 10.0
-    fourier_scale: float = 5.0
-    occupancy_temperature_m: float = 0.002
-    iso_level_m: float = 0.0
-    frame: str = "latent"
-    local_channels: int = 0
-    local_k: int = 8
-    local_invariants: str = "frame"
-
-    def __post_init__(self):
-        if self.frame not in FRAMES:
-            raise InvalidInputError("NDFConfig.frame", self.frame, f"one of {FRAMES}")
-        if self.local_channels < 0 or self.local_k < 1:
-            raise InvalidInputError("NDFConfig.local_channels / local_k", (self.local_channels, self.local_k),
-                                    "local_channels >= 0 (0: global design) and local_k >= 1")
-        if self.local_invariants not in LOCAL_INVARIANTS:
-            raise InvalidInputError("NDFConfig.local_invariants", self.local_invariants, f"one of {LOCAL_INVARIANTS}")
-
-    @property
-    def design(self) -> str:
-        """``"global"`` (one latent per cloud), ``"local"`` or ``"local-free"`` (per-point features read at
-        the query, in the decoder frame or frame-free)."""
-        if self.local_channels == 0:
-            return "global"
-        return "local-free" if self.local_invariants == "free" else "local"
-
-    def to_dict(self) -> dict:
-        return asdict(self)
 
 
 class VNPointNetEncoder(nn.Module):
@@ -213,16 +143,19 @@ class InvariantDecoder(nn.Module):
         dF = dF.abs() if signless else dF
         return self.fc_local(torch.cat([g, dF, (d * d).sum(-1, keepdim=True)], -1))
 
-    def canonical_frame(self, latent: torch.Tensor) -> torch.Tensor:
-        """(B, 3, 3) rotation whose columns rotate with the latent (B, C, 3)."""
+    def canonical_frame(self, latent: torch.Tensor, turn: torch.Tensor | None = None) -> torch.Tensor:
+        """(B, 3, 3) rotation whose columns rotate with the latent (B, C, 3), times ``turn`` (B, 3, 3), a
+        rotation in that frame's own coordinates (:mod:`nodtamp.ndf.frame_fit`), where given."""
         u = self.frame_dirs(latent)  # (B, 2, 3)
         b1 = u[:, 0] / u[:, 0].norm(dim=-1, keepdim=True).clamp_min(1e-6)
         u2 = u[:, 1] - (b1 * u[:, 1]).sum(-1, keepdim=True) * b1
         b2 = u2 / u2.norm(dim=-1, keepdim=True).clamp_min(1e-6)
-        return torch.stack([b1, b2, torch.cross(b1, b2, dim=-1)], dim=-1)
+        F = torch.stack([b1, b2, torch.cross(b1, b2, dim=-1)], dim=-1)
+        return F if turn is None else F @ turn.to(F.dtype)
 
     def context(self, latent: torch.Tensor, frame: torch.Tensor | None, centre: torch.Tensor,
-                points: torch.Tensor | None = None, point_feats: torch.Tensor | None = None) -> DecoderContext:
+                points: torch.Tensor | None = None, point_feats: torch.Tensor | None = None,
+                turn: torch.Tensor | None = None) -> DecoderContext:
         """The cloud-only terms of the first layer for latent (B, C, 3) (see :class:`DecoderContext`)."""
         H, C, B = self.embed.out_features, latent.shape[1], latent.shape[0]
         w = self.fc_in.weight  # (H, H + 1 + 2C): [embedding | |x|^2 | <x, z_c> | <z_c, W z>]
@@ -233,7 +166,7 @@ class InvariantDecoder(nn.Module):
         in_b = z_inv @ w_inv.T + self.fc_in.bias
         # embed(F^T x) = (E F^T) x + e: F's columns fold into the embedding's weight (latent frame only; the
         # principal frame's coordinates are taken unsigned first, which does not fold).
-        F = self.canonical_frame(latent) if frame is None else frame
+        F = self.canonical_frame(latent, turn) if frame is None else frame
         if frame is None:
             embed_w = (self.embed.weight @ F.transpose(1, 2)).contiguous()
         else:
@@ -274,15 +207,17 @@ class InvariantDecoder(nn.Module):
 
     def forward(self, query: torch.Tensor, latent: torch.Tensor, frame: torch.Tensor | None = None,
                 points: torch.Tensor | None = None,
-                point_feats: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
-        """frame: (B, 3, 3) the cloud's own frame (config ``frame="pca"``); None: from the latent.
+                point_feats: torch.Tensor | None = None,
+                turn: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """frame: (B, 3, 3) the cloud's own frame (config ``frame="pca"``); None: from the latent (turned by
+        ``turn`` (B, 3, 3) where given).
         points (B, N, 3) / point_feats (B, N, C_l, 3): the centred cloud and its per-point features (local
         design only)."""
         Q = query.shape[-2]
         net_p = (query * query).sum(-1, keepdim=True)
         net_z = torch.einsum("bqi,bci->bqc", query, latent)
         z_inv = (latent * self.z_dir(latent)).sum(-1)  # (B, C)
-        F = self.canonical_frame(latent) if frame is None else frame
+        F = self.canonical_frame(latent, turn) if frame is None else frame
         if frame is None:
             x_canonical = query @ F  # (B, Q, 3) = (F^T x)^T
         else:
@@ -328,29 +263,33 @@ class NDFModel(nn.Module):
         frame = principal_frame(points) if self.cfg.frame == "pca" else None
         latent, point_feats = self.encoder(points)
         local = point_feats is not None
-        return EncodedCloud(latent=latent, centre=centre, frame=frame, points=points if local else None,
-                            point_feats=point_feats)
+        enc = EncodedCloud(latent=latent, centre=centre, frame=frame, points=points if local else None,
+                           point_feats=point_feats)
+        if self.cfg.frame_fit == "spin" and frame is None and not self.training:
+            enc = replace(enc, turn=fit_spin(self, enc, cloud))
+        return enc
 
     def decoder_frame(self, enc: EncodedCloud) -> torch.Tensor:
         """(B, 3, 3) the frame the decoder reads queries in (columns: world directions)."""
-        return self.decoder.canonical_frame(enc.latent) if enc.frame is None else enc.frame
+        return self.decoder.canonical_frame(enc.latent, enc.turn) if enc.frame is None else enc.frame
 
     def _decode(self, enc: EncodedCloud, query: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         if query.ndim == 2:
             query = query.unsqueeze(0)
         q = (query - enc.centre[:, None]) * self.cfg.coord_scale
-        latent, frame, points, feats = enc.latent, enc.frame, enc.points, enc.point_feats
+        latent, frame, points, feats, turn = enc.latent, enc.frame, enc.points, enc.point_feats, enc.turn
         if latent.shape[0] == 1 and q.shape[0] > 1:
             B = q.shape[0]
             latent = latent.expand(B, -1, -1)
             frame = None if frame is None else frame.expand(B, -1, -1)
+            turn = None if turn is None else turn.expand(B, -1, -1)
             points = None if points is None else points.expand(B, -1, -1)
             feats = None if feats is None else feats.expand(B, -1, -1, -1)
-        return self.decoder(q, latent, frame, points, feats)
+        return self.decoder(q, latent, frame, points, feats, turn)
 
     def decoder_context(self, enc: EncodedCloud) -> DecoderContext:
         """The decoder's cloud-only terms, computed once per encoded cloud (see :class:`DecoderContext`)."""
-        return self.decoder.context(enc.latent, enc.frame, enc.centre, enc.points, enc.point_feats)
+        return self.decoder.context(enc.latent, enc.frame, enc.centre, enc.points, enc.point_feats, enc.turn)
 
     def context_descriptors(self, ctx: DecoderContext, query: torch.Tensor) -> torch.Tensor:
         """:meth:`point_descriptors` from a :class:`DecoderContext`: (B, Q, D), each L2-normalised; query

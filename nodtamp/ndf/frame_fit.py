@@ -1,0 +1,72 @@
+"""Settling the latent frame on an observed cloud by the field's own reconstruction (``frame_fit="spin"``).
+
+A global field reads each query in a frame F made from two learned latent directions (Gram-Schmidt,
+:meth:`~nodtamp.ndf.model.InvariantDecoder.canonical_frame`). On the tabletop's partial views of a mug the
+first axis is steady, but the frame's turn about it is not: the second direction is a weak combination of
+the latent, and a view that hides part of the handle turns it by tens of degrees (34-142 deg from the
+demo's frame on 4 of the 9 perceived MugPicking test mugs). Every descriptor then reads the query in a
+turned frame and differs from the demo's as much as another object's would.
+
+The fit keeps the latent and chooses the turn R about F's first axis for which the decoder, reading the
+cloud in F R, reconstructs that cloud best: the mean absolute predicted signed distance at the cloud's own
+points, over a grid of :data:`SPIN_STEP_DEG` and refined by a parabola through the best grid angle and its
+neighbours. The cost is a function of the cloud alone and invariant to moving it, so the settled frame
+still rotates with the cloud (the field stays SE(3)-equivariant). A shape the field reconstructs nearly as
+well upside down keeps that ambiguity (the half-turn about the first axis).
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from typing import TYPE_CHECKING
+
+import numpy as np
+import torch
+
+if TYPE_CHECKING:
+    from nodtamp.ndf.encoding import EncodedCloud
+    from nodtamp.ndf.model import NDFModel
+
+__all__ = ["SPIN_STEP_DEG", "fit_spin", "spin_costs", "turn_about_first_axis"]
+
+SPIN_STEP_DEG = 10.0
+
+
+def turn_about_first_axis(angles_rad: torch.Tensor) -> torch.Tensor:
+    """(A, 3, 3) rotations about the frame's first axis by ``angles_rad`` (A,)."""
+    c, s = torch.cos(angles_rad), torch.sin(angles_rad)
+    one, zero = torch.ones_like(c), torch.zeros_like(c)
+    return torch.stack([torch.stack([one, zero, zero], -1), torch.stack([zero, c, -s], -1),
+                        torch.stack([zero, s, c], -1)], -2)
+
+
+def spin_costs(model: NDFModel, enc: EncodedCloud, cloud: torch.Tensor, angles_rad: torch.Tensor) -> torch.Tensor:
+    """(B, A) mean |signed distance| (metres) the decoder predicts at the points of ``cloud`` (B, N, 3),
+    metres, world frame, with the latent frame of ``enc`` turned by each of ``angles_rad`` (A,)."""
+    B = enc.latent.shape[0]
+    R = turn_about_first_axis(angles_rad.to(enc.latent.dtype))
+    out = []
+    with torch.no_grad():
+        for r in R:
+            sd = model.signed_distance(replace(enc, turn=r.expand(B, 3, 3)), cloud.to(enc.latent.dtype))
+            out.append(sd.abs().mean(-1))
+    return torch.stack(out, -1)
+
+
+def fit_spin(model: NDFModel, enc: EncodedCloud, cloud: torch.Tensor) -> torch.Tensor:
+    """(B, 3, 3) the turn about the latent frame's first axis that best reconstructs ``cloud`` ((N, 3) or
+    (B, N, 3), metres, world frame: the cloud ``enc`` encodes)."""
+    pts = cloud if cloud.ndim == 3 else cloud.unsqueeze(0)
+    step = np.radians(SPIN_STEP_DEG)
+    grid = torch.arange(0.0, 2 * np.pi - 1e-9, step, dtype=torch.float64)
+    cost = spin_costs(model, enc, pts, grid).double()  # (B, A)
+    k = cost.argmin(-1)
+    A = len(grid)
+    c0 = cost.gather(1, k[:, None])[:, 0]
+    cm = cost.gather(1, ((k - 1) % A)[:, None])[:, 0]
+    cp = cost.gather(1, ((k + 1) % A)[:, None])[:, 0]
+    curv = cm - 2 * c0 + cp
+    # The vertex of the parabola through the three; a flat or concave triple keeps the grid angle.
+    shift = torch.where(curv > 1e-12, 0.5 * (cm - cp) / curv.clamp_min(1e-12), torch.zeros_like(curv))
+    angle = grid[k] + shift.clamp(-0.5, 0.5) * step
+    return turn_about_first_axis(angle).to(enc.latent.dtype)
