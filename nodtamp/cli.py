@@ -36,7 +36,8 @@ def _cmd_train_ndf(args: argparse.Namespace) -> int:
     train_ndf(args.category, args.steps, seed=args.seed, run_dir=args.run_dir, threads=args.threads,
               frame=args.frame, export=not args.no_export, design=args.design, device=args.device,
               out_dir=args.out_dir, init_from=args.init_from, consistency=args.consistency, lr=args.lr,
-              lr_final=args.lr_final, tabletop_views=args.tabletop_views, partial_fraction=args.partial_fraction)
+              lr_final=args.lr_final, tabletop_views=args.tabletop_views, partial_fraction=args.partial_fraction,
+              frame_fit=args.frame_fit)
     return 0
 
 
@@ -155,6 +156,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-export", action="store_true", help="do not overwrite the shipped weights")
     p.add_argument("--frame", default="latent", choices=("latent", "pca"),
                    help="the decoder's equivariant frame (nodtamp.ndf.model.NDFConfig.frame)")
+    p.add_argument("--frame-fit", default=None, choices=("none", "spin"),
+                   help="settle the latent frame on each cloud by the field's reconstruction (NDFConfig.frame_fit; "
+                        "inference only); default: none, or the --init-from file's")
     # nodtamp.ndf.training_run.DESIGNS, spelled out: importing nodtamp.ndf loads torch (tests keep them equal).
     p.add_argument("--design", default="global", choices=("global", "local", "local-free"),
                    help="global: one latent per cloud; local: per-point features read at each query "

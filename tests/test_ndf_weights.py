@@ -119,3 +119,5 @@ def test_the_provenance_command_remakes_the_run():
     tuned = TrainConfig(category="mug", steps=2000, init_from="w/mug.pt", consistency_weight=0.1, lr=3e-4)
     assert _command(tuned) == ("nodtamp train-ndf --category mug --steps 2000 --init-from w/mug.pt "
                                "--consistency 0.1 --lr 0.0003")
+    settled = TrainConfig(category="mug", steps=10, model=NDFConfig(frame_fit="spin"))
+    assert _command(settled) == "nodtamp train-ndf --category mug --steps 10 --frame-fit spin"

@@ -18,7 +18,7 @@ def train_ndf(category: str, steps: int, *, seed: int = 0, run_dir: str | None =
               frame: str = "latent", export: bool = True, design: str = "global", device: str = "cpu",
               out_dir: str | None = None, init_from: str | None = None, consistency: float = 0.0,
               lr: float | None = None, lr_final: float | None = None, tabletop_views: float = 0.0,
-              partial_fraction: float | None = None) -> None:
+              partial_fraction: float | None = None, frame_fit: str | None = None) -> None:
     """Train the descriptor field of ``category`` (resuming from ``run_dir``), calibrate its iso level,
     report occupancy IoU and (``export``) write the weights with their provenance JSON (to ``out_dir``,
     default the shipped weights folder).
@@ -27,7 +27,8 @@ def train_ndf(category: str, steps: int, *, seed: int = 0, run_dir: str | None =
     ``frame`` are then unused); ``consistency``: the weight of the descriptor-consistency term
     (:class:`~nodtamp.ndf.training.TrainConfig`); ``lr`` / ``lr_final``: the step sizes' cosine schedule
     (default: TrainConfig's); ``tabletop_views`` / ``partial_fraction``: TrainConfig's fields of those names
-    (which partial views the clouds are, and how many of the clouds)."""
+    (which partial views the clouds are, and how many of the clouds); ``frame_fit``: the weights'
+    ``NDFConfig.frame_fit`` (default: "none", or the ``init_from`` file's)."""
     import dataclasses
 
     import torch
@@ -50,6 +51,8 @@ def train_ndf(category: str, steps: int, *, seed: int = 0, run_dir: str | None =
         model_cfg = read_weights(Path(init_from), category).cfg
         design = "local-free" if model_cfg.local_invariants == "free" and model_cfg.local_channels else (
             "local" if model_cfg.local_channels else "global")
+    if frame_fit is not None:
+        model_cfg = dataclasses.replace(model_cfg, frame_fit=frame_fit)
     if not 0.0 <= tabletop_views <= 1.0:
         raise InvalidInputError("--tabletop-views", tabletop_views, "a fraction in [0, 1]")
     if partial_fraction is not None and not 0.0 <= partial_fraction <= 1.0:

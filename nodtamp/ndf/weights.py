@@ -67,6 +67,8 @@ def _command(cfg: Any) -> str:
     else:
         cmd += f" --frame {cfg.model.frame}" if cfg.model.frame != "latent" else ""
         cmd += f" --design {cfg.model.design}" if cfg.model.design != "global" else ""
+    if getattr(cfg.model, "frame_fit", "none") != "none":
+        cmd += f" --frame-fit {cfg.model.frame_fit}"
     if getattr(cfg, "consistency_weight", 0.0):
         cmd += f" --consistency {cfg.consistency_weight:g}"
     for flag, name, default in (("--lr", "lr", 1e-3), ("--lr-final", "lr_final", 1e-4),
