@@ -83,7 +83,7 @@ def test_the_shipped_mug_field_settles_the_perceived_test_mugs_frame_as_the_demo
 
     def frame_in_object(points, R_world_obj):
         with torch.no_grad():
-            enc = model.encode(torch.as_tensor(np.asarray(points), dtype=torch.float32))
+            enc = model.encode(torch.as_tensor(np.array(points), dtype=torch.float32))
         return R_world_obj.T @ model.decoder_frame(enc)[0].double().numpy()
 
     demo = read_demo(DEMO_DIR / "mug_handle_cabinet.npz")

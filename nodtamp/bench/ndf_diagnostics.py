@@ -177,7 +177,8 @@ def descriptor_noise(model: NDFModel, seed: int = 1, samples: int = 4, n_points:
                 return model.encode(pts)
             idx = np.stack([rng.choice(len(P), subset_points, replace=False) for _ in range(k)])
             enc = model.encode(pts[torch.as_tensor(idx)])
-        return dataclasses.replace(enc, latent=enc.latent.mean(0, keepdim=True), centre=pts.mean(0, keepdim=True))
+            mean = dataclasses.replace(enc, latent=enc.latent.mean(0, keepdim=True), centre=pts.mean(0, keepdim=True))
+            return model.settle_frame(mean, pts)
 
     def z(enc, T: np.ndarray) -> np.ndarray:
         with torch.no_grad():

@@ -23,6 +23,7 @@ from nodtamp.ndf.frame_fit import fit_spin
 from nodtamp.ndf.layers import VNLinear, VNLinearLeakyReLU, edge_features
 from nodtamp.ndf.local_features import gather_points, interpolation_weights
 
+
 def principal_frame(points: torch.Tensor) -> torch.Tensor:
     """(B, 3, 3) rotations (columns: axes of decreasing spread) of centred clouds ``points`` (B, N, 3).
 
@@ -265,7 +266,14 @@ class NDFModel(nn.Module):
         local = point_feats is not None
         enc = EncodedCloud(latent=latent, centre=centre, frame=frame, points=points if local else None,
                            point_feats=point_feats)
-        if self.cfg.frame_fit == "spin" and frame is None and not self.training:
+        return enc if self.training else self.settle_frame(enc, cloud)
+
+    def settle_frame(self, enc: EncodedCloud, cloud: torch.Tensor) -> EncodedCloud:
+        """``enc`` with its latent frame settled on ``cloud`` ((N, 3) or (B, N, 3) metres, the cloud it
+        encodes) as ``cfg.frame_fit`` says; unchanged for "none" and for a principal frame. Any earlier turn
+        is dropped first (an encoding whose latent was changed, e.g. averaged, is settled afresh)."""
+        enc = replace(enc, turn=None)
+        if self.cfg.frame_fit == "spin" and enc.frame is None:
             enc = replace(enc, turn=fit_spin(self, enc, cloud))
         return enc
 
