@@ -45,17 +45,22 @@ __all__ = ["FAST_ADAPT", "AdaptBudget", "SolveSettings", "solve"]
 @dataclass(frozen=True)
 class AdaptBudget:
     """An ndf-optimize budget: random starts, iterations of the random-start solves, trajectory
-    refinement steps (None: the refiner's default)."""
+    refinement steps (None: the refiner's default); ``n_starts_se3``: the starts of a full SE(3) pose search
+    (the upright prior off; None: ``n_starts``)."""
 
     n_starts: int
     iters: int
     refine_iters: int | None = None
+    n_starts_se3: int | None = None
 
 
 # ndf-optimize budget of solve: a third of the AdaptSettings defaults' time at the same grasp errors on the
 # held-out mugs (measured, see docs). Refinement steps None: the refiner's default (8 Gauss-Newton steps; it
 # was 40 Adam steps).
-FAST_ADAPT = AdaptBudget(n_starts=8, iters=80, refine_iters=None)
+# The full SE(3) search (the paper's, every correction off) draws its starts' rotations from all of SO(3),
+# not from headings alone: with 8 of them the perceived rim picks of the held-out mugs missed the true grasp's
+# basin on 2 of 9 (a found grasp scoring worse than the true one), with 12 or 16 on none.
+FAST_ADAPT = AdaptBudget(n_starts=8, iters=80, refine_iters=None, n_starts_se3=16)
 
 
 @dataclass(frozen=True)
@@ -97,7 +102,10 @@ def _adapt_settings(method: Method, settings: SolveSettings, seed: int) -> Any:
     if method.corrections:
         return adapt
     on = {c: True for c in method.with_corrections}
-    return dataclasses.replace(adapt, corrections=dataclasses.replace(Corrections.off(), **on))
+    adapt = dataclasses.replace(adapt, corrections=dataclasses.replace(Corrections.off(), **on))
+    if settings.adapt is None and not adapt.corrections.upright_prior and FAST_ADAPT.n_starts_se3:
+        adapt = dataclasses.replace(adapt, n_starts=FAST_ADAPT.n_starts_se3)
+    return adapt
 
 
 def _refine_settings(method: Method, settings: SolveSettings, adapt_settings: Any) -> Any:

@@ -158,11 +158,14 @@ def test_ours_paper_runs_with_every_correction_off(library):
     """The paper's method alone: the same pipeline, every correction off, and no step reports one taken."""
     from nodtamp.methods import METHODS
     from nodtamp.skills import Corrections
-    from nodtamp.solve import _adapt_settings
+    from nodtamp.solve import FAST_ADAPT, _adapt_settings
 
     off = _adapt_settings(METHODS["ours-paper"], SolveSettings(), seed=0)
     assert off.corrections == Corrections.off()
     assert _adapt_settings(METHODS["ours"], SolveSettings(), seed=0).corrections != off.corrections
+    # The full SE(3) search gets its own starts; the upright (yaw-only) search keeps solve's default.
+    assert off.n_starts == FAST_ADAPT.n_starts_se3
+    assert _adapt_settings(METHODS["ours"], SolveSettings(), seed=0).n_starts == FAST_ADAPT.n_starts
     problem = nodtamp.load_problem(PROBLEMS / "mug_picking.pddl")
     sol = solve(problem, seed=2, method="ours-paper", library=library, backend_factory=make_backend)
     try:
