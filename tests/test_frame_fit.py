@@ -52,10 +52,10 @@ def test_the_fit_returns_the_turn_of_least_reconstruction_error(spin_model):
     finally:
         spin_model.eval()
     assert raw.turn is None
-    turn = fit_spin(spin_model, raw, P)
+    turn = fit_spin(spin_model.signed_distance, raw, P)
     fine = torch.linspace(0.0, 2 * np.pi, 721)[:-1]
-    costs = spin_costs(spin_model, raw, P[None], fine)[0]
-    chosen = float(spin_costs(spin_model, replace(raw, turn=turn), P[None], torch.zeros(1))[0, 0])
+    costs = spin_costs(spin_model.signed_distance, raw, P[None], fine)[0]
+    chosen = float(spin_costs(spin_model.signed_distance, replace(raw, turn=turn), P[None], torch.zeros(1))[0, 0])
     # Near the finest scan's best: the grid and its parabola, not an exhaustive search.
     assert chosen <= float(costs.min()) + 0.1 * float(costs.max() - costs.min())
     # The turn is about the first axis only.

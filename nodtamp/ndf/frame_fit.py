@@ -17,17 +17,19 @@ well upside down keeps that ambiguity (the half-turn about the first axis).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import replace
-from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
 
-if TYPE_CHECKING:
-    from nodtamp.ndf.encoding import EncodedCloud
-    from nodtamp.ndf.model import NDFModel
+from nodtamp.ndf.encoding import EncodedCloud
 
-__all__ = ["SPIN_STEP_DEG", "fit_spin", "spin_costs", "turn_about_first_axis"]
+# (encoded cloud, query points (B, Q, 3) metres, world frame) -> predicted signed distance (B, Q) metres:
+# ``NDFModel.signed_distance``.
+SignedDistance = Callable[[EncodedCloud, torch.Tensor], torch.Tensor]
+
+__all__ = ["SPIN_STEP_DEG", "SignedDistance", "fit_spin", "spin_costs", "turn_about_first_axis"]
 
 SPIN_STEP_DEG = 10.0
 
@@ -40,26 +42,27 @@ def turn_about_first_axis(angles_rad: torch.Tensor) -> torch.Tensor:
                         torch.stack([zero, s, c], -1)], -2)
 
 
-def spin_costs(model: NDFModel, enc: EncodedCloud, cloud: torch.Tensor, angles_rad: torch.Tensor) -> torch.Tensor:
-    """(B, A) mean |signed distance| (metres) the decoder predicts at the points of ``cloud`` (B, N, 3),
+def spin_costs(signed_distance: SignedDistance, enc: EncodedCloud, cloud: torch.Tensor,
+               angles_rad: torch.Tensor) -> torch.Tensor:
+    """(B, A) mean |signed distance| (metres) the field predicts at the points of ``cloud`` (B, N, 3),
     metres, world frame, with the latent frame of ``enc`` turned by each of ``angles_rad`` (A,)."""
     B = enc.latent.shape[0]
     R = turn_about_first_axis(angles_rad.to(enc.latent.dtype))
     out = []
     with torch.no_grad():
         for r in R:
-            sd = model.signed_distance(replace(enc, turn=r.expand(B, 3, 3)), cloud.to(enc.latent.dtype))
+            sd = signed_distance(replace(enc, turn=r.expand(B, 3, 3)), cloud.to(enc.latent.dtype))
             out.append(sd.abs().mean(-1))
     return torch.stack(out, -1)
 
 
-def fit_spin(model: NDFModel, enc: EncodedCloud, cloud: torch.Tensor) -> torch.Tensor:
+def fit_spin(signed_distance: SignedDistance, enc: EncodedCloud, cloud: torch.Tensor) -> torch.Tensor:
     """(B, 3, 3) the turn about the latent frame's first axis that best reconstructs ``cloud`` ((N, 3) or
     (B, N, 3), metres, world frame: the cloud ``enc`` encodes)."""
     pts = cloud if cloud.ndim == 3 else cloud.unsqueeze(0)
     step = np.radians(SPIN_STEP_DEG)
     grid = torch.arange(0.0, 2 * np.pi - 1e-9, step, dtype=torch.float64)
-    cost = spin_costs(model, enc, pts, grid).double()  # (B, A)
+    cost = spin_costs(signed_distance, enc, pts, grid).double()  # (B, A)
     k = cost.argmin(-1)
     A = len(grid)
     c0 = cost.gather(1, k[:, None])[:, 0]

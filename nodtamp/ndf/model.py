@@ -274,7 +274,7 @@ class NDFModel(nn.Module):
         is dropped first (an encoding whose latent was changed, e.g. averaged, is settled afresh)."""
         enc = replace(enc, turn=None)
         if self.cfg.frame_fit == "spin" and enc.frame is None:
-            enc = replace(enc, turn=fit_spin(self, enc, cloud))
+            enc = replace(enc, turn=fit_spin(self.signed_distance, enc, cloud))
         return enc
 
     def decoder_frame(self, enc: EncodedCloud) -> torch.Tensor:
