@@ -29,9 +29,11 @@ from nodtamp.ndf.encoding import EncodedCloud
 # ``NDFModel.signed_distance``.
 SignedDistance = Callable[[EncodedCloud, torch.Tensor], torch.Tensor]
 
-__all__ = ["SPIN_STEP_DEG", "SignedDistance", "fit_spin", "spin_costs", "turn_about_first_axis"]
+__all__ = ["FIT_POINTS", "SPIN_STEP_DEG", "SignedDistance", "fit_spin", "spin_costs", "turn_about_first_axis"]
 
 SPIN_STEP_DEG = 10.0
+# At most this many of the cloud's points score each turn.
+FIT_POINTS = 512
 
 
 def turn_about_first_axis(angles_rad: torch.Tensor) -> torch.Tensor:
@@ -45,21 +47,29 @@ def turn_about_first_axis(angles_rad: torch.Tensor) -> torch.Tensor:
 def spin_costs(signed_distance: SignedDistance, enc: EncodedCloud, cloud: torch.Tensor,
                angles_rad: torch.Tensor) -> torch.Tensor:
     """(B, A) mean |signed distance| (metres) the field predicts at the points of ``cloud`` (B, N, 3),
-    metres, world frame, with the latent frame of ``enc`` turned by each of ``angles_rad`` (A,)."""
-    B = enc.latent.shape[0]
-    R = turn_about_first_axis(angles_rad.to(enc.latent.dtype))
-    out = []
+    metres, world frame, with the latent frame of ``enc`` turned by each of ``angles_rad`` (A,). All A
+    turns go through the decoder as one batch of A * B clouds."""
+    B, A = enc.latent.shape[0], len(angles_rad)
+    R = turn_about_first_axis(angles_rad.to(enc.latent.dtype))  # (A, 3, 3)
+
+    def tiled(x: torch.Tensor | None) -> torch.Tensor | None:  # (B, ...) -> (A * B, ...), turn-major
+        return None if x is None else x.repeat(A, *([1] * (x.ndim - 1)))
+
+    batch = replace(enc, latent=tiled(enc.latent), centre=tiled(enc.centre), frame=tiled(enc.frame),
+                    points=tiled(enc.points), point_feats=tiled(enc.point_feats),
+                    turn=R.repeat_interleave(B, dim=0))
     with torch.no_grad():
-        for r in R:
-            sd = signed_distance(replace(enc, turn=r.expand(B, 3, 3)), cloud.to(enc.latent.dtype))
-            out.append(sd.abs().mean(-1))
-    return torch.stack(out, -1)
+        sd = signed_distance(batch, tiled(cloud.to(enc.latent.dtype)))  # (A * B, N)
+    return sd.abs().mean(-1).reshape(A, B).T
 
 
 def fit_spin(signed_distance: SignedDistance, enc: EncodedCloud, cloud: torch.Tensor) -> torch.Tensor:
     """(B, 3, 3) the turn about the latent frame's first axis that best reconstructs ``cloud`` ((N, 3) or
     (B, N, 3), metres, world frame: the cloud ``enc`` encodes)."""
     pts = cloud if cloud.ndim == 3 else cloud.unsqueeze(0)
+    # Every k-th point (the cloud's own order: the same points however the cloud is moved) keeps the cost a
+    # function of the cloud alone at a quarter of the decoder passes.
+    pts = pts[:, :: max(1, -(-pts.shape[1] // FIT_POINTS))]
     step = np.radians(SPIN_STEP_DEG)
     grid = torch.arange(0.0, 2 * np.pi - 1e-9, step, dtype=torch.float64)
     cost = spin_costs(signed_distance, enc, pts, grid).double()  # (B, A)
