@@ -67,8 +67,8 @@ def fit_spin(signed_distance: SignedDistance, enc: EncodedCloud, cloud: torch.Te
     """(B, 3, 3) the turn about the latent frame's first axis that best reconstructs ``cloud`` ((N, 3) or
     (B, N, 3), metres, world frame: the cloud ``enc`` encodes)."""
     pts = cloud if cloud.ndim == 3 else cloud.unsqueeze(0)
-    # Every k-th point (the cloud's own order: the same points however the cloud is moved) keeps the cost a
-    # function of the cloud alone at a quarter of the decoder passes.
+    # Every k-th point, at most FIT_POINTS of them: chosen by the cloud's own order, so the same points
+    # however the cloud is moved, and the cost stays a function of the cloud alone.
     pts = pts[:, :: max(1, -(-pts.shape[1] // FIT_POINTS))]
     step = np.radians(SPIN_STEP_DEG)
     grid = torch.arange(0.0, 2 * np.pi - 1e-9, step, dtype=torch.float64)
