@@ -116,11 +116,13 @@ class Solution:
     def corrections_used(self) -> list[dict[str, Any]]:
         """Per planned step, the adaptation corrections outside the paper that fired and were taken:
         ``{"action": "pick mug_0", "label": "mug_handle_pick", "corrections": {"grasp_check":
-        {"fired": True, "taken": False}, ...}}`` (``AdaptedSkill.corrections_summary``)."""
+        {"fired": True, "taken": False}, ...}, "detail": {"grasp_check": {"field_mismatch_m": 0.004, ...}}}``
+        (``AdaptedSkill.corrections_summary``, ``corrections_detail``)."""
         if self.plan is None:
             return []
         return [
-            {"action": s.action, "label": s.label, "corrections": s.adapted.corrections_summary()}
+            {"action": s.action, "label": s.label, "corrections": s.adapted.corrections_summary(),
+             "detail": s.adapted.corrections_detail()}
             for s in self.plan.steps
         ]
 

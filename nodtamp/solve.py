@@ -45,13 +45,14 @@ __all__ = ["FAST_ADAPT", "AdaptBudget", "SolveSettings", "solve"]
 @dataclass(frozen=True)
 class AdaptBudget:
     """An ndf-optimize budget: random starts, iterations of the random-start solves, trajectory
-    refinement steps (None: the refiner's default); ``n_starts_se3``: the starts of a full SE(3) pose search
-    (the upright prior off; None: ``n_starts``)."""
+    refinement steps (None: the refiner's default); ``n_starts_se3`` / ``iters_se3``: the starts and
+    iterations of a full SE(3) pose search (the upright prior off; None: ``n_starts`` / ``iters``)."""
 
     n_starts: int
     iters: int
     refine_iters: int | None = None
     n_starts_se3: int | None = None
+    iters_se3: int | None = None
 
 
 # ndf-optimize budget of solve: a third of the AdaptSettings defaults' time at the same grasp errors on the
@@ -59,8 +60,12 @@ class AdaptBudget:
 # was 40 Adam steps).
 # The full SE(3) search (the paper's, every correction off) draws its starts' rotations from all of SO(3),
 # not from headings alone: with 8 of them the perceived rim picks of the held-out mugs missed the true grasp's
-# basin on 2 of 9 (a found grasp scoring worse than the true one), with 12 or 16 on none.
-FAST_ADAPT = AdaptBudget(n_starts=8, iters=80, refine_iters=None, n_starts_se3=16)
+# basin on 2 of 9 (a found grasp scoring worse than the true one), with 12 or 16 on none. Its starts also lie
+# farther from their basins, and 80 iterations left placements short of them: a peg's query frame over its
+# stand found at 2-4 times the true pose's descriptor distance, tilted 22-111 deg, where 300 iterations (the
+# AdaptSettings default) reach below the true pose's distance (measured on ToolHang development scenes;
+# MugInsertion there: 10 of 20 -> 13 with 150 iterations, 15 with 300).
+FAST_ADAPT = AdaptBudget(n_starts=8, iters=80, refine_iters=None, n_starts_se3=16, iters_se3=300)
 
 
 @dataclass(frozen=True)
@@ -103,8 +108,9 @@ def _adapt_settings(method: Method, settings: SolveSettings, seed: int) -> Any:
         return adapt
     on = {c: True for c in method.with_corrections}
     adapt = dataclasses.replace(adapt, corrections=dataclasses.replace(Corrections.off(), **on))
-    if settings.adapt is None and not adapt.corrections.upright_prior and FAST_ADAPT.n_starts_se3:
-        adapt = dataclasses.replace(adapt, n_starts=FAST_ADAPT.n_starts_se3)
+    if settings.adapt is None and not adapt.corrections.upright_prior:
+        adapt = dataclasses.replace(adapt, n_starts=FAST_ADAPT.n_starts_se3 or FAST_ADAPT.n_starts,
+                                    iters=FAST_ADAPT.iters_se3 or FAST_ADAPT.iters)
     return adapt
 
 

@@ -261,6 +261,9 @@ def test_a_rim_grasp_turned_along_the_wall_loses_to_the_registered_demo_grasp():
         angles[on] = off_normal_deg(a.T_world_ee[-1])
         assert ("grasp_registration" in a.meta) is on, a.meta
         assert a.corrections_summary().get("grasp_check") == ({"fired": True, "taken": True} if on else None)
+        if on:  # both candidates' mismatches are recorded, the taken one the lower
+            d = a.corrections_detail()["grasp_check"]
+            assert d["registration_mismatch_m"] < d["field_mismatch_m"], d
     assert angles[True] < 25.0 and angles[True] <= angles[False] + 5.0, angles
 
 

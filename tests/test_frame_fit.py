@@ -70,15 +70,21 @@ def test_turns_about_the_first_axis_are_rotations():
     assert _angle_deg(R[1].numpy()) == pytest.approx(np.degrees(0.7))
 
 
-def test_the_shipped_mug_field_settles_the_perceived_test_mugs_frame_as_the_demos():
-    """On perceived MugPicking test mugs whose latent frame alone turned far from the demo's, the settled
-    frames agree with the demo's (object frames from the scenes' ground truth, to judge only)."""
+@pytest.mark.parametrize(("category", "task_name", "demo_file", "seeds"), [
+    ("mug", "MugPicking", "mug_handle_cabinet.npz", (2, 5)),
+    # The frame lies flat: its latent frame alone read these two upside down (turned 155-180 deg about the
+    # first axis), and the full SE(3) search then grasped the peg from under the table.
+    ("frame", "ToolHang", "frame_stand.npz", (201, 210)),
+])
+def test_the_shipped_fields_settle_perceived_test_objects_frames_as_the_demos(category, task_name, demo_file, seeds):
+    """On perceived test objects whose latent frame alone turned far from the demo's, the settled frames
+    agree with the demo's (object frames from the scenes' ground truth, to judge only)."""
     from nodtamp.bench.paths import DEMO_DIR
     from nodtamp.perception import segment_point_clouds
     from nodtamp.skills import read_demo
     from nodtamp.tasks import get_task
 
-    model = load_model("mug")
+    model = load_model(category)
     assert model.cfg.frame_fit == "spin"
 
     def frame_in_object(points, R_world_obj):
@@ -86,13 +92,13 @@ def test_the_shipped_mug_field_settles_the_perceived_test_mugs_frame_as_the_demo
             enc = model.encode(torch.as_tensor(np.array(points), dtype=torch.float32))
         return R_world_obj.T @ model.decoder_frame(enc)[0].double().numpy()
 
-    demo = read_demo(DEMO_DIR / "mug_handle_cabinet.npz")
-    placed = next(o for o in demo.scene["objects"] if o["name"] == "mug")
-    F_demo = frame_in_object(demo.clouds["mug"].points, Rotation.from_quat(placed["quat_xyzw"]).as_matrix())
-    task = get_task("MugPicking")
-    for seed in (2, 5):
+    demo = read_demo(DEMO_DIR / demo_file)
+    placed = next(o for o in demo.scene["objects"] if o["name"] == category)
+    F_demo = frame_in_object(demo.clouds[category].points, Rotation.from_quat(placed["quat_xyzw"]).as_matrix())
+    task = get_task(task_name)
+    for seed in seeds:
         scene = task.make_scene(seed, split="test")
         with task.make_backend(scene) as b:
-            cloud = segment_point_clouds(b.observe(), 2000, rng=seed)["mug"].points
-            F = frame_in_object(cloud, b.world.get_pose("mug")[:3, :3])
+            cloud = segment_point_clouds(b.observe(), 2000, rng=seed)[category].points
+            F = frame_in_object(cloud, b.world.get_pose(category)[:3, :3])
         assert _angle_deg(F_demo.T @ F) < 15.0, seed

@@ -15,11 +15,14 @@ from nodtamp.plan import Plan, PlanStep, Solution, StageTimer, Status
 
 
 class FakeAdapted:
-    def __init__(self, summary):
-        self.summary = summary
+    def __init__(self, summary, detail=None):
+        self.summary, self.detail = summary, detail or {}
 
     def corrections_summary(self):
         return self.summary
+
+    def corrections_detail(self):
+        return self.detail
 
 
 class FakeBackend:
@@ -45,11 +48,12 @@ class RecordingBackend(FakeBackend):
 
 
 GRASP = {"grasp_check": {"fired": True, "taken": False}}
+DETAIL = {"grasp_check": {"field_mismatch_m": 0.004, "registration_mismatch_m": 0.005}}
 
 
 def _solution(backend, status=Status.SOLVED):
     steps = (
-        PlanStep("pick mug_0", "mug_handle_pick", FakeAdapted(GRASP), ("a", "b")),
+        PlanStep("pick mug_0", "mug_handle_pick", FakeAdapted(GRASP, DETAIL), ("a", "b")),
         PlanStep("insert mug_0 cabinet", "mug_cabinet_insert", FakeAdapted({}), ("c",)),
     )
     skeleton = SimpleNamespace(actions=("pick mug_0", "insert mug_0 cabinet"))
@@ -65,8 +69,8 @@ def test_to_dict_carries_corrections_used():
     assert d["method"] == "ours-paper" and d["status"] == "SOLVED" and d["success"] is True
     assert d["skeleton"] == ["pick mug_0", "insert mug_0 cabinet"]
     assert d["corrections_used"] == [
-        {"action": "pick mug_0", "label": "mug_handle_pick", "corrections": GRASP},
-        {"action": "insert mug_0 cabinet", "label": "mug_cabinet_insert", "corrections": {}},
+        {"action": "pick mug_0", "label": "mug_handle_pick", "corrections": GRASP, "detail": DETAIL},
+        {"action": "insert mug_0 cabinet", "label": "mug_cabinet_insert", "corrections": {}, "detail": {}},
     ]
     no_plan = Solution(Status.NO_SKELETON, None, {}, ("no skeleton",), METHODS["ours"], 0)
     assert no_plan.to_dict()["corrections_used"] == [] and no_plan.skeleton == []

@@ -163,9 +163,10 @@ def test_ours_paper_runs_with_every_correction_off(library):
     off = _adapt_settings(METHODS["ours-paper"], SolveSettings(), seed=0)
     assert off.corrections == Corrections.off()
     assert _adapt_settings(METHODS["ours"], SolveSettings(), seed=0).corrections != off.corrections
-    # The full SE(3) search gets its own starts; the upright (yaw-only) search keeps solve's default.
-    assert off.n_starts == FAST_ADAPT.n_starts_se3
-    assert _adapt_settings(METHODS["ours"], SolveSettings(), seed=0).n_starts == FAST_ADAPT.n_starts
+    # The full SE(3) search gets its own starts and iterations; the upright (yaw-only) search keeps solve's.
+    assert (off.n_starts, off.iters) == (FAST_ADAPT.n_starts_se3, FAST_ADAPT.iters_se3)
+    ours = _adapt_settings(METHODS["ours"], SolveSettings(), seed=0)
+    assert (ours.n_starts, ours.iters) == (FAST_ADAPT.n_starts, FAST_ADAPT.iters)
     problem = nodtamp.load_problem(PROBLEMS / "mug_picking.pddl")
     sol = solve(problem, seed=2, method="ours-paper", library=library, backend_factory=make_backend)
     try:

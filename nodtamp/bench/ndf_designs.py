@@ -67,7 +67,8 @@ def perceived_pick(provider, grasp: str, seeds: range) -> dict:
     from nodtamp.skills import AdaptSettings, Corrections
     from nodtamp.solve import FAST_ADAPT
 
-    settings = AdaptSettings(n_starts=FAST_ADAPT.n_starts_se3 or FAST_ADAPT.n_starts, iters=FAST_ADAPT.iters,
+    settings = AdaptSettings(n_starts=FAST_ADAPT.n_starts_se3 or FAST_ADAPT.n_starts,
+                             iters=FAST_ADAPT.iters_se3 or FAST_ADAPT.iters,
                              corrections=Corrections.off())
     res = _pick(provider, settings, seeds, grasp=grasp)
     mm = np.array([t["end_error_mm"] for t in res["per_trial"]])

@@ -159,6 +159,11 @@ class AdaptedSkill:
         """JSON-able: enabled correction name -> ``{"fired": bool, "taken": bool}``."""
         return {str(u.name): {"fired": bool(u.fired), "taken": bool(u.taken)} for u in self.corrections_used}
 
+    def corrections_detail(self) -> dict[str, dict[str, float]]:
+        """JSON-able: correction name -> the figures it recorded (``CorrectionUse.detail``, SI units as
+        named), for the corrections that recorded any."""
+        return {str(u.name): {k: float(v) for k, v in u.detail.items()} for u in self.corrections_used if u.detail}
+
 
 def observed_points(clouds: Mapping[str, PointCloud | np.ndarray], name: str) -> np.ndarray:
     """The observed cloud of object ``name`` as (N >= 8, 3) float world points (a PointCloud or an array)."""
