@@ -4,6 +4,8 @@ heading and registration, support correction) on synthetic and observed clouds."
 
 from __future__ import annotations
 
+import copy
+import dataclasses
 import json
 import re
 from pathlib import Path
@@ -450,10 +452,12 @@ def test_a_grasp_the_field_puts_beside_the_object_falls_back_to_the_registered_d
 
 
 def test_a_held_frame_the_field_misplaces_is_placed_by_registering_the_demo_frame():
-    """ToolHang seed 3: the frame field's query frame on the held frame ends at descriptor distance 0.89
-    and beyond the local correction's reach, and the plan put the peg 70 mm from the stand's hole. With the
-    registration fallback the demo's whole frame registered onto the observed one places it, and the peg's
-    planned tip is within a few mm of the ground truth."""
+    """ToolHang seed 3, the frame field's latent frame as given (``frame_fit="none"``, as it was shipped
+    first): its query frame on the held frame ends at descriptor distance 0.89 and beyond the local
+    correction's reach, and the plan put the peg 70 mm from the stand's hole. With the registration
+    fallback the demo's whole frame registered onto the observed one places it, and the peg's planned tip
+    is within a few mm of the ground truth. (The shipped field's settled frame places it without the
+    fallback; the fallback is for a field that misreads its object, as this one did.)"""
     _require_weights("frame", "stand")
     from nodtamp.solve import SolveSettings
     from nodtamp.tasks.tool_hang import frame_stand_pose
@@ -467,14 +471,23 @@ def test_a_held_frame_the_field_misplaces_is_placed_by_registering_the_demo_fram
     finally:
         backend.close()
     T_tip = frame_stand_pose(frame, stand, T_world_stand) @ frame.frame("peg_tip")
-    skills = {s.label: s for s in SkillLibrary.from_domain(problem.domain_dir).skills}  # the skills solve uses
+    frame_field = copy.deepcopy(load_model("frame"))  # a copy: the shipped model stays as it is
+    frame_field.cfg = dataclasses.replace(frame_field.cfg, frame_fit="none")
+
+    def unsettled(category):
+        return frame_field if category == "frame" else load_model(category)
+
+    # The skills solve uses, their features read by the same field.
+    skills = {s.label: s for s in SkillLibrary(model_provider=unsettled).add_demo(
+        Path(problem.domain_dir) / "demos" / "frame_stand.npz")}
     pick, insert = skills["frame_pick"], skills["frame_stand_insert"]
     tips = {}
     for on in (True, False):
         # The registrations of the grasp check, the held frame and the target key pose on / off together.
         fallbacks = Corrections(grasp_check=on, held_registration=on, target_registration=on)
         settings = AdaptSettings(n_starts=8, iters=80, seed=3, corrections=fallbacks)
-        a_pick, a_ins = adapt_sequence([(pick, None), (insert, None)], clouds, settings=settings)
+        a_pick, a_ins = adapt_sequence([(pick, None), (insert, None)], clouds, settings=settings,
+                                       model_provider=unsettled)
         assert ("held_registration" in a_ins.meta) is on, a_ins.meta
         used = a_ins.corrections_summary()
         assert used.get("held_registration") == ({"fired": True, "taken": True} if on else None), used
