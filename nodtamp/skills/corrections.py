@@ -177,6 +177,10 @@ class Corrections:
     # A grasp that matches the demo's at least this well (grasp_mismatch) is not checked against the
     # registration's: measured on held-out mugs, good field grasps 2.3-2.9 mm, the registration's 2.2-3.7 mm.
     grasp_mismatch_ok_m: float = 0.0025
+    # The registration's grasp is taken only where it matches the demo's contact better by more than this:
+    # the two mismatches are measured on the same few noisy points between the pads, and a near-tie says
+    # both grasps hold the part as the demo did, so the field's (the paper's) stands.
+    grasp_take_margin_m: float = 0.0
     # Points between the finger pads that make a grasp of something.
     contact_min_points: int = 8
 

@@ -220,7 +220,7 @@ def correct_grasp(
             mis_reg = grasp_mismatch(T_demo_ee, demo_points, reg[-1], points, corrections=c)
             meta["grasp_mismatch_m"] = {"field": mis, "registration": mis_reg}
             log.fired(Correction.GRASP_CHECK, registration_mismatch_m=mis_reg)
-            if mis_reg < mis:
+            if mis_reg < mis - c.grasp_take_margin_m:
                 poses, meta = reg, {**reg_meta, "grasp_registration": T_reg,
                                     "grasp_mismatch_m": meta["grasp_mismatch_m"]}
                 log.taken(Correction.GRASP_CHECK)
