@@ -256,17 +256,26 @@ def test_a_rim_grasp_turned_along_the_wall_loses_to_the_registered_demo_grasp():
         closing = T[:2, 1] / np.linalg.norm(T[:2, 1])
         return float(np.degrees(np.arccos(min(1.0, abs(float(radial @ closing))))))
 
-    angles = {}
+    def adapt(c: Corrections):
+        return adapt_skill(pick, clouds, {"mug": "mug_0"},
+                           settings=AdaptSettings(n_starts=8, iters=80, seed=5, corrections=c))
+
+    angles, adapted = {}, {}
     for on in (True, False):
-        a = adapt_skill(pick, clouds, {"mug": "mug_0"},
-                        settings=AdaptSettings(n_starts=8, iters=80, seed=5, corrections=Corrections(grasp_check=on)))
+        a = adapted[on] = adapt(Corrections(grasp_check=on))
         angles[on] = off_normal_deg(a.T_world_ee[-1])
         assert ("grasp_registration" in a.meta) is on, a.meta
         assert a.corrections_summary().get("grasp_check") == ({"fired": True, "taken": True} if on else None)
         if on:  # both candidates' mismatches are recorded, the taken one the lower
             d = a.corrections_detail()["grasp_check"]
-            assert d["registration_mismatch_m"] < d["field_mismatch_m"], d
+            assert d["registration_mismatch_m"] < d["field_mismatch_m"] - Corrections().grasp_take_margin_m, d
     assert angles[True] < 25.0 and angles[True] <= angles[False] + 5.0, angles
+    # A take margin wider than the registration's lead keeps the field's grasp: checked, not taken.
+    lead = d["field_mismatch_m"] - d["registration_mismatch_m"]
+    kept = adapt(Corrections(grasp_take_margin_m=lead + 0.0005))
+    assert kept.corrections_summary()["grasp_check"] == {"fired": True, "taken": False}
+    assert "grasp_registration" not in kept.meta
+    np.testing.assert_allclose(kept.T_world_ee, adapted[False].T_world_ee, atol=1e-9)
 
 
 def test_local_correction_registers_the_meeting_region_and_refuses_large_jumps():

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 import pytest
@@ -102,6 +103,21 @@ def test_top_k_gives_several_best_first(domain):
     assert gen.stats["calls"] == 2  # the Fast Downward probe and one SymK call (fewer than k: every plan there is)
     with pytest.raises(NoSkeletonError, match="no further skeleton"):
         gen.next()
+
+
+def test_top_k_search_ends_when_asked_for_more_plans_than_there_are(domain, tch):
+    """TableClearHard has two orders; asked for eight, SymK's bidirectional search ran into its time limit
+    on about one run in three (its backward half of the loopless search does not end on this domain, and
+    which half steps next follows the steps' times). The forward search ends every time, both orders given."""
+    from nodtamp.planning.skeleton import SYMK_RUN_S, SYMK_SEARCH
+
+    assert SYMK_SEARCH.startswith("symk_fw(")
+    gen = SkeletonGenerator(domain, tch)
+    for _ in range(3):
+        t0 = time.perf_counter()
+        plans, complete = gen._symk_plans(gen.up_problem(), 8)
+        assert complete and time.perf_counter() - t0 < SYMK_RUN_S
+        assert len({sk.actions for sk in plans}) == 2
 
 
 def test_blocked_action_leaves_the_queue(domain):

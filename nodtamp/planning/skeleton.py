@@ -3,9 +3,10 @@
 ``SkeletonGenerator(domain, problem)`` yields :class:`Skeleton` s best-first (fewest steps first):
 
 * ``planner="symk"`` (default): SymK top-k (``AnytimePlanner(name="symk", params={"number_of_plans": k,
-  "loopless": True})``); the k plans of one call are handed out in order, and when they are used up
-  the planner is called again with twice the k (already handed-out skeletons are skipped), until it
-  returns fewer plans than asked for. Each replanning first asks Fast Downward (lama-first) whether any
+  "loopless": True})``, its search forward only: :data:`SYMK_SEARCH`); the k plans of one call are handed
+  out fewest steps first (among plans as short, Fast Downward's first), and when they are used up the
+  planner is called again with twice the k (already handed-out skeletons are skipped), until it returns
+  fewer plans than asked for. Each replanning first asks Fast Downward (lama-first) whether any
   plan exists: SymK 1.6's top-k search does not stop on unsolvable tasks that the translator cannot
   prune (it runs into its timeout), Fast Downward proves them unsolvable in a fraction of a second;
 * ``planner="fast-downward"`` (lama-first): one plan per ``OneshotPlanner`` call; a new one only comes
@@ -64,6 +65,13 @@ __all__ = [
 
 PLANNERS = ("symk", "fast-downward")
 MAX_K = 1024
+# SymK's top-k search, forward only (up-symk's default, symk_bd, is bidirectional). The bidirectional search
+# steps in whichever direction its last steps took less time, so a run's course depends on the machine's
+# load, and its backward half of the loopless search does not end on the tabletop domain: asked for more
+# plans than a problem has, symk_bw ran into its limit on 10 of 10 TableClearHard runs, symk_bd on 6 of
+# 54 runs over the shipped problems (one process at a time; two trials planning at once, nearly every
+# TableClearHard trial that asked for its second skeleton), symk_fw on none, as fast (0.5-1.1 s).
+SYMK_SEARCH = "symk_fw(simple=true,plan_selection=top_k(num_plans={k},dump_plans=true),bound=infinity)"
 # Seconds one SymK run may take (the shipped problems' top-k runs take 1-2 s; a stuck run is retried once).
 SYMK_RUN_S = 20.0
 @dataclass(frozen=True)
@@ -310,6 +318,9 @@ class SkeletonGenerator:
             if not plans:
                 plans = [probe]
                 complete = False
+            # Fewest steps first; among plans as short, the one-shot planner's first (SymK's order among
+            # equals follows its search direction).
+            plans.sort(key=lambda sk: (len(sk), sk != probe))
             if not complete:
                 self._note = f"a SymK run stopped at its {self._symk_timeout():g} s limit"
             new = [s for s in plans if s.actions not in self._given]
@@ -342,6 +353,7 @@ class SkeletonGenerator:
                 params = {
                     "number_of_plans": asked,
                     "loopless": True,
+                    "symk_anytime_search_config": SYMK_SEARCH.format(k=asked),
                     "symk_driver_options": ["--sas-file", os.path.join(sas_dir, "output.sas")],
                 }
                 with self.up.env.factory.AnytimePlanner(name="symk", params=params) as pl:

@@ -108,10 +108,11 @@ class Corrections:
       Every pick whose demo and adapted grasps hold ``contact_min_points`` between the pads.
     * ``grasp_check``: unless the observed points between the adapted grasp's pads lie as the demo object's
       lay between the demo's (``grasp_mismatch`` within ``grasp_mismatch_ok_m``), the demo grasp registered
-      by the part it holds (``grasp_registration``) is a second candidate, and the one that matches the
-      demo's contact better is taken. The blurry field puts some grasps beside the object, a handle grasp
-      2-4 cm off the handle, or a rim grasp a quarter turn round the rim where the fingers slide along the
-      wall instead of closing across it. Every pick whose field grasp mismatches.
+      by the part it holds (``grasp_registration``) is a second candidate, taken where it matches the
+      demo's contact better by more than ``grasp_take_margin_m`` (a near-tie keeps the field's). The
+      blurry field puts some grasps beside the object, a handle grasp 2-4 cm off the handle, or a rim grasp
+      a quarter turn round the rim where the fingers slide along the wall instead of closing across it.
+      Every pick whose field grasp mismatches.
     * ``local_refinement``: where the two objects meet, the demo's own points are registered onto the
       observed ones (``local_correction``): the held object's part near the target (its query frame, from
       ``held_turns_deg`` headings) and the target's points where they touch (translation only); the query
