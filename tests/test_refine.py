@@ -35,7 +35,7 @@ def _clouds():
 
 
 def _adapt_to(poses):
-    def adapt(skill, clouds, bindings, constraints):
+    def adapt(skill, clouds, bindings, constraints, **_):
         return SimpleNamespace(skill=skill, bindings=dict(bindings), T_world_ee=poses, constraints={})
 
     return adapt
@@ -60,7 +60,7 @@ def test_only_a_sweep_may_go_away_in_another_order():
 
 
 def test_an_adaptation_error_is_an_adaptation_failure():
-    def adapt(*_):
+    def adapt(*_, **__):
         raise AdaptationError("no held object")
 
     out, messages, timer = _refine(adapt)
@@ -95,7 +95,7 @@ def _adapt_by_rank(poses_of_rank):
     """An adapt whose answer depends on the rank asked for; records the ranks asked."""
     asked = []
 
-    def adapt(skill, clouds, bindings, constraints, rank=0):
+    def adapt(skill, clouds, bindings, constraints, rank=0, **_):
         asked.append(rank)
         if rank >= len(poses_of_rank):
             raise AdaptationError(f"no minimum of rank {rank}")

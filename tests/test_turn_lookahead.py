@@ -170,7 +170,7 @@ def _look(stand, hang_xy, hand_offset_m=0.0):
         down = np.stack([poses[-1] @ make_pose(np.eye(3), [0, 0, -0.05]), poses[-1]])
         return _Adapted(SimpleNamespace(T_world_query=down), poses, down, constraints={("tool", "gripper"): np.eye(4)})
 
-    def adapt(skill, clouds, bindings, constraints):
+    def adapt(skill, clouds, bindings, constraints, **_):
         return adapted(skill, hang if skill.mode != HAND_OBJECT else make_pose(TOP_DOWN, [0.4, -0.2, 0.1])[None])
 
     trackable = functools.partial(tracked_from_pre_pose, kin, HOME_JOINTS, 0, 0.08, 0.12, 0.10)
@@ -233,7 +233,7 @@ def test_the_plan_takes_the_later_skill_as_the_turned_look_ahead_foresaw_it():
     np.testing.assert_allclose(turn.later.T_world_ee, turned(hang, turn.axis_xy, turn.theta_rad))
     calls = []
 
-    def adapt(skill, clouds, bindings, state, rank=0):
+    def adapt(skill, clouds, bindings, state, rank=0, **_):
         calls.append(rank)
         return _Adapted(skill, hang)
 

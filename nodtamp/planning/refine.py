@@ -56,7 +56,8 @@ OUT_OF_REACH_MESSAGE = "the adapted set-points are out of reach"
 NO_IK_PRE_POSE_MESSAGE = "no IK for the pre-pose"
 
 Adapt = Callable[[Any, Mapping[str, Any], Mapping[str, str], Mapping], Any]
-"""(skill, clouds, bindings, accumulated constraints, [rank=]) -> ``AdaptedSkill``; raises ``AdaptationError``."""
+"""(skill, clouds, bindings, accumulated constraints, [rank=], [next_skill=]) -> ``AdaptedSkill``; raises
+``AdaptationError``. ``next_skill``: for a pick, the skill the plan runs next on the object."""
 
 
 @dataclass(frozen=True)
@@ -139,11 +140,15 @@ class _Refiner:
                 return Refinement(tuple(self.steps), failure)
         return Refinement(tuple(self.steps))
 
-    def _adapted(self, i_step: int, cand: Any) -> Any:
-        """The chosen demo adapted in the current state (the look-ahead's, when it was made in this state)."""
-        if self.lookahead is not None and self.lookahead[0] == i_step and self.lookahead[1] is self.state:
+    def _adapted(self, i_step: int, cand: Any, next_cand: Any, rank: int = 0) -> Any:
+        """The chosen demo adapted in the current state (the look-ahead's, when it was made in this state);
+        a pick knows the skill that follows it (``next_cand``)."""
+        if rank == 0 and self.lookahead is not None and self.lookahead[0] == i_step and self.lookahead[1] is self.state:
             return self.lookahead[2]
-        return self.adapt(cand.skill, self.clouds, cand.bindings, self.state)
+        kwargs = {"rank": rank} if rank else {}
+        if cand.skill.mode == HAND_OBJECT and next_cand is not None:
+            kwargs["next_skill"] = next_cand.skill
+        return self.adapt(cand.skill, self.clouds, cand.bindings, self.state, **kwargs)
 
     def _step(self, i_step: int, action: Any, cand: Any, next_cand: Any) -> StepFailure | None:
         """Adapt and connect one step; when the arm cannot carry out the adapted skill, adapt it again from
@@ -155,10 +160,7 @@ class _Refiner:
             self.state = state0
             t0 = time.perf_counter()
             try:
-                if rank == 0:
-                    a = self._adapted(i_step, cand)
-                else:
-                    a = self.adapt(cand.skill, self.clouds, cand.bindings, state0, rank=rank)
+                a = self._adapted(i_step, cand, next_cand, rank)
             except AdaptationError as e:
                 self.timer.add("adaptation", time.perf_counter() - t0)
                 if rank == 0:

@@ -43,8 +43,8 @@ from nodtamp.perception import ObjectNotVisibleError, segment_point_clouds
 from nodtamp.perception.effects import EffectCheck, check_held, check_relation, floor_height
 from nodtamp.perception.in_hand import register_in_hand
 from nodtamp.planning.domain import HAND_EMPTY, HOLDING
-from nodtamp.skills.modes import HAND_OBJECT, OBJECT_OBJECT
-from nodtamp.skills.placement_correction import meeting_regions
+from nodtamp.skills.modes import HAND_OBJECT
+from nodtamp.skills.placement_correction import tight_placement
 
 __all__ = ["ClosedLoop", "ReplanRecord", "goal_holds", "observed_problem", "retargeted"]
 
@@ -123,16 +123,6 @@ def retargeted(plan: Any, i: int, D: np.ndarray) -> Any:
     )
     steps = (*plan.steps[:i], dataclasses.replace(step, commands=commands), *plan.steps[i + 1:])
     return dataclasses.replace(plan, steps=steps)
-
-
-def _tight(skill: Any, corrections: Any) -> bool:
-    """``skill`` sets its held object down where the two touch over at least ``touch_min_points`` demo
-    points (a peg in its hole, a ring on a hook), as the placement corrections judge it: a mug set into a
-    cabinet or a bin touches it in a few points and tolerates centimetres in the hand."""
-    if skill.mode != OBJECT_OBJECT:
-        return False
-    meeting = meeting_regions(skill, dataclasses.replace(corrections, local_refinement=True))
-    return meeting is not None and len(meeting.target) >= corrections.touch_min_points
 
 
 def _takes(backend: Any, keyword: str) -> bool:
@@ -289,7 +279,7 @@ class _Run:
             return None
         name = action.objects[0]
         nxt = plan.binding.candidates[i + 1]
-        if before.get(name) is None or self.clouds.get(name) is None or not _tight(nxt.skill, c):
+        if before.get(name) is None or self.clouds.get(name) is None or not tight_placement(nxt.skill, c):
             return None
         if nxt.bindings.get(nxt.skill.params[0]) != name:
             return None  # the next step does not carry this object

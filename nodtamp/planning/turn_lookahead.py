@@ -231,7 +231,7 @@ def choose_turn(
     belief[held] = PointCloud(clouds[held].name, clouds[held].category, P_placed.astype(np.float32))
     pick, skill = later
     try:
-        a_pick = adapt(pick.skill, belief, pick.bindings, a.constraints)
+        a_pick = adapt(pick.skill, belief, pick.bindings, a.constraints, next_skill=skill.skill)
         a_later = adapt(skill.skill, belief, skill.bindings, a_pick.constraints)
     except AdaptationError:
         return None
@@ -288,7 +288,7 @@ class Foreseen:
         self._kept: Turn | None = None
 
     def __call__(self, skill: Any, clouds: Mapping[str, Any], bindings: Mapping[str, str], state: Mapping,
-                 rank: int = 0) -> Any:
+                 rank: int = 0, **kwargs: Any) -> Any:
         t = self._kept
         if rank == 0 and t is not None and skill is t.later.skill and dict(bindings) == dict(t.later.bindings):
             flipped = _grasps_flipped(state, t.later_state)
@@ -299,8 +299,8 @@ class Foreseen:
                     a = dataclasses.replace(a, T_world_ee=a.T_world_ee @ HALF_TURN_Z, T_ee_query=T_ee_query)
                 return dataclasses.replace(a, meta={**a.meta, "foreseen": 1.0})
         if rank:
-            return self._adapt(skill, clouds, bindings, state, rank=rank)
-        return self._adapt(skill, clouds, bindings, state)
+            return self._adapt(skill, clouds, bindings, state, rank=rank, **kwargs)
+        return self._adapt(skill, clouds, bindings, state, **kwargs)
 
     def keep(self, turn: Turn | None) -> None:
         """Give ``turn.later`` from now on (None: forget the one kept)."""

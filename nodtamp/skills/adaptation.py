@@ -46,6 +46,7 @@ from nodtamp.skills.placement_correction import (
     correct_placement,
     key_corrections_on,
     meeting_regions,
+    tight_placement,
 )
 from nodtamp.skills.skill import ModelProvider, Skill, default_model_provider, resolve_model
 
@@ -258,6 +259,7 @@ def adapt_skill(
     settings: AdaptSettings | None = None,
     rng: np.random.Generator | None = None,
     rank: int = 0,
+    next_skill: Skill | None = None,
 ) -> AdaptedSkill:
     """Algorithm 1 for one skill (see the module docstring).
 
@@ -272,6 +274,9 @@ def adapt_skill(
         rank: the distinct minimum of the key pose's random-start solve the trajectory is built on (0: the
             best, Algorithm 1; 1, 2, ...: the next ones, recorded as the ``next_minimum`` correction);
             AdaptationError when the starts found no such minimum.
+        next_skill: for a pick, the skill the plan runs next on the picked object (its placement), if
+            known: before a tight placement the grasp check takes the registration's grasp at any lead
+            (``Corrections.grasp_take_margin_m``).
     """
     t0 = time.perf_counter()
     settings = settings or AdaptSettings()
@@ -284,8 +289,10 @@ def adapt_skill(
         log.taken(Correction.UPRIGHT_PRIOR)
     if rank:
         log.taken(Correction.NEXT_MINIMUM, rank=rank)
-    adapt = _adapt_hand_object if skill.mode == HAND_OBJECT else _adapt_object_object
-    return adapt(skill, clouds, b, c_acc, provider, settings, rng, log, t0, rank)
+    if skill.mode != HAND_OBJECT:
+        return _adapt_object_object(skill, clouds, b, c_acc, provider, settings, rng, log, t0, rank)
+    before_tight = next_skill is not None and tight_placement(next_skill, settings.corrections)
+    return _adapt_hand_object(skill, clouds, b, c_acc, provider, settings, rng, log, t0, rank, before_tight)
 
 
 def _adapt_hand_object(
@@ -299,6 +306,7 @@ def _adapt_hand_object(
     log: CorrectionLog,
     t0: float,
     rank: int = 0,
+    before_tight: bool = False,
 ) -> AdaptedSkill:
     """Algorithm 1, hand-object: ``T_world_ee[i] = ndf-optimize(P_o, z_i)``, then ``c_acc[(o, gripper)]``."""
     obj = b[skill.params[0]]
@@ -311,7 +319,8 @@ def _adapt_hand_object(
                                       rigid=rigid)
     poses = _clean(poses)
     demo_o = np.asarray(skill.clouds[skill.params[0]].points, dtype=float)
-    poses, meta = correct_grasp(skill.traj, demo_o, poses, P, settings.corrections, log, others_refined=not rigid)
+    poses, meta = correct_grasp(skill.traj, demo_o, poses, P, settings.corrections, log, others_refined=not rigid,
+                                before_tight=before_tight)
     c_acc[(obj, GRIPPER)] = grasp_relation(poses[-1], P)
     return AdaptedSkill(skill, b, poses, losses, c_acc, time.perf_counter() - t0, settings.mode, meta=meta,
                         corrections_used=log.uses())
@@ -394,11 +403,14 @@ def adapt_sequence(
     constraints: Mapping[tuple[str, str], np.ndarray] | None = None,
     **kwargs,
 ) -> list[AdaptedSkill]:
-    """Adapt a chain of (skill, bindings), threading the accumulated constraints (e.g. pick -> insert)."""
+    """Adapt a chain of (skill, bindings), threading the accumulated constraints (e.g. pick -> insert); a
+    pick is told the skill after it (``next_skill``)."""
     out: list[AdaptedSkill] = []
     state = dict(constraints or {})
-    for skill, bindings in steps:
-        a = adapt_skill(skill, clouds, bindings, state, **kwargs)
+    steps = list(steps)
+    for i, (skill, bindings) in enumerate(steps):
+        following = steps[i + 1][0] if i + 1 < len(steps) and skill.mode == HAND_OBJECT else None
+        a = adapt_skill(skill, clouds, bindings, state, next_skill=following, **kwargs)
         state = a.constraints
         out.append(a)
     return out

@@ -178,10 +178,14 @@ class Corrections:
     # A grasp that matches the demo's at least this well (grasp_mismatch) is not checked against the
     # registration's: measured on held-out mugs, good field grasps 2.3-2.9 mm, the registration's 2.2-3.7 mm.
     grasp_mismatch_ok_m: float = 0.0025
-    # The registration's grasp is taken only where it matches the demo's contact better by more than this:
-    # the two mismatches are measured on the same few noisy points between the pads, and a near-tie says
-    # both grasps hold the part as the demo did, so the field's (the paper's) stands.
-    grasp_take_margin_m: float = 0.0
+    # The registration's grasp is taken only where it matches the demo's contact better by more than this,
+    # unless the plan next sets the object down in a tight placement (adapt_skill's next_skill): a near-tie
+    # says both grasps hold the part as the demo did, and a loose placement tolerates the difference, so
+    # the field's (the paper's) stands. Development seeds 200-219, ours: the grasp check's grasp taken on
+    # 50 -> 15 % of MugPicking picks, 70 -> 10 % MugInsertion, 42 -> 10 % TableClear, 52 -> 26 %
+    # TableClearHard, successes unchanged (20, 19, 20 / 19, 14 / 15 of 20); applied before ToolHang's tight
+    # placements too, hangs fell 13 -> 9 of 20.
+    grasp_take_margin_m: float = 0.001
     # Points between the finger pads that make a grasp of something.
     contact_min_points: int = 8
 

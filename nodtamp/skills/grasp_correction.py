@@ -175,6 +175,7 @@ def correct_grasp(
     corrections: Corrections,
     log: CorrectionLog,
     others_refined: bool = True,
+    before_tight: bool = False,
 ) -> tuple[np.ndarray, dict]:
     """A pick's TCP poses (K, 4, 4), as Algorithm 1 gave them on the observed object ``points`` (M, 3), with
     the enabled grasp corrections applied: rigid approach, contact shift, grasp check (see
@@ -182,7 +183,9 @@ def correct_grasp(
     ``demo_points`` (N, 3): its object's cloud. Returns the poses and ``meta`` (``contact_shift_m`` (3,),
     ``grasp_mismatch_m`` {field, registration}, ``grasp_registration`` (4, 4) where taken); ``log`` records
     what fired. ``others_refined``: whether the poses before the key pose were refined by the field (False:
-    they already follow the key pose rigidly, and the rigid approach's move is not measured)."""
+    they already follow the key pose rigidly, and the rigid approach's move is not measured).
+    ``before_tight``: the plan next sets the object down in a tight placement (a peg in its hole): the
+    registration's grasp is taken at any lead, not only by more than ``grasp_take_margin_m``."""
     c = corrections
     T_demo_ee = demo_traj[-1]
     if c.rigid_approach:
@@ -220,7 +223,12 @@ def correct_grasp(
             mis_reg = grasp_mismatch(T_demo_ee, demo_points, reg[-1], points, corrections=c)
             meta["grasp_mismatch_m"] = {"field": mis, "registration": mis_reg}
             log.fired(Correction.GRASP_CHECK, registration_mismatch_m=mis_reg)
-            if mis_reg < mis - c.grasp_take_margin_m:
+            # Either grasp of a near-tie holds the part as the demo did, and a loose placement (a mug into a
+            # bin or a cabinet) tolerates the difference: the field's stands. Before a tight one the
+            # registration's sub-millimetre lead counted (development seeds: a margin there lost 4 of 13
+            # ToolHang hangs).
+            margin = 0.0 if before_tight else c.grasp_take_margin_m
+            if mis_reg < mis - margin:
                 poses, meta = reg, {**reg_meta, "grasp_registration": T_reg,
                                     "grasp_mismatch_m": meta["grasp_mismatch_m"]}
                 log.taken(Correction.GRASP_CHECK)

@@ -11,6 +11,7 @@ poses ``(4, 4)``, trajectories ``(K, 4, 4)``.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -19,6 +20,7 @@ import numpy as np
 from nodtamp.geometry import invert_pose, transform_points
 from nodtamp.skills.corrections import Correction, CorrectionLog, Corrections
 from nodtamp.skills.local_registration import local_correction, near, target_heading, target_registration, yaw
+from nodtamp.skills.modes import OBJECT_OBJECT
 from nodtamp.skills.skill import Skill
 
 __all__ = [
@@ -29,6 +31,7 @@ __all__ = [
     "meeting_regions",
     "support_correction",
     "support_height",
+    "tight_placement",
 ]
 
 # The corrections that work on where the objects meet.
@@ -125,6 +128,16 @@ class MeetingRegions:
     T_release: np.ndarray
     held: np.ndarray
     target: np.ndarray
+
+
+def tight_placement(skill: Skill, corrections: Corrections) -> bool:
+    """``skill`` sets its held object down where the two touch over at least ``touch_min_points`` demo
+    points (a peg in its hole, a ring on a hook), as the placement corrections judge it: a mug set into a
+    cabinet or a bin touches it in a few points and tolerates centimetres in the hand. False for a pick."""
+    if skill.mode != OBJECT_OBJECT:
+        return False
+    meeting = meeting_regions(skill, dataclasses.replace(corrections, local_refinement=True))
+    return meeting is not None and len(meeting.target) >= corrections.touch_min_points
 
 
 def meeting_regions(skill: Skill, corrections: Corrections) -> MeetingRegions | None:
