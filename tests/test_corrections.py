@@ -34,12 +34,13 @@ from nodtamp.skills import (
 from nodtamp.skills.corrections import CorrectionLog
 from nodtamp.skills.grasp_correction import contact_shift, grasp_mismatch, grasp_registration
 from nodtamp.skills.local_registration import local_correction, target_heading, target_registration
-from nodtamp.skills.placement_correction import support_correction, support_height
+from nodtamp.skills.placement_correction import support_correction, support_height, tight_placement
 from nodtamp.tasks.spec import make_backend
 
 torch.set_num_threads(1)
 
 ROOT = Path(__file__).resolve().parents[1]
+TABLETOP_DEMOS = ROOT / "domains" / "tabletop" / "demos"
 DEMO_DIR = ROOT / "domains" / "tabletop" / "demos"
 # The meta keys each correction writes when it is taken (or, for the grasp check, when it fired).
 META_KEYS = {
@@ -256,8 +257,8 @@ def test_a_rim_grasp_turned_along_the_wall_loses_to_the_registered_demo_grasp():
         closing = T[:2, 1] / np.linalg.norm(T[:2, 1])
         return float(np.degrees(np.arccos(min(1.0, abs(float(radial @ closing))))))
 
-    def adapt(c: Corrections):
-        return adapt_skill(pick, clouds, {"mug": "mug_0"},
+    def adapt(c: Corrections, next_skill=None):
+        return adapt_skill(pick, clouds, {"mug": "mug_0"}, next_skill=next_skill,
                            settings=AdaptSettings(n_starts=8, iters=80, seed=5, corrections=c))
 
     angles, adapted = {}, {}
@@ -276,6 +277,26 @@ def test_a_rim_grasp_turned_along_the_wall_loses_to_the_registered_demo_grasp():
     assert kept.corrections_summary()["grasp_check"] == {"fired": True, "taken": False}
     assert "grasp_registration" not in kept.meta
     np.testing.assert_allclose(kept.T_world_ee, adapted[False].T_world_ee, atol=1e-9)
+    # Before a tight placement the registration's lead counts, however small.
+    frame_skills = SkillLibrary().add_demo(TABLETOP_DEMOS / "frame_stand.npz")
+    tight = next(s for s in frame_skills if s.label == "frame_stand_insert")
+    taken = adapt(Corrections(grasp_take_margin_m=lead + 0.0005), next_skill=tight)
+    assert taken.corrections_summary()["grasp_check"] == {"fired": True, "taken": True}
+    np.testing.assert_allclose(taken.T_world_ee, adapted[True].T_world_ee, atol=1e-9)
+
+
+def test_a_placement_is_tight_where_the_demo_objects_touch_over_many_points():
+    """A peg in its hole and a ring on a hook are tight (the in-hand check and the grasp check's margin
+    treat the pick before them so); a mug set into a cabinet or a bin touches it in a few points."""
+    tight = {}
+    for demo in ("frame_stand", "tool_hang", "mug_handle_cabinet", "mug_rim_bin"):
+        for s in SkillLibrary().add_demo(TABLETOP_DEMOS / f"{demo}.npz"):
+            tight[s.label] = tight_placement(s, Corrections())
+    assert tight == {"frame_pick": False, "frame_stand_insert": True, "tool_pick": False, "tool_hang": True,
+                     "mug_handle_pick": False, "mug_cabinet_insert": False, "mug_rim_pick": False,
+                     "mug_bin_place": False}, tight
+    assert not tight_placement(next(iter(SkillLibrary().add_demo(TABLETOP_DEMOS / "frame_stand.npz"))),
+                               Corrections.off())  # a pick, whatever the settings
 
 
 def test_local_correction_registers_the_meeting_region_and_refuses_large_jumps():
