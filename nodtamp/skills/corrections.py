@@ -183,8 +183,8 @@ class Corrections:
     # says both grasps hold the part as the demo did, and a loose placement tolerates the difference, so
     # the field's (the paper's) stands. Development seeds 200-219, ours: the grasp check's grasp taken on
     # 50 -> 15 % of MugPicking picks, 70 -> 10 % MugInsertion, 42 -> 10 % TableClear, 52 -> 26 %
-    # TableClearHard, successes unchanged (20, 19, 20 / 19, 14 / 15 of 20); applied before ToolHang's tight
-    # placements too, hangs fell 13 -> 9 of 20.
+    # TableClearHard, successes about the same (20, 19, 20 -> 19, 14 -> 15 of 20); applied before ToolHang's
+    # tight placements too, hangs fell 13 -> 9 of 20.
     grasp_take_margin_m: float = 0.001
     # Points between the finger pads that make a grasp of something.
     contact_min_points: int = 8
