@@ -102,7 +102,10 @@ def test_local_training_resumes_and_exported_weights_reload(tmp_path):
     assert back.cfg.design == "local"
     pts, T = _cloud(8).numpy(), np.eye(4)
     qp = gripper_query_points()[:10]
-    assert np.allclose(descriptor(back, pts, T, qp), descriptor(model, pts, T, qp), atol=1e-6)
+    reloaded, trained = back.state_dict(), model.state_dict()
+    assert reloaded.keys() == trained.keys() and all(torch.equal(reloaded[k], trained[k]) for k in trained)
+    # The same weights; float32 sums in another order (threads under load) differ by about 1e-6.
+    assert np.allclose(descriptor(back, pts, T, qp), descriptor(model, pts, T, qp), atol=1e-5)
     glob = dataclasses.replace(cfg3, steps=4, model=NDFConfig(**{**SMALL, "local_channels": 0}))
     with pytest.raises(InvalidInputError, match="local_channels"):
         train(glob, tmp_path, instances=mugs, progress=False)
