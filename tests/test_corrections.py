@@ -282,6 +282,8 @@ def test_a_rim_grasp_turned_along_the_wall_loses_to_the_registered_demo_grasp():
     tight = next(s for s in frame_skills if s.label == "frame_stand_insert")
     taken = adapt(Corrections(grasp_take_margin_m=lead + 0.0005), next_skill=tight)
     assert taken.corrections_summary()["grasp_check"] == {"fired": True, "taken": True}
+    assert taken.corrections_detail()["grasp_check"]["take_margin_m"] == 0.0  # recorded with the mismatches
+    assert kept.corrections_detail()["grasp_check"]["take_margin_m"] == pytest.approx(lead + 0.0005)
     np.testing.assert_allclose(taken.T_world_ee, adapted[True].T_world_ee, atol=1e-9)
 
 

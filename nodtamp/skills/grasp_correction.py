@@ -222,12 +222,12 @@ def correct_grasp(
             reg = shifted(T_reg @ invert_pose(T_demo_ee) @ demo_traj, reg_meta)
             mis_reg = grasp_mismatch(T_demo_ee, demo_points, reg[-1], points, corrections=c)
             meta["grasp_mismatch_m"] = {"field": mis, "registration": mis_reg}
-            log.fired(Correction.GRASP_CHECK, registration_mismatch_m=mis_reg)
             # Either grasp of a near-tie holds the part as the demo did, and a loose placement (a mug into a
             # bin or a cabinet) tolerates the difference: the field's stands. Before a tight one the
             # registration's sub-millimetre lead counted (development seeds: a margin there lost 4 of 13
             # ToolHang hangs).
             margin = 0.0 if before_tight else c.grasp_take_margin_m
+            log.fired(Correction.GRASP_CHECK, registration_mismatch_m=mis_reg, take_margin_m=margin)
             if mis_reg < mis - margin:
                 poses, meta = reg, {**reg_meta, "grasp_registration": T_reg,
                                     "grasp_mismatch_m": meta["grasp_mismatch_m"]}
