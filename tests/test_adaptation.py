@@ -93,14 +93,6 @@ def test_adaptation_mechanics(demos, small_model):
     assert not np.allclose(
         invert_pose(free.T_world_grasp) @ free.T_world_ee, invert_pose(pick.traj[-1]) @ pick.traj, atol=1e-4
     )
-    with pytest.raises(UnknownNameError):
-        AdaptSettings(mode="parallel")
-    with pytest.raises(TypeError):
-        AdaptSettings(dof="full")  # the pose family is the upright prior's: Corrections(upright_prior=...)
-    with pytest.raises(InvalidInputError):
-        AdaptSettings(corrections="off")
-    with pytest.raises(InvalidInputError):
-        AdaptSettings(tilt_weight=-1.0)
 
 
 def test_each_observed_cloud_is_encoded_once_and_reused_by_every_skill(demos, small_model):

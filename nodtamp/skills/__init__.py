@@ -11,9 +11,9 @@ import importlib
 from typing import TYPE_CHECKING, Any
 
 _EXPORTS = {
-    "AdaptationError": "adaptation",
-    "AdaptedSkill": "adaptation",
-    "AdaptSettings": "adaptation",
+    "AdaptationError": "adapted_skill",
+    "AdaptedSkill": "adapted_skill",
+    "AdaptSettings": "adapted_skill",
     "adapt_sequence": "adaptation",
     "adapt_skill": "adaptation",
     "grasp_relation": "adaptation",
@@ -65,14 +65,8 @@ __all__ = [
 ]
 
 if TYPE_CHECKING:
-    from nodtamp.skills.adaptation import (
-        AdaptationError,
-        AdaptedSkill,
-        AdaptSettings,
-        adapt_sequence,
-        adapt_skill,
-        grasp_relation,
-    )
+    from nodtamp.skills.adaptation import adapt_sequence, adapt_skill, grasp_relation
+    from nodtamp.skills.adapted_skill import AdaptationError, AdaptedSkill, AdaptSettings
     from nodtamp.skills.corrections import Correction, Corrections, CorrectionUse
     from nodtamp.skills.library import SkillLibrary
     from nodtamp.skills.modes import GRIPPER, HAND_OBJECT, OBJECT_OBJECT
