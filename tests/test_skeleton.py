@@ -105,6 +105,18 @@ def test_top_k_gives_several_best_first(domain):
         gen.next()
 
 
+def test_first_skeleton_comes_before_the_top_k_search(domain):
+    """Fast Downward's plan is handed out before SymK runs; the next request runs SymK, which skips it."""
+    p = load_problem(PROBLEMS / "three_mugs.pddl", domain=domain)
+    gen = SkeletonGenerator(domain, p)
+    first = gen.next()
+    assert gen.stats["calls"] == 1 and len(first) == 6  # the probe alone, as short as any plan
+    rest = list(gen)
+    assert gen.stats["calls"] == 2 and len(rest) == 5 and first.actions not in {s.actions for s in rest}
+    eager = SkeletonGenerator(domain, p, lazy_top_k=False)
+    assert eager.next() == first and eager.stats["calls"] == 2
+
+
 def test_top_k_search_ends_when_asked_for_more_plans_than_there_are(domain, tch):
     """TableClearHard has two orders; asked for eight, SymK's bidirectional search ran into its time limit
     on about one run in three (its backward half of the loopless search does not end on this domain, and
@@ -235,7 +247,7 @@ def test_a_symk_run_stopped_at_its_limit_does_not_end_the_search(domain, tch, mo
     import nodtamp.planning.skeleton as skeleton
 
     monkeypatch.setattr(skeleton, "SYMK_RUN_S", 1e-3)  # every SymK run stops at once; the probe still answers
-    gen = SkeletonGenerator(domain, tch, planner="symk", k=8)
+    gen = SkeletonGenerator(domain, tch, planner="symk", k=8, lazy_top_k=False)  # SymK on the first request
     first = gen.next()
     assert "stopped at its" in gen._note
     monkeypatch.setattr(skeleton, "SYMK_RUN_S", 20.0)

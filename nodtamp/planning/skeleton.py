@@ -8,7 +8,11 @@
   planner is called again with twice the k (already handed-out skeletons are skipped), until it returns
   fewer plans than asked for. Each replanning first asks Fast Downward (lama-first) whether any
   plan exists: SymK 1.6's top-k search does not stop on unsolvable tasks that the translator cannot
-  prune (it runs into its timeout), Fast Downward proves them unsolvable in a fraction of a second;
+  prune (it runs into its timeout), Fast Downward proves them unsolvable in a fraction of a second.
+  Fast Downward's plan is handed out first, before SymK runs (``lazy_top_k``): most solves need only
+  their first skeleton, and SymK's run (0.5-0.7 s on the tabletop problems) is then spared. On every
+  shipped problem lama-first's plan is as short as SymK's shortest; a shorter SymK plan found later is
+  still handed out before longer ones;
 * ``planner="fast-downward"`` (lama-first): one plan per ``OneshotPlanner`` call; a new one only comes
   after ``block``. (up-fast-downward 1.0's ``fast-downward-opt`` builds a helper action in the global
   unified-planning environment and fails on problems of any other one, so it is not offered.)
@@ -151,6 +155,8 @@ class SkeletonGenerator:
         planner: ``"symk"`` (top-k, default) or ``"fast-downward"`` (lama-first).
         k: plans per SymK call (doubled whenever a call brings nothing new).
         timeout_s: per planner call (None: no limit).
+        lazy_top_k: hand out Fast Downward's plan for the current blocked actions before running SymK
+            (False: run SymK at once and hand its plans out fewest steps first).
 
     Raises ``NoSkeletonError`` at construction if the goal fails the relaxed reachability check.
     ``stats``: planner ``calls`` and their total ``planner_s``; ``blocked``: the blocked actions.
@@ -163,6 +169,7 @@ class SkeletonGenerator:
         planner: str = "symk",
         k: int = 8,
         timeout_s: float | None = 60.0,
+        lazy_top_k: bool = True,
     ):
         if planner not in PLANNERS:
             raise UnknownNameError("skeleton planner", planner, PLANNERS)
@@ -170,6 +177,7 @@ class SkeletonGenerator:
             raise InvalidInputError("k", k, "an integer >= 1")
         self.domain, self.problem, self.planner, self.k = domain, problem, planner, int(k)
         self.timeout_s = timeout_s
+        self.lazy_top_k = bool(lazy_top_k)
         self.up = UPDomain(domain)
         self.blocked: list[GroundAction] = []
         self.stats = {"calls": 0, "planner_s": 0.0}
@@ -181,6 +189,8 @@ class SkeletonGenerator:
         # The blocked actions of the last one-shot call that found a plan, and that plan: a SymK run on the
         # same blocked facts (after widen()) needs no solvability probe.
         self._solvable: tuple[tuple[GroundAction, ...], Skeleton] | None = None
+        # The blocked actions for which Fast Downward's plan was handed out ahead of SymK (lazy_top_k).
+        self._probe_served: tuple[GroundAction, ...] | None = None
         self._ops = {op.name: op for op in domain.operators}
         r = relaxed_reachability(domain, problem, up=self.up)
         if not r.ok:
@@ -303,6 +313,11 @@ class SkeletonGenerator:
             self._exhausted = True
             self._note = f"fast-downward: {status}"
             return False
+        if self.lazy_top_k and self._probe_served != tuple(self.blocked):
+            self._probe_served = tuple(self.blocked)
+            if probe.actions not in self._given and not any(probe.contains(b) for b in self.blocked):
+                self._queue.append(probe)
+                return True
         while True:
             asked = self._k_next
             plans, complete = self._symk_plans(problem, asked)
