@@ -37,7 +37,7 @@ def _cmd_train_ndf(args: argparse.Namespace) -> int:
               frame=args.frame, export=not args.no_export, design=args.design, device=args.device,
               out_dir=args.out_dir, init_from=args.init_from, consistency=args.consistency, lr=args.lr,
               lr_final=args.lr_final, tabletop_views=args.tabletop_views, partial_fraction=args.partial_fraction,
-              frame_fit=args.frame_fit)
+              frame_fit=args.frame_fit, train_instances=args.instances)
     return 0
 
 
@@ -174,6 +174,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--tabletop-views", type=float, default=0.0, metavar="F",
                    help="fraction of partial views seen as by the tabletop cameras, from above (default 0)")
     p.add_argument("--partial-fraction", type=float, metavar="F", help="fraction of partial clouds (default 0.5)")
+    p.add_argument("--instances", type=int, metavar="N", help="shape instances to train on: the family's 24 "
+                   "fixed ones, then more drawn held out from the test split (default 24)")
     p.set_defaults(func=_cmd_train_ndf)
 
     p = sub.add_parser("bench", help="run a benchmark and print its figures")

@@ -78,6 +78,15 @@ def test_train_ndf_without_cuda_names_the_device(tmp_path, capsys):
     assert not (tmp_path / "run").exists()  # refused before anything was written
 
 
+def test_train_ndf_refuses_fewer_instances_than_the_fixed_split(tmp_path, capsys):
+    rc = cli.main(["train-ndf", "--category", "mug", "--steps", "1", "--instances", "5",
+                   "--run-dir", str(tmp_path / "run"), "--no-export"])
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert "--instances" in err and ">= 24" in err
+    assert not (tmp_path / "run").exists()
+
+
 def test_bench_ndf_designs_needs_two_weight_folders(tmp_path, capsys):
     rc = cli.main(["bench", "ndf-designs", "--weights", f"a={tmp_path}"])
     assert rc == 2

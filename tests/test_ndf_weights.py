@@ -121,3 +121,5 @@ def test_the_provenance_command_remakes_the_run():
                                "--consistency 0.1 --lr 0.0003")
     settled = TrainConfig(category="mug", steps=10, model=NDFConfig(frame_fit="spin"))
     assert _command(settled) == "nodtamp train-ndf --category mug --steps 10 --frame-fit spin"
+    wider = TrainConfig(category="mug", steps=10, train_instances=96)
+    assert _command(wider) == "nodtamp train-ndf --category mug --steps 10 --instances 96"

@@ -197,6 +197,23 @@ def test_splits_are_deterministic_and_held_out(category: str) -> None:
     assert family.sample(np.random.default_rng(3)) == family.sample(np.random.default_rng(3))
 
 
+@pytest.mark.parametrize("category", ["mug", "stand"])
+def test_more_training_instances_keep_the_test_split_held_out(category: str) -> None:
+    from nodtamp.shapes.family import relative_difference
+
+    family = FAMILIES[category]
+    train, test = family.train_instances(), family.test_instances()
+    more = family.more_train_instances(len(train) + 12)
+    assert more[: len(train)] == train and len(more) == len(train) + 12
+    assert len({m.name for m in more}) == len(more)
+    for extra in more[len(train):]:
+        assert all(relative_difference(extra, t) >= 0.05 for t in test)
+    assert type(family)().more_train_instances(len(train) + 12) == more  # deterministic
+    assert family.test_instances() == test  # the test split does not follow the training set's size
+    with pytest.raises(ValueError, match="at least"):
+        family.more_train_instances(len(train) - 1)
+
+
 def test_held_out_mugs() -> None:
     family = MugFamily()
     demo, train, test = family.demo_instance(), family.train_instances(), family.test_instances()

@@ -63,6 +63,11 @@ class TrainConfig:
     # measured on the shipped mug field (trained on random views only), the true grasp's descriptor moves
     # 0.29-0.94 between a test mug's perceived cloud and its full surface -- more than between mugs.
     tabletop_views: float = 0.0
+    # Shape instances trained on: None, the family's fixed training split (24); more are drawn from the
+    # family's sampler, each held out from the test split (``Family.more_train_instances``). The paper
+    # trains on ShapeNet's hundreds; 24 procedural mugs left a wide, squat held-out mug outside the span
+    # of the training radii, and the shipped field read its perceived cloud turned half a turn.
+    train_instances: int | None = None
 
     def to_dict(self) -> dict:
         """Plain containers only (as stored in checkpoints and the weights' JSON)."""
@@ -258,7 +263,9 @@ def train(cfg: TrainConfig, run_dir: Path, instances: list | None = None, progre
         # the procedural shapes (training data is the only reason this package reads them).
         from nodtamp.shapes import get_family
 
-        instances = get_family(cfg.category).train_instances()
+        family = get_family(cfg.category)
+        instances = (family.train_instances() if cfg.train_instances is None
+                     else family.more_train_instances(cfg.train_instances))
     # The sample bank has its own seed so a resumed run sees the same surfaces and views.
     data = OccupancyDataset(instances, cfg, np.random.default_rng([cfg.seed, 1]))
     model.to(dev)

@@ -18,7 +18,8 @@ def train_ndf(category: str, steps: int, *, seed: int = 0, run_dir: str | None =
               frame: str = "latent", export: bool = True, design: str = "global", device: str = "cpu",
               out_dir: str | None = None, init_from: str | None = None, consistency: float = 0.0,
               lr: float | None = None, lr_final: float | None = None, tabletop_views: float = 0.0,
-              partial_fraction: float | None = None, frame_fit: str | None = None) -> None:
+              partial_fraction: float | None = None, frame_fit: str | None = None,
+              train_instances: int | None = None) -> None:
     """Train the descriptor field of ``category`` (resuming from ``run_dir``), calibrate its iso level,
     report occupancy IoU and (``export``) write the weights with their provenance JSON (to ``out_dir``,
     default the shipped weights folder).
@@ -28,7 +29,8 @@ def train_ndf(category: str, steps: int, *, seed: int = 0, run_dir: str | None =
     (:class:`~nodtamp.ndf.training.TrainConfig`); ``lr`` / ``lr_final``: the step sizes' cosine schedule
     (default: TrainConfig's); ``tabletop_views`` / ``partial_fraction``: TrainConfig's fields of those names
     (which partial views the clouds are, and how many of the clouds); ``frame_fit``: the weights'
-    ``NDFConfig.frame_fit`` (default: "none", or the ``init_from`` file's)."""
+    ``NDFConfig.frame_fit`` (default: "none", or the ``init_from`` file's); ``train_instances``: how many shape
+    instances to train on (default: the family's fixed training split, 24)."""
     import dataclasses
 
     import torch
@@ -57,11 +59,15 @@ def train_ndf(category: str, steps: int, *, seed: int = 0, run_dir: str | None =
         raise InvalidInputError("--tabletop-views", tabletop_views, "a fraction in [0, 1]")
     if partial_fraction is not None and not 0.0 <= partial_fraction <= 1.0:
         raise InvalidInputError("--partial-fraction", partial_fraction, "a fraction in [0, 1]")
+    if train_instances is not None:
+        n_fixed = get_family(category).n_train
+        if int(train_instances) < n_fixed:
+            raise InvalidInputError("--instances", train_instances, f"an integer >= {n_fixed} (the fixed training split)")
     given = (("lr", lr), ("lr_final", lr_final), ("partial_fraction", partial_fraction))
     optional = {k: float(v) for k, v in given if v is not None}
     cfg = TrainConfig(category=category, steps=steps, seed=seed, model=model_cfg, consistency_weight=float(consistency),
                       init_from=None if init_from is None else str(init_from), tabletop_views=float(tabletop_views),
-                      **optional)
+                      train_instances=None if train_instances is None else int(train_instances), **optional)
     run_path = Path(run_dir or f"runs/ndf-{category}" + ("" if design == "global" else f"-{design}"))
     model = train(cfg, run_path, device=device)
     level, scores = calibrate_iso_level(model, get_family(category).train_instances()[:6])

@@ -76,6 +76,8 @@ def _command(cfg: Any) -> str:
                                 ("--partial-fraction", "partial_fraction", 0.5)):
         if getattr(cfg, name, default) != default:
             cmd += f" {flag} {getattr(cfg, name):g}"
+    if getattr(cfg, "train_instances", None) is not None:
+        cmd += f" --instances {cfg.train_instances}"
     return cmd
 
 

@@ -35,6 +35,25 @@ class Family(ABC):
         """``n_train`` fixed instances; element 0 is the demo instance."""
         return list(self._train)
 
+    def more_train_instances(self, n: int) -> list[ShapeInstance]:
+        """``n`` training instances (``n`` >= ``n_train``): the ``n_train`` fixed ones, then further draws
+        from their own stream, each kept only where it is held out from every test instance (the rule of
+        :meth:`_is_held_out`), so the test split stays unseen however many shapes a field trains on."""
+        n = int(n)
+        if n < self.n_train:
+            raise ValueError(f"{n} training instances: at least the {self.n_train} fixed ones")
+        out, test = self.train_instances(), self.test_instances()
+        rng = np.random.default_rng([self.train_seed, 1])
+        for _ in range(1000 * n):
+            if len(out) == n:
+                break
+            candidate = self.sample(rng, name=f"{self.category}_train_{len(out):02d}")
+            if self._is_held_out(candidate, test):
+                out.append(candidate)
+        if len(out) != n:  # only reachable if the sampling ranges are edited inconsistently
+            raise RuntimeError(f"could not draw {n} {self.category} training instances held out from the test split")
+        return out
+
     def test_instances(self) -> list[ShapeInstance]:
         """``n_test`` fixed held-out instances, each different from every training instance."""
         return list(self._test)
