@@ -62,7 +62,8 @@ def train_ndf(category: str, steps: int, *, seed: int = 0, run_dir: str | None =
     if train_instances is not None:
         n_fixed = get_family(category).n_train
         if int(train_instances) < n_fixed:
-            raise InvalidInputError("--instances", train_instances, f"an integer >= {n_fixed} (the fixed training split)")
+            raise InvalidInputError("--instances", train_instances,
+                                    f"an integer >= {n_fixed} (the fixed training split)")
     given = (("lr", lr), ("lr_final", lr_final), ("partial_fraction", partial_fraction))
     optional = {k: float(v) for k, v in given if v is not None}
     cfg = TrainConfig(category=category, steps=steps, seed=seed, model=model_cfg, consistency_weight=float(consistency),
