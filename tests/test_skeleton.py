@@ -12,7 +12,7 @@ from nodtamp.planning.domain import candidate_labels
 from nodtamp.planning.problem import load_problem, parse_problem
 from nodtamp.planning.reachability import explain_unreachable
 from nodtamp.planning.scene_spec import SceneSpec
-from nodtamp.planning.skeleton import GroundAction, NoSkeletonError, Skeleton, SkeletonGenerator
+from nodtamp.planning.skeleton import GroundAction, NoSkeletonError, SkeletonGenerator
 
 ROOT = Path(__file__).resolve().parents[1]
 PROBLEMS = ROOT / "problems"
@@ -33,15 +33,6 @@ def tch(domain):
 def _variant(domain, goal, init="(handempty)"):
     spec = SceneSpec.load(PROBLEMS / "table_clear_hard.scene.json")
     return parse_problem(TCH.format(init=init, goal=goal), "variant.pddl", spec, domain)
-
-
-def test_ground_action_string_form():
-    a = GroundAction("insert-mug-cabinet", "insert", ("mug_0", "cabinet"), ("g_mug_0",))
-    assert str(a) == "insert mug_0 cabinet"
-    assert a.pddl == "(insert-mug-cabinet mug_0 cabinet g_mug_0)"
-    assert str(Skeleton((GroundAction("pick-mug", "pick", ("mug_0",), ("g_mug_0",)), a))) == (
-        "pick mug_0\ninsert mug_0 cabinet"
-    )
 
 
 def test_table_clear_hard_pairs_handle_with_cabinet_and_rim_with_bin(domain, tch):

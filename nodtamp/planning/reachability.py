@@ -22,7 +22,7 @@ from nodtamp.planning.problem import Atom, Problem
 from nodtamp.planning.up import UPDomain
 
 if TYPE_CHECKING:  # pragma: no cover
-    from nodtamp.planning.skeleton import GroundAction
+    from nodtamp.planning.ground_action import GroundAction
 
 __all__ = ["Reachability", "explain_unreachable", "format_atom", "relaxed_reachability", "unreachable_message"]
 

@@ -47,12 +47,12 @@ import os
 import tempfile
 import time
 import warnings
-from collections.abc import Iterator, Sequence
-from dataclasses import dataclass
+from collections.abc import Sequence
 from typing import Any
 
 from nodtamp.errors import InvalidInputError, NodTampError, UnknownNameError
 from nodtamp.planning.domain import SymbolicDomain
+from nodtamp.planning.ground_action import GroundAction, Skeleton
 from nodtamp.planning.planner_runs import PLANNER_HASH_SEED, fast_downward_class, fixed_hash_seed
 from nodtamp.planning.problem import Atom, Problem
 from nodtamp.planning.reachability import format_atom, relaxed_reachability, unreachable_message
@@ -78,54 +78,6 @@ MAX_K = 1024
 SYMK_SEARCH = "symk_fw(simple=true,plan_selection=top_k(num_plans={k},dump_plans=true),bound=infinity)"
 # Seconds one SymK run may take (the shipped problems' top-k runs take 1-2 s; a stuck run is retried once).
 SYMK_RUN_S = 20.0
-@dataclass(frozen=True)
-class GroundAction:
-    """One skeleton step: ``operator`` (PDDL name, ``insert-mug-cabinet``), ``skill`` (skill type,
-    ``insert``), ``objects`` (in skill-param order: ``("mug_0", "cabinet")``) and ``symbols`` (the
-    constraint symbols bound to its symbol parameters: ``("g_mug_0",)``).
-
-    ``str(action)`` is the skill type and the objects: ``insert mug_0 cabinet``."""
-
-    operator: str
-    skill: str
-    objects: tuple[str, ...]
-    symbols: tuple[str, ...] = ()
-
-    def __str__(self) -> str:
-        return " ".join((self.skill, *self.objects))
-
-    @property
-    def pddl(self) -> str:
-        """``(insert-mug-cabinet mug_0 cabinet g_mug_0)``."""
-        return "(" + " ".join((self.operator, *self.objects, *self.symbols)) + ")"
-
-    @property
-    def blocked_atom(self) -> Atom:
-        return (f"blocked-{self.operator}", *self.objects, *self.symbols)
-
-
-@dataclass(frozen=True)
-class Skeleton:
-    """An ordered sequence of grounded operators (one per skill to execute)."""
-
-    actions: tuple[GroundAction, ...]
-
-    def __len__(self) -> int:
-        return len(self.actions)
-
-    def __iter__(self) -> Iterator[GroundAction]:
-        return iter(self.actions)
-
-    def __getitem__(self, i: int) -> GroundAction:
-        return self.actions[i]
-
-    def __str__(self) -> str:
-        return "\n".join(str(a) for a in self.actions)
-
-    def contains(self, action: GroundAction) -> bool:
-        return action in self.actions
-
-
 class NoSkeletonError(NodTampError):
     """No (further) skeleton reaches the goal. ``problem``: its name; ``unreachable``: goal atoms the
     relaxed check cannot reach; ``reasons``: one line per such atom; ``blocked``: the blocked actions."""
