@@ -137,3 +137,16 @@ def test_perceived_vs_full_scores_the_true_grasp_from_each_cloud():
     assert set(out) == {"truth", "demo_vs_full", "perceived_vs_full", "median_truth", "median_demo_vs_full",
                         "median_perceived_vs_full"}
     assert all(len(out[k]) == 1 and 0.0 <= out[k][0] <= 2.0 for k in ("truth", "demo_vs_full", "perceived_vs_full"))
+
+
+def test_flipped_reading_reads_the_cloud_either_way_up():
+    from nodtamp.bench.ndf_diagnostics import flipped_reading
+    from nodtamp.ndf.descriptor import encode_cache_info
+    from nodtamp.ndf.weights import load_model
+
+    (row,) = flipped_reading(range(1), budget=(2, 5))
+    assert row["seed"] == 0 and row["mug"].startswith("mug_test_")
+    settled, turned = row["settled"], row["turned"]
+    assert 0 < settled["loss"] < 2 and 0 < turned["loss"] < 2
+    assert (settled["mm"], settled["deg"]) != (turned["mm"], turned["deg"])  # the turn reached the field
+    assert encode_cache_info(load_model("mug"))["entries"] == 0  # no turned encoding is left for a later caller

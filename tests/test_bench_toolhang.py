@@ -39,3 +39,21 @@ def test_one_seed_measures_the_heading_with_and_without_the_target_heading(tmp_p
     # registration fallback brings the key pose back (seed 0: 84 mm -> 8 mm).
     assert r["field_loss"] > 0.6 and r["key_error_mm"] < 20.0 < r["key_error_mm_no_fallback"]
     assert json.loads((tmp_path / "th.json").read_text())["per_seed"][0]["seed"] == 0
+
+
+def test_the_default_contact_region_uses_the_domain_library():
+    from nodtamp.planning.problem import load_problem
+    from nodtamp.skills.skill import SkillConfig
+
+    problem = load_problem(ROOT / "problems/tool_hang.pddl")
+    assert toolhang_bench._library(problem, SkillConfig().contact_radius).config == SkillConfig()
+    assert toolhang_bench._library(problem, 0.1).config.contact_radius == 0.1
+
+
+@pytest.mark.slow  # two ToolHang adaptations with the full SE(3) search: about a minute (make test-slow)
+def test_paper_answers_measure_the_peg_tip_and_the_hang(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    out = toolhang_bench.paper_answers(seeds=1)
+    (r,) = out["per_seed"]
+    assert r["seed"] == 0 and 0 <= r["tip_radial_mm"] <= r["tip_mm"] and 0 <= r["hang_deg"] <= 180
+    assert out["median"]["hang_mm"] == r["hang_mm"] and out["contact_radius"] == 0.05

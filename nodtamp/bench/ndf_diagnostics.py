@@ -236,6 +236,51 @@ def search_or_field(seeds: range = range(9), budgets: tuple[tuple[int, int], ...
     return rows
 
 
+def flipped_reading(seeds: range = range(9), grasp: str = "handle", provider: object = None,
+                    budget: tuple[int, int] | None = None) -> list[dict]:
+    """Per MugPicking test scene: the paper's grasp (every correction off, solve's SE(3) budget) from the
+    perceived cloud read in its settled frame and in that frame turned half a turn about its first axis
+    (the demo's features unchanged): descriptor distance and TCP error (mm, deg) of each. Whether the
+    descriptor distance could choose between the two readings of a field that reads a cloud either way up.
+    ``provider``: category -> model (default: the shipped weights); ``budget``: (starts, iterations)
+    instead of solve's."""
+    from unittest import mock
+
+    import nodtamp.ndf.model as ndf_model
+    from nodtamp.bench.metrics import grasp_error
+    from nodtamp.bench.skills import demo_pick, perceived_mug_scene
+    from nodtamp.ndf.descriptor import clear_encode_cache
+    from nodtamp.ndf.frame_fit import fit_spin, turn_about_first_axis
+    from nodtamp.ndf.trajectory import clear_localize_cache
+    from nodtamp.skills import AdaptSettings, Corrections, adapt_skill
+    from nodtamp.solve import FAST_ADAPT
+
+    provider = provider or load_model
+    n_starts, iters = budget or (FAST_ADAPT.n_starts_se3 or FAST_ADAPT.n_starts,
+                                 FAST_ADAPT.iters_se3 or FAST_ADAPT.iters)
+    settings = AdaptSettings(n_starts=n_starts, iters=iters, corrections=Corrections.off())
+    half_turn = turn_about_first_axis(torch.tensor([np.pi]))[0].float()
+    pick = demo_pick(provider, grasp)  # the demo's features in the settled frame, as solve has them
+    rows = []
+    for seed in seeds:
+        with perceived_mug_scene(seed, grasp) as (_, clouds, mug, G):
+            pass  # the clouds and the true grasp are all it scores
+        row: dict = {"seed": seed, "mug": mug.name}
+        for reading, turn in (("settled", None), ("turned", half_turn)):
+            clear_encode_cache()
+            clear_localize_cache()  # both caches hold results of the other reading
+            fit = fit_spin if turn is None else (lambda *a, t=turn: fit_spin(*a) @ t)
+            with mock.patch.object(ndf_model, "fit_spin", fit):
+                a = adapt_skill(pick, clouds, model_provider=provider, settings=settings)
+            mm, deg = grasp_error(a.T_world_grasp, G)
+            row[reading] = {"loss": round(float(a.losses[-1]), 3), "mm": round(mm, 1), "deg": round(deg, 1)}
+        clear_encode_cache()
+        clear_localize_cache()
+        rows.append(row)
+        print(json.dumps(row), flush=True)
+    return rows
+
+
 def perceived_vs_full(seeds: range = range(9), provider: object = None) -> dict:
     """Per MugPicking test scene: the handle grasp's descriptor distance (unit descriptors, 0-2) at the true
     grasp between the demo's and the scene's perceived clouds (``truth``), between the demo's perceived
@@ -264,7 +309,7 @@ def perceived_vs_full(seeds: range = range(9), provider: object = None) -> dict:
 
 def main(argv: list[str] | None = None) -> None:
     """``python -m nodtamp.bench.ndf_diagnostics COMMAND``: fit-one, resample-iou, descriptor-noise, search-or-field,
-    frame-spread, perceived-vs-full."""
+    frame-spread, perceived-vs-full, flipped-reading."""
     ap = argparse.ArgumentParser(prog="python -m nodtamp.bench.ndf_diagnostics",
                                  description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -289,12 +334,19 @@ def main(argv: list[str] | None = None) -> None:
     spread.add_argument("--weights", default=None, metavar="FOLDER", help="a weights folder (default: shipped)")
     pvf = sub.add_parser("perceived-vs-full", help="the true grasp's descriptor: perceived against full clouds")
     pvf.add_argument("--weights", default=None, metavar="FOLDER", help="a weights folder (default: shipped)")
+    flip = sub.add_parser("flipped-reading", help="the paper's grasp from each cloud read either way up")
+    flip.add_argument("--grasp", choices=("handle", "rim"), default="handle")
+    flip.add_argument("--weights", default=None, metavar="FOLDER", help="a weights folder (default: shipped)")
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
     if args.cmd == "perceived-vs-full":
         from nodtamp.ndf.weights import folder_provider
 
         print(json.dumps(perceived_vs_full(provider=folder_provider(args.weights) if args.weights else None)))
+    elif args.cmd == "flipped-reading":
+        from nodtamp.ndf.weights import folder_provider
+
+        flipped_reading(grasp=args.grasp, provider=folder_provider(args.weights) if args.weights else None)
     elif args.cmd == "search-or-field":
         from nodtamp.ndf.weights import folder_provider
 

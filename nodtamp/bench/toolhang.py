@@ -14,11 +14,18 @@ Figures (JSON keys, one entry per seed in ``per_seed``; ``median`` of the absolu
   with the registration fallbacks on / off (``Corrections.grasp_check``, ``held_registration`` and
   ``target_registration`` together); ``hang.field_loss``: the field's descriptor distance at that key pose.
 
+``paper_answers`` gives the same two answers by the paper's method alone (every correction off, the full
+SE(3) search at solve's budget): the planned peg tip's distance from the true one, along and across the
+hole's axis, and the hang's key pose against the demo's relation. Both take the skills' contact region
+(``SkillConfig.contact_radius``) as an argument. ``python -m nodtamp.bench.toolhang [--paper]
+[--contact-radius M] [--seeds N]`` prints either.
+
 Ground truth is read here only to judge; adaptation sees the segmented clouds of one observation.
 """
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import json
 import math
@@ -34,13 +41,14 @@ from nodtamp.geometry import invert_pose
 from nodtamp.perception import PointCloud, segment_point_clouds
 from nodtamp.planning.problem import load_problem
 from nodtamp.shapes import demo_toolhang
-from nodtamp.skills import AdaptSettings, SkillLibrary
+from nodtamp.skills import AdaptSettings, Corrections, SkillLibrary
 from nodtamp.skills.adaptation import adapt_sequence
+from nodtamp.skills.skill import SkillConfig
 from nodtamp.solve import FAST_ADAPT, SolveSettings
 from nodtamp.tasks import make_backend, make_scene
 from nodtamp.tasks.tool_hang import frame_stand_pose
 
-__all__ = ["run_toolhang_benchmark"]
+__all__ = ["paper_answers", "run_toolhang_benchmark"]
 
 
 def _yaw_deg(R: np.ndarray) -> float:
@@ -110,11 +118,62 @@ def _seed_figures(problem: Any, library: Any, seed: int, settings: Any) -> dict[
         backend.close()
 
 
-def run_toolhang_benchmark(seeds: int = 6, json_path: str | Path | None = None) -> dict[str, Any]:
+def _library(problem: Any, contact_radius: float | None) -> Any:
+    """The domain's skills; with another contact region than the default, extracted afresh."""
+    if contact_radius == SkillConfig().contact_radius:
+        return SkillLibrary.from_domain(problem.domain_dir)
+    return SkillLibrary.from_domain(problem.domain_dir, config=SkillConfig(contact_radius=contact_radius))
+
+
+def paper_answers(seeds: int = 6, contact_radius: float | None = SkillConfig().contact_radius) -> dict[str, Any]:
+    """The paper's method alone on ToolHang test scenes ``0..seeds-1`` (module docstring): per seed the
+    planned peg tip's error (``tip_mm``, across the hole's axis ``tip_radial_mm``) and the hang's key pose
+    against the demo's relation (``hang_mm``, ``hang_deg``), and their medians."""
+    problem = load_problem(bench_problem("ToolHang"))
+    skill = {s.label: s for s in _library(problem, contact_radius).skills}
+    rows = []
+    for seed in tqdm(range(int(seeds)), desc="toolhang, paper's method"):
+        s = AdaptSettings(n_starts=FAST_ADAPT.n_starts_se3 or FAST_ADAPT.n_starts,
+                          iters=FAST_ADAPT.iters_se3 or FAST_ADAPT.iters, refine_iters=FAST_ADAPT.refine_iters,
+                          seed=seed, corrections=Corrections.off())
+        backend = make_backend(problem, seed)
+        try:
+            clouds = segment_point_clouds(backend.observe(), SolveSettings().n_points, rng=np.random.default_rng(seed))
+            scene = make_scene(problem, seed)
+            frame, stand = scene.object("frame"), scene.object("stand")
+            T_f0 = backend.world.get_pose("frame")
+            T_gt = frame_stand_pose(frame.instance, stand.instance, backend.world.get_pose("stand"))
+            pick, ins = adapt_sequence([(skill["frame_pick"], None), (skill["frame_stand_insert"], None)], clouds,
+                                       settings=s)
+            T_plan = ins.T_world_ee[-1] @ invert_pose(pick.T_world_ee[-1]) @ T_f0
+            tip = frame.instance.frame("peg_tip")
+            d = (T_plan @ tip)[:3, 3] - (T_gt @ tip)[:3, 3]
+            axis = T_gt[:3, 2]
+            M = T_gt @ invert_pose(T_f0)  # the hang on the frame's cloud carried into its true place
+            moved = dict(clouds)
+            c = clouds["frame"]
+            moved["frame"] = PointCloud(c.name, c.category,
+                                        (np.asarray(c.points) @ M[:3, :3].T + M[:3, 3]).astype(np.float32))
+            _, hang = adapt_sequence([(skill["tool_pick"], None), (skill["tool_hang"], None)], moved, settings=s)
+            got = invert_pose(T_gt @ frame.instance.frame("hook")) @ hang.T_world_query[-1]
+            want = _demo_hang_relation(skill["tool_hang"])
+            rows.append({"seed": seed, "tip_mm": 1000 * float(np.linalg.norm(d)),
+                         "tip_radial_mm": 1000 * float(np.linalg.norm(d - axis * (d @ axis))),
+                         "hang_mm": 1000 * float(np.linalg.norm(got[:3, 3] - want[:3, 3])),
+                         "hang_deg": _angle_deg(got, want)})
+        finally:
+            backend.close()
+    keys = ("tip_mm", "tip_radial_mm", "hang_mm", "hang_deg")
+    return {"contact_radius": contact_radius, "median": {k: statistics.median(r[k] for r in rows) for k in keys},
+            "per_seed": rows}
+
+
+def run_toolhang_benchmark(seeds: int = 6, json_path: str | Path | None = None,
+                           contact_radius: float | None = SkillConfig().contact_radius) -> dict[str, Any]:
     """Figures of the module docstring on ToolHang test scenes ``0..seeds-1``; prints them and writes
     ``json_path`` when given (after every seed, so an interrupted run keeps what it measured)."""
     problem = load_problem(bench_problem("ToolHang"))
-    library = SkillLibrary.from_domain(problem.domain_dir)
+    library = _library(problem, contact_radius)
     per_seed: list[dict[str, float]] = []
     insert_keys = ("arm_heading_deg", "arm_heading_deg_no_heading", "tip_error_mm")
     hang_keys = ("key_error_mm", "key_error_deg", "key_error_mm_no_fallback", "key_error_deg_no_fallback",
@@ -141,3 +200,20 @@ def run_toolhang_benchmark(seeds: int = 6, json_path: str | Path | None = None) 
         )
     print("medians:", json.dumps({k: result[k] for k in ("insert", "hang")}))
     return result
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(prog="python -m nodtamp.bench.toolhang", description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", type=int, default=6, help="ToolHang test scenes 0..N-1")
+    ap.add_argument("--contact-radius", type=float, default=SkillConfig().contact_radius, metavar="M",
+                    help="the skills' contact region, metres (SkillConfig.contact_radius)")
+    ap.add_argument("--paper", action="store_true", help="the paper's method alone (paper_answers)")
+    args = ap.parse_args(argv)
+    if args.paper:
+        print(json.dumps(paper_answers(args.seeds, args.contact_radius), indent=1))
+    else:
+        run_toolhang_benchmark(args.seeds, contact_radius=args.contact_radius)
+
+
+if __name__ == "__main__":
+    main()
