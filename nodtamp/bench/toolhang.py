@@ -76,6 +76,22 @@ def _demo_hang_relation(hang: Any) -> np.ndarray:
     return invert_pose(T_world_frame @ frame.frame("hook")) @ hang.T_world_query[-1]
 
 
+def _hang_error(skill: dict[str, Any], clouds: dict[str, Any], settings: Any, T_f0: np.ndarray, T_gt: np.ndarray,
+                hook: np.ndarray) -> tuple[float, float, float]:
+    """The tool pick and hang adapted on the frame's observed cloud carried from its observed pose ``T_f0``
+    into its true place in the stand ``T_gt`` (what a plan believes after a perfect insertion): the hang's
+    key pose in the hook frame (``hook``, in the frame's own) against the demo's, mm and deg, and the
+    field's descriptor distance there."""
+    M = T_gt @ invert_pose(T_f0)
+    c = clouds["frame"]
+    moved = dict(clouds)
+    moved["frame"] = PointCloud(c.name, c.category, (np.asarray(c.points) @ M[:3, :3].T + M[:3, 3]).astype(np.float32))
+    _, hang = adapt_sequence([(skill["tool_pick"], None), (skill["tool_hang"], None)], moved, settings=settings)
+    got = invert_pose(T_gt @ hook) @ hang.T_world_query[-1]
+    want = _demo_hang_relation(skill["tool_hang"])
+    return 1000 * float(np.linalg.norm(got[:3, 3] - want[:3, 3])), _angle_deg(got, want), float(hang.losses[-1])
+
+
 def _seed_figures(problem: Any, library: Any, seed: int, settings: Any) -> dict[str, float]:
     skill = {s.label: s for s in library.skills}
     backend = make_backend(problem, seed)
@@ -97,22 +113,13 @@ def _seed_figures(problem: Any, library: Any, seed: int, settings: Any) -> dict[
             if on:
                 tip = frame.instance.frame("peg_tip")
                 out["tip_error_mm"] = 1000 * float(np.linalg.norm((T_plan @ tip)[:3, 3] - (T_gt @ tip)[:3, 3]))
-        # The hang on the frame's observed cloud carried by its ground-truth insertion.
-        M = T_gt @ invert_pose(T_f0)
-        c = clouds["frame"]
-        moved = dict(clouds)
-        pts = np.asarray(c.points) @ M[:3, :3].T + M[:3, 3]
-        moved["frame"] = PointCloud(c.name, c.category, pts.astype(np.float32))
-        want = _demo_hang_relation(skill["tool_hang"])
         for on in (True, False):
             s = dataclasses.replace(settings, corrections=dataclasses.replace(settings.corrections, **_fallback(on)))
-            _, hang = adapt_sequence([(skill["tool_pick"], None), (skill["tool_hang"], None)], moved, settings=s)
-            got = invert_pose(T_gt @ hook) @ hang.T_world_query[-1]
+            mm, deg, loss = _hang_error(skill, clouds, s, T_f0, T_gt, hook)
             tag = "" if on else "_no_fallback"
-            out["key_error_mm" + tag] = 1000 * float(np.linalg.norm(got[:3, 3] - want[:3, 3]))
-            out["key_error_deg" + tag] = _angle_deg(got, want)
+            out["key_error_mm" + tag], out["key_error_deg" + tag] = mm, deg
             if not on:
-                out["field_loss"] = float(hang.losses[-1])
+                out["field_loss"] = loss
         return out
     finally:
         backend.close()
@@ -149,18 +156,10 @@ def paper_answers(seeds: int = 6, contact_radius: float | None = SkillConfig().c
             tip = frame.instance.frame("peg_tip")
             d = (T_plan @ tip)[:3, 3] - (T_gt @ tip)[:3, 3]
             axis = T_gt[:3, 2]
-            M = T_gt @ invert_pose(T_f0)  # the hang on the frame's cloud carried into its true place
-            moved = dict(clouds)
-            c = clouds["frame"]
-            moved["frame"] = PointCloud(c.name, c.category,
-                                        (np.asarray(c.points) @ M[:3, :3].T + M[:3, 3]).astype(np.float32))
-            _, hang = adapt_sequence([(skill["tool_pick"], None), (skill["tool_hang"], None)], moved, settings=s)
-            got = invert_pose(T_gt @ frame.instance.frame("hook")) @ hang.T_world_query[-1]
-            want = _demo_hang_relation(skill["tool_hang"])
+            hang_mm, hang_deg, _ = _hang_error(skill, clouds, s, T_f0, T_gt, frame.instance.frame("hook"))
             rows.append({"seed": seed, "tip_mm": 1000 * float(np.linalg.norm(d)),
                          "tip_radial_mm": 1000 * float(np.linalg.norm(d - axis * (d @ axis))),
-                         "hang_mm": 1000 * float(np.linalg.norm(got[:3, 3] - want[:3, 3])),
-                         "hang_deg": _angle_deg(got, want)})
+                         "hang_mm": hang_mm, "hang_deg": hang_deg})
         finally:
             backend.close()
     keys = ("tip_mm", "tip_radial_mm", "hang_mm", "hang_deg")
