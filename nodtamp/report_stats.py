@@ -168,7 +168,8 @@ def corrections_use(rows: list[dict[str, Any]]) -> dict[str, dict[str, dict[str,
     planned skills (steps of trials without noise whose lines carry ``corrections_used``) on which each
     correction fired and was taken. ``in_hand_registration`` runs at execution, in closed loop: it fired on
     each executed pick that carries an ``in_hand`` fit (``effect_checks``) and was taken where the fit
-    retargeted the placement after it."""
+    retargeted the placement after it; ``placed_target_registration`` likewise on each executed placement
+    that carries a ``placed_target`` fit."""
     counts: dict[tuple[str, str], dict[str, list[int]]] = defaultdict(lambda: defaultdict(lambda: [0, 0]))
     skills: dict[tuple[str, str], int] = defaultdict(int)
     for r in rows:
@@ -181,11 +182,12 @@ def corrections_use(rows: list[dict[str, Any]]) -> dict[str, dict[str, dict[str,
                 c = counts[key][name]
                 c[0] += bool(use.get("fired"))
                 c[1] += bool(use.get("taken"))
-        fits = [e["in_hand"] for e in r.get("effect_checks") or [] if "in_hand" in e]
-        if fits:
-            c = counts[key]["in_hand_registration"]
-            c[0] += len(fits)
-            c[1] += sum(1 for f in fits if f.get("retargeted"))
+        for entry_key, name in (("in_hand", "in_hand_registration"), ("placed_target", "placed_target_registration")):
+            fits = [e[entry_key] for e in r.get("effect_checks") or [] if entry_key in e]
+            if fits:
+                c = counts[key][name]
+                c[0] += len(fits)
+                c[1] += sum(1 for f in fits if f.get("retargeted"))
     out: dict[str, dict[str, dict[str, dict[str, float]]]] = {}
     for (task, method), n in skills.items():
         out.setdefault(task, {})[method] = {

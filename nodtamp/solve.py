@@ -210,6 +210,7 @@ def solve(
     backend_factory: BackendFactory | None = None,
     model_provider: Any = None,
     prior_clouds: Any = None,
+    believed_clouds: Any = None,
 ) -> Solution:
     """Plan ``problem`` (a ``nodtamp.planning.Problem`` or a path to its PDDL file) in its scene drawn
     with ``seed``.
@@ -224,6 +225,8 @@ def solve(
         model_provider: category -> NDF model (default: the shipped weights).
         prior_clouds: name -> ``PointCloud`` seen earlier, for objects no camera sees now (a mug stowed
             in a cabinet, when replanning); without it such an object is ``NOT_VISIBLE``.
+        believed_clouds: name -> ``PointCloud`` taken instead of what the cameras see now (a held object as
+            the plan carried it from where it was seen whole: in the hand the fingers hide part of it).
 
     Returns a :class:`Solution`; planning failures (and an object no camera sees) are statuses, not
     exceptions.
@@ -254,9 +257,10 @@ def solve(
     if backend is None:
         backend = backend_factory(problem, seed)
 
-    def replan(observed: Any, seen: Any) -> Solution:
+    def replan(observed: Any, seen: Any, believed: Any = None) -> Solution:
         return solve(
             observed,
+            believed_clouds=believed,
             seed=seed,
             method=method,
             settings=settings,
@@ -270,6 +274,7 @@ def solve(
     closed_loop = ClosedLoop(
         replan, settings.n_points, settings.noise_sigma_m, settings.lift_m, int(seed),
         in_hand=c if c.in_hand_registration else None,
+        placed_target=c if c.placed_target_registration else None,
     )
 
     def finish(status: Status, plan: Plan | None = None, **info: Any) -> Solution:
@@ -285,6 +290,7 @@ def solve(
     obs = backend.observe()
     try:
         clouds = _perceive(obs, settings, seed, prior_clouds)
+        clouds.update(believed_clouds or {})
     except ObjectNotVisibleError as e:
         timer.add("perception", time.perf_counter() - t0)
         messages.append(str(e))

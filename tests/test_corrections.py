@@ -71,7 +71,7 @@ def test_the_settings_record_has_one_flag_per_correction_and_checks_its_constant
     assert {c.value for c in Correction} == {
         "grasp_check", "contact_shift", "rigid_approach", "local_refinement", "target_heading",
         "target_registration", "held_registration", "support_correction", "upright_prior", "next_minimum",
-        "turn_lookahead", "in_hand_registration",
+        "turn_lookahead", "in_hand_registration", "placed_target_registration",
     }
     assert (on.dof, off.dof) == ("xyz_yaw", "se3")
     assert off.local_radius_m == on.local_radius_m  # off() switches the steps, not their constants

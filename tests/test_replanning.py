@@ -1,6 +1,7 @@
 """Closed-loop execution: the observed problem a replan plans, and end to end (real PyBullet) a pick whose
 fingers never close, a mug that slid in the hand and a mug knocked out of the cabinet, each seen and
-replanned."""
+replanned; a frame that slid in the hand and a stand nudged with its frame, each seen and the placement
+after it moved."""
 
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ import pytest
 
 import nodtamp
 from nodtamp.backend import EESetpoints, GripperCommand, JointPath
+from nodtamp.errors import UnknownNameError
 from nodtamp.geometry import axis_angle_to_matrix
 from nodtamp.plan import Plan, PlanStep, Status
 from nodtamp.planning.replanning import goal_holds, observed_problem, retargeted
@@ -93,6 +95,23 @@ class SlidInHand(Protocol):
         return out
 
 
+class MovedTogether(Protocol):
+    """Right after the ``nth`` execute call, the objects ``names`` are moved together by ``T`` (4, 4, world;
+    ground-truth test code: the PyBullet world's own API), as if the stand with the frame in it was
+    nudged."""
+
+    def __init__(self, inner, names, nth, T):
+        super().__init__(inner)
+        self.names, self.nth, self.T = names, nth, np.asarray(T, dtype=float)
+
+    def execute(self, steps, **kwargs):
+        out = super().execute(steps, **kwargs)
+        if len(self.calls) == self.nth:
+            for name in self.names:
+                self._inner.world.set_pose(name, self.T @ self._inner.world.get_pose(name))
+        return out
+
+
 @pytest.fixture(scope="module")
 def library():
     from nodtamp.skills import SkillLibrary
@@ -144,6 +163,14 @@ def test_a_retargeted_placement_carries_the_object_held_off_along_the_planned_pa
     assert j is path and g is close  # the joint path and the gripper stand
     # Held where it is seen, the object follows the planned path.
     np.testing.assert_allclose(sp.T_world_ee @ T_ee_obj_seen, poses @ T_ee_obj, atol=1e-9)
+    # A target that stands at T_corr @ its planned pose: the whole placement moves with it (world side).
+    T_world_target = pose((0.0, 0.0, 0.5), (0.6, 0.0, 0.1))
+    _, sp, _ = retargeted(plan, 1, T_corr, side="world").steps[1].commands
+    np.testing.assert_allclose(
+        np.linalg.inv(T_corr @ T_world_target) @ sp.T_world_ee, np.linalg.inv(T_world_target) @ poses, atol=1e-9
+    )
+    with pytest.raises(UnknownNameError, match="side"):
+        retargeted(plan, 1, D, side="target")
 
 
 def test_a_missed_grasp_is_seen_and_replanned(library):
@@ -247,5 +274,31 @@ def test_a_mug_for_the_cabinet_is_not_checked_in_the_hand(library):
         out = sol.execute(replan=2)
         assert out.success and out.info["replans"] == [], out.info["replans"]
         assert all("in_hand" not in c for c in out.info["effect_checks"])
+    finally:
+        sol.close()
+
+
+def test_a_tool_is_hung_on_the_frame_where_it_is_seen_not_where_the_plan_left_it(library):
+    problem = nodtamp.load_problem(PROBLEMS / "tool_hang.pddl")
+    T = np.eye(4)
+    # 12 mm sideways, after the frame's insertion (the second skill); the plan's hang misses by that much.
+    T[:3, 3] = (0.0, 0.012, 0.0)
+    backend = MovedTogether(make_backend(problem, 200), ("stand", "frame"), 2, T)
+    sol = solve(problem, seed=200, library=library, backend=backend)
+    try:
+        assert sol.status is Status.SOLVED, sol.messages
+        assert sol.skeleton == ["pick frame", "insert frame stand", "pick tool", "hang tool frame"], sol.skeleton
+        out = sol.execute(replan=2)
+        assert out.success, out.messages  # judged by the simulator's goal check
+        assert out.info["replans"] == []  # no effect went unseen: the budget is not spent
+        hang = out.info["effect_checks"][3]
+        fit = hang["placed_target"]
+        assert fit["target"] == "frame" and fit["believed"] and fit["retargeted"], fit
+        assert 0.009 < fit["shift_median_m"] < 0.015, fit
+        assert fit["readapted"] == "SOLVED", fit  # the hang adapted again, to the frame as seen
+        # The hang as executed ends about as far from the planned one as the stand was moved.
+        planned, executed = sol.plan.steps[3].commands[2], backend.calls[3][2]
+        shift = np.linalg.norm(planned.T_world_ee[-1, :3, 3] - executed.T_world_ee[-1, :3, 3])
+        assert 0.006 < shift < 0.02, shift
     finally:
         sol.close()

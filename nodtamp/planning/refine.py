@@ -126,6 +126,7 @@ class _Refiner:
         # The planner's belief of where each object is: the observed clouds, moved as the plan moves them
         # (a frame put into the stand is where the next skill -- hanging the tool on it -- must look).
         self.clouds = dict(clouds)
+        self.motions: dict[str, np.ndarray] = {}  # (4, 4) how the plan moved each cloud since it was seen
         self.T_world_ee_grasp: np.ndarray | None = None
         # (step index, the state it was adapted in, the adapted skill) from a pick's look-ahead.
         self.lookahead: tuple[int, Any, Any] | None = None
@@ -280,15 +281,16 @@ class _Refiner:
             self.scene.gripper_width = OPEN_GRIPPER_WIDTH_M
             held = a.bindings[cand.skill.params[0]]
             if self.T_world_ee_grasp is not None:
-                self.clouds[held] = self.clouds[held].moved(poses[-1] @ invert_pose(self.T_world_ee_grasp))
+                M = poses[-1] @ invert_pose(self.T_world_ee_grasp)
+                self.clouds[held] = self.clouds[held].moved(M)
+                self.motions[held] = M @ self.motions.get(held, np.eye(4))
             self.T_world_ee_grasp = None
         self.timer.add("motion", time.perf_counter() - t0)
-        self.steps.append(
-            PlanStep(
-                str(action), cand.label, a, commands, time.perf_counter() - t0,
-                {"motion_message": reach.res.message, "target": target},
-            )
-        )
+        info = {"motion_message": reach.res.message, "target": target}
+        if not pick:  # the target's cloud as the plan believed it, and how it moved it since it was seen
+            info["target_cloud"] = self.clouds[target]
+            info["target_motion"] = self.motions.get(target, np.eye(4))
+        self.steps.append(PlanStep(str(action), cand.label, a, commands, time.perf_counter() - t0, info))
         self.q = reach.q_end
 
     def _motion_to(self, pre: np.ndarray, **kwargs: Any) -> Any:

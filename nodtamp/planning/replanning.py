@@ -19,6 +19,14 @@ its hole, a ring on a hook) is also checked for where the object sits in the han
 hand, registered onto the cloud seen now). Where it sits farther than the tolerance from where the plan
 holds it, the placement's TCP set-points are moved so that the object, where it is in the hand, follows
 the path the plan gave it (:func:`retargeted`): the rest of the plan stands, and no replan is spent.
+With ``placed_target`` set (the ``placed_target_registration`` correction), a tight placement onto an
+object this run set down earlier is checked the same way before it runs: the target's cloud as the plan
+believed it (``PlanStep.info["target_cloud"]``) registered onto the one seen now
+(:mod:`nodtamp.planning.retarget`). Where it sits farther than the tolerance, the rest of the plan is
+adapted again to the target as seen -- a replan from the observed state with the held object's cloud as
+the plan carries it (the fingers hide part of it in the hand), once per target, not counted against the
+replans -- and where that finds no plan, the placement's set-points move with the target
+(``retargeted(..., side="world")``).
 
 It is planned by the ``replan`` callable (``nodtamp.solve`` passes ``solve`` with the same method,
 settings, library and backend) and its plan runs from its first skill; a plan starting with an empty
@@ -38,20 +46,20 @@ from typing import Any
 
 import numpy as np
 
-from nodtamp.backend import EESetpoints, GripperCommand, Outcome
+from nodtamp.backend import GripperCommand, Outcome
 from nodtamp.perception import ObjectNotVisibleError, segment_point_clouds
 from nodtamp.perception.effects import EffectCheck, check_held, check_relation, floor_height
-from nodtamp.perception.in_hand import register_in_hand
 from nodtamp.planning.domain import HAND_EMPTY, HOLDING
+from nodtamp.planning.retarget import grasp_set_point, in_hand_correction, placed_target_fit, retargeted
 from nodtamp.skills.modes import HAND_OBJECT
-from nodtamp.skills.placement_correction import tight_placement
 
 __all__ = ["ClosedLoop", "ReplanRecord", "goal_holds", "observed_problem", "retargeted"]
 
 OPEN_WIDTH_M = 0.07  # fingers opened at least this far need no opening before a pick (fully open: 0.08 m)
 
-Replan = Callable[[Any, Mapping[str, Any]], Any]
-"""(observed problem, the last seen cloud of every object) -> a ``Solution`` planned in the same backend."""
+Replan = Callable[..., Any]
+"""(observed problem, the last seen cloud of every object[, believed clouds: name -> cloud taken instead of
+the one seen]) -> a ``Solution`` planned in the same backend."""
 
 
 @dataclass(frozen=True)
@@ -112,19 +120,6 @@ def observed_problem(problem: Any, facts: Sequence[Sequence[str]], held: tuple[s
     return dataclasses.replace(problem, init=tuple(init), goal=goal)
 
 
-def retargeted(plan: Any, i: int, D: np.ndarray) -> Any:
-    """``plan`` with step ``i``'s TCP set-points ``T_world_ee`` right-multiplied by ``D`` (4, 4): an object
-    held at ``inv(D) @ T_ee_obj`` instead of the planned ``T_ee_obj`` then follows the planned path. The
-    joint path to the step's pre-pose stays; the controller's IK takes up the few millimetres from there."""
-    step = plan.steps[i]
-    commands = tuple(
-        EESetpoints(np.asarray(c.T_world_ee, dtype=float) @ D) if isinstance(c, EESetpoints) else c
-        for c in step.commands
-    )
-    steps = (*plan.steps[:i], dataclasses.replace(step, commands=commands), *plan.steps[i + 1:])
-    return dataclasses.replace(plan, steps=steps)
-
-
 def _takes(backend: Any, keyword: str) -> bool:
     """The backend's ``execute`` takes ``keyword`` (by name or through ``**kwargs``)."""
     try:
@@ -142,7 +137,9 @@ class ClosedLoop:
     the solve); ``lift_m``: a pick's lift (a held object rises with it); ``seed``: of the clouds' draws;
     ``in_hand``: the ``Corrections`` whose ``in_hand_tolerance_m`` says how far a picked object may sit
     from where the plan holds it before its placement is retargeted, and whose ``touch_min_points`` which
-    placements are tight enough to care (None: the in-hand check is off)."""
+    placements are tight enough to care (None: the in-hand check is off); ``placed_target``: the same for
+    the check of a placed target before a tight placement onto it (``placed_target_tolerance_m``; None:
+    off)."""
 
     replan: Replan
     n_points: int = 2000
@@ -150,6 +147,7 @@ class ClosedLoop:
     lift_m: float = 0.12
     seed: int = 0
     in_hand: Any = None
+    placed_target: Any = None
 
     def __call__(self, solution: Any, replans: int) -> Any:
         return _Run(self, solution, int(replans)).run()
@@ -171,7 +169,10 @@ class _Run:
         self.checks: list[dict[str, Any]] = []
         self.facts: list[tuple[str, ...]] = [tuple(a) for a in self.problem.init]
         self.achieved: list[tuple[str, ...]] = []  # relations the run made (re-checked before a replan)
-        obs = self.backend.observe()
+        self.placed: set[str] = set()  # objects an executed skill of the run set down (its effect seen)
+        self.readapted: set[str] = set()  # placed targets the rest of the plan was adapted to as seen
+        self.in_hand_clouds: dict[str, Any] = {}  # picked object -> its cloud before the pick, TCP frame
+        obs = self.obs = self.backend.observe()
         self.clouds = self._perceive(obs)
         self.seen = dict(self.clouds)  # the last seen cloud of every object (one out of sight keeps its last)
         self.floor_z = floor_height(self.clouds) if self.clouds else 0.0
@@ -203,20 +204,37 @@ class _Run:
         while i < len(plan.steps):
             step, action = plan.steps[i], plan.skeleton.actions[i]
             commands = tuple(step.commands)
+            placed = self._placed_target(plan, i)
+            if placed is not None and "T_correction" in placed:
+                T_correction = placed.pop("T_correction")
+                readapted = self._readapted(placed)
+                if readapted is not None:
+                    plan, i = readapted, 0
+                else:
+                    plan = retargeted(plan, i, T_correction, side="world")
+                step, action = plan.steps[i], plan.skeleton.actions[i]
+                commands = tuple(step.commands)
             if open_first:
                 commands = (GripperCommand(False), *commands)
                 open_first = False
             self._execute(commands, judge=i == len(plan.steps) - 1)
             before = self.clouds
-            obs = self.backend.observe()
+            obs = self.obs = self.backend.observe()
             self.clouds = self._perceive(obs)
             self.seen.update(self.clouds)
             check = self._check(action, before, obs)
             entry = {"step": n_exec, "action": str(action), **check.to_dict()}
+            if placed is not None:
+                entry["placed_target"] = placed
             self.checks.append(entry)
             n_exec += 1
             if check.seen:
                 self._apply(action)
+                if self._operator(action).mode == HAND_OBJECT and before.get(action.objects[0]) is not None:
+                    # The object as the plan carries it: its cloud seen before the pick, in the TCP frame.
+                    T_world_ee_grasp = grasp_set_point(step)
+                    self.in_hand_clouds[action.objects[0]] = before[action.objects[0]].moved(
+                        np.linalg.inv(T_world_ee_grasp))
                 D = self._in_hand(plan, i, before, obs, entry)
                 if D is not None:
                     plan = retargeted(plan, i + 1, D)
@@ -269,28 +287,41 @@ class _Run:
     def _in_hand(
         self, plan: Any, i: int, before: Mapping[str, Any], obs: Any, entry: dict[str, Any]
     ) -> np.ndarray | None:
-        """After the pick ``plan.steps[i]`` whose effect was seen, where the next step sets the object down
-        in a tight placement: the TCP-frame correction ``D`` (4, 4) of that step's set-points when the
-        object sits farther than the tolerance from where the plan holds it, else None. The fit is recorded
-        in the pick's ``entry`` (``in_hand``, with ``retargeted``)."""
-        c = self.loop.in_hand
-        step, action = plan.steps[i], plan.skeleton.actions[i]
-        if c is None or self._operator(action).mode != HAND_OBJECT or i + 1 >= len(plan.steps):
+        """After the pick ``plan.steps[i]`` whose effect was seen: :func:`in_hand_correction` (its fit
+        recorded in the pick's ``entry`` as ``in_hand``)."""
+        fit, D = in_hand_correction(self.loop.in_hand, plan, i, self._mode, before, self.clouds, obs)
+        if fit is not None:
+            entry["in_hand"] = fit
+        return D
+
+    def _placed_target(self, plan: Any, i: int) -> dict[str, Any] | None:
+        """Before ``plan.steps[i]``: :func:`placed_target_fit` onto an object this run set down earlier."""
+        return placed_target_fit(self.loop.placed_target, plan, i, self._mode, self.placed, self.clouds, self.obs)
+
+    def _mode(self, action: Any) -> str:
+        return self._operator(action).mode
+
+    def _readapted(self, placed: dict[str, Any]) -> Any:
+        """The rest of the plan adapted again, to the placed target as seen now (``placed``: its fit, which
+        gets ``readapted``: the replan's status), the held object as the plan carries it; None where that
+        is not planned (once per target) or fails -- the placement is then moved rigidly instead."""
+        target = placed["target"]
+        held = [f for f in self.facts if f[0] == HOLDING and len(f) > 2]
+        if target in self.readapted or not held or held[0][1] not in self.in_hand_clouds:
             return None
-        name = action.objects[0]
-        nxt = plan.binding.candidates[i + 1]
-        if before.get(name) is None or self.clouds.get(name) is None or not tight_placement(nxt.skill, c):
+        self.readapted.add(target)
+        name, grasp = held[0][1], held[0][2]
+        new_problem = observed_problem(self.problem, self._still_seen(self.obs), (name, grasp))
+        if not new_problem.goal:
             return None
-        if nxt.bindings.get(nxt.skill.params[0]) != name:
-            return None  # the next step does not carry this object
-        T_world_ee_grasp = np.asarray(step.adapted.T_world_ee, dtype=float)[-1]
-        fit, _ = register_in_hand(before[name], T_world_ee_grasp, obs.T_world_ee, self.clouds[name])
-        off = fit.believed and fit.shift_max_m > float(c.in_hand_tolerance_m)
-        entry["in_hand"] = {**fit.to_dict(), "retargeted": bool(off)}
-        if not off:
+        carried = self.in_hand_clouds[name].moved(np.asarray(self.obs.T_world_ee, dtype=float))
+        new = self.loop.replan(new_problem, dict(self.seen), {name: carried})
+        placed["readapted"] = new.status.value
+        placed["readapt_planning_s"] = round(float(new.timings.get("planning_total", 0.0)), 3)
+        if new.status.value != "SOLVED" or new.plan is None:
             return None
-        T_world_ee = np.asarray(obs.T_world_ee, dtype=float)
-        return np.linalg.inv(T_world_ee) @ np.linalg.inv(fit.T_correction) @ T_world_ee
+        self.facts = list(new_problem.init)
+        return new.plan
 
     def _operator(self, action: Any) -> Any:
         return self.problem.domain.operator(action.operator)
@@ -320,6 +351,7 @@ class _Run:
             rel = (op.relation, *action.objects[:2])
             self.facts = [f for f in self.facts if f[0] not in hand] + [rel, (HAND_EMPTY,)]
             self.achieved.append(rel)
+            self.placed.add(action.objects[0])
 
     def _hand(self, action: Any, obs: Any) -> tuple[str, str] | None:
         """(object, grasp symbol) when the object of the failed skill is still seen at the fingers, else None."""

@@ -56,6 +56,9 @@ class Correction(str, enum.Enum):
     * ``IN_HAND_REGISTRATION`` (closed-loop execution only): fired after every pick whose object is seen in
       the hand before a tight placement; taken when the object sits farther from where the plan holds it
       than the tolerance and the placement's set-points were moved.
+    * ``PLACED_TARGET_REGISTRATION`` (closed-loop execution only): fired before every tight placement onto
+      an object the run itself placed earlier and sees now; taken where that object sits farther from where
+      the plan left it than the tolerance and the placement was adapted again or its set-points moved.
     """
 
     UPRIGHT_PRIOR = "upright_prior"
@@ -70,6 +73,7 @@ class Correction(str, enum.Enum):
     NEXT_MINIMUM = "next_minimum"
     TURN_LOOKAHEAD = "turn_lookahead"
     IN_HAND_REGISTRATION = "in_hand_registration"
+    PLACED_TARGET_REGISTRATION = "placed_target_registration"
 
     def __str__(self) -> str:
         return str(self.value)
@@ -153,6 +157,17 @@ class Corrections:
       straddles off-centre into the middle; the plan carries it rigidly from the grasp, and a few
       millimetres decide an insertion; a mug set into a cabinet tolerates a centimetre. Algorithm 1 runs
       open loop. Picks before a tight placement, in closed-loop execution.
+    * ``placed_target_registration``: in closed-loop execution, before a tight placement onto an object an
+      earlier skill of the run set down (a tool hung on the frame just put into its stand), the cloud the
+      plan believed for that object (the observed one, moved as the plan moved it) is registered onto the
+      one seen now, on the parts both views hold (:func:`~nodtamp.perception.belief_fit.register_belief`);
+      where it sits more than ``placed_target_tolerance_m`` from where the plan left it, the rest of the plan
+      is adapted again to the target as seen (a replan from the observed state that spends none of the
+      budget, once per target), or where that finds no plan, the placement's set-points are moved with it
+      (world frame). A part let go in a hole settles tilted within its clearance, and a few degrees at a
+      stand's base are centimetres at the frame's arm; the plan adapted the placement to where it meant the
+      part to stand, and to the cloud seen before it was moved, from another side than the demo's.
+      Tight placements onto placed objects, in closed loop.
 
     The constants are in SI units as their names say (``_m`` metres, ``_deg`` degrees).
     """
@@ -169,6 +184,7 @@ class Corrections:
     next_minimum: bool = True
     turn_lookahead: bool = True
     in_hand_registration: bool = True
+    placed_target_registration: bool = True
 
     # The region between the Panda's finger pads in the TCP frame: pad half-width (x), half the maximum
     # opening (y, the closing axis), pad half-length (z, the approach axis).
@@ -287,6 +303,9 @@ class Corrections:
     # frame lying on the table, 8 picks, python -m nodtamp.bench.in_hand): the frame moved 0.7-4.5 mm in
     # the hand; the two over 3 mm are the two whose insertions met the stand's rim open loop.
     in_hand_tolerance_m: float = 0.0025
+    # A placed target that sits farther than this from where the plan left it has the placement onto it
+    # moved (placed_target_registration): the same half clearance.
+    placed_target_tolerance_m: float = 0.0025
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
