@@ -354,9 +354,12 @@ class _Run:
             self.placed.add(action.objects[0])
 
     def _hand(self, action: Any, obs: Any) -> tuple[str, str] | None:
-        """(object, grasp symbol) when the object of the failed skill is still seen at the fingers, else None."""
+        """(object, grasp symbol) when the object of the failed skill is still seen at the fingers, else None
+        (also where the fingers stand open: an object let go that leans on them is not held)."""
         if self._operator(action).mode == HAND_OBJECT:
             return None  # the pick's effect (this very check) was not seen: the fingers are opened first
+        if obs.gripper_width >= OPEN_WIDTH_M:
+            return None
         name = action.objects[0]
         at_hand = check_held(name, self.clouds.get(name), obs.T_world_ee, obs.gripper_width)
         return (name, action.symbols[0]) if at_hand.seen and action.symbols else None
