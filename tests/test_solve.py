@@ -7,6 +7,7 @@ import json
 import shutil
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import nodtamp
@@ -147,6 +148,26 @@ def test_an_object_out_of_sight_takes_its_cloud_seen_earlier(library):
         assert sol.closed_loop is not None
     finally:
         sol.close()
+
+
+def test_a_believed_cloud_is_planned_on_instead_of_the_one_seen(library):
+    """A replan's ``believed_clouds``: the plan adapts to the cloud it is given for an object (a held object
+    as the plan carries it), not to what the cameras see of it."""
+    from nodtamp.perception import segment_point_clouds
+
+    problem = nodtamp.load_problem(PROBLEMS / "mug_picking.pddl")
+    backend = make_backend(problem, 2)
+    seen = segment_point_clouds(backend.observe(), 2000)
+    T = np.eye(4)
+    T[:3, 3] = (0.0, 0.03, 0.0)
+    shifted = {"mug": seen["mug"].moved(T)}
+    grasps = []
+    for believed in (None, shifted):
+        sol = solve(problem, seed=2, library=library, backend=backend, believed_clouds=believed)
+        assert sol.status is Status.SOLVED, sol.messages
+        grasps.append(np.asarray(sol.plan.steps[0].adapted.T_world_ee)[-1, :3, 3])
+    backend.close()
+    np.testing.assert_allclose(grasps[1] - grasps[0], (0.0, 0.03, 0.0), atol=0.006)
 
 
 def test_solve_needs_a_backend_or_a_factory(library):
