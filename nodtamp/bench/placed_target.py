@@ -9,7 +9,7 @@ now -- with the co-visible parts only (``covisible``, the closed loop's fit) and
 frame pose, the plan's motion of the frame since it was seen); ``after_median_mm`` /
 ``whole_after_median_mm``: the same after each fit. Ground truth judges here only.
 
-    python -m nodtamp.bench.placed_target --seed 200 --trials 8
+    python -m nodtamp.bench.placed_target --seed 200 --trials 8 [--facing-min-cos 0.2]
 """
 
 from __future__ import annotations
@@ -29,11 +29,14 @@ def _median_mm(a: np.ndarray, b: np.ndarray) -> float:
     return round(float(np.median(np.linalg.norm(a - b, axis=1))) * 1000.0, 2)
 
 
-def measure_placed_target(seed: int, problem_file: str = PROBLEM, target: str = "frame") -> dict[str, Any]:
-    """One seed's figures (see the module docstring); ``status`` when no plan was found."""
+def measure_placed_target(
+    seed: int, problem_file: str = PROBLEM, target: str = "frame", facing_min_cos: float | None = None
+) -> dict[str, Any]:
+    """One seed's figures (see the module docstring); ``status`` when no plan was found. ``facing_min_cos``:
+    the co-visible parts' facing cosine (default the closed loop's, ``belief_fit.FACING_MIN_COS``)."""
     from nodtamp.evaluate import _make_backend, _make_scene
     from nodtamp.perception import segment_point_clouds
-    from nodtamp.perception.belief_fit import register_belief
+    from nodtamp.perception.belief_fit import FACING_MIN_COS, register_belief
     from nodtamp.planning.problem import load_problem
     from nodtamp.solve import solve
 
@@ -54,7 +57,8 @@ def measure_placed_target(seed: int, problem_file: str = PROBLEM, target: str = 
         believed = np.asarray(steps[k].info["target_cloud"].points, dtype=float)
         M = np.asarray(steps[k].info["target_motion"], dtype=float)
         cameras = np.array([f.T_world_camera[:3, 3] for f in obs.frames], dtype=float)
-        fit, corrected = register_belief(believed, seen, T_then_now=M, cameras=cameras)
+        cos = FACING_MIN_COS if facing_min_cos is None else float(facing_min_cos)
+        fit, corrected = register_belief(believed, seen, T_then_now=M, cameras=cameras, facing_min_cos=cos)
         whole_fit, whole = register_belief(believed, seen)
         # The truth moves the believed cloud to where the object is: T_world_obj_now @ inv(believed pose).
         E = backend.world.get_pose(target) @ np.linalg.inv(M @ T_world_obj0)
@@ -81,10 +85,15 @@ def main(argv: list[str] | None = None) -> int:
                                  description=__doc__.split("\n\n")[0])
     ap.add_argument("--seed", type=int, default=200, help="first development seed")
     ap.add_argument("--trials", type=int, default=8)
+    ap.add_argument("--facing-min-cos", type=float, default=None,
+                    help="facing cosine of the co-visible parts (default: the closed loop's)")
     args = ap.parse_args(argv)
+    if args.facing_min_cos is not None and not -1.0 <= args.facing_min_cos < 1.0:
+        ap.error(f"--facing-min-cos {args.facing_min_cos}: expected a cosine in [-1, 1)")
     from nodtamp.evaluate import trial_seeds
 
-    rows = [measure_placed_target(s) for s in tqdm(trial_seeds(args.trials, "dev", args.seed), desc="placed target")]
+    seeds = trial_seeds(args.trials, "dev", args.seed)
+    rows = [measure_placed_target(s, facing_min_cos=args.facing_min_cos) for s in tqdm(seeds, desc="placed target")]
     for r in rows:
         print(json.dumps(r))
     ok = [r for r in rows if r["status"] == "SOLVED"]

@@ -38,9 +38,10 @@ CHAMFER_CAP_M = 0.005
 MIN_GAIN = 0.08
 # Normals from this many nearest points; a point faces a camera where its normal is within ~45 deg of the
 # ray (cosine above FACING_MIN_COS); fewer co-visible points than MIN_COVISIBLE on either side: whole clouds.
-# Measured on a frame seen lying flat and again standing in its stand (python -m nodtamp.bench.placed_target,
-# 8 development scenes, median distance of the corrected cloud from the truth): 3.9 mm with a cosine of 0.2,
-# 2.9 with 0.5, 1.5 with 0.7, 1.4 with 0.8, 4.3 with 0.9 (too few points left); the whole clouds 6.7 mm.
+# Measured on a frame seen lying flat and again standing in its stand (python -m nodtamp.bench.placed_target
+# --facing-min-cos C, 8 development scenes, median distance of the corrected cloud from the truth): 3.9 mm
+# with a cosine of 0.2, 2.9 with 0.5, 1.5 with 0.7, 1.4 with 0.8, 4.3 with 0.9 (too few points left); the
+# whole clouds 6.7 mm.
 # Grazing points are where a depth camera's samples of the two views differ most.
 NORMAL_NEIGHBOURS = 12
 FACING_MIN_COS = 0.7
@@ -103,15 +104,17 @@ def _facing(points: np.ndarray, normals: np.ndarray, cameras: np.ndarray) -> np.
     return np.einsum("nj,ncj->nc", normals, rays).max(axis=1)
 
 
-def covisible(points: np.ndarray, saw_it: np.ndarray, sees_other: np.ndarray) -> np.ndarray:
+def covisible(
+    points: np.ndarray, saw_it: np.ndarray, sees_other: np.ndarray, min_cos: float = FACING_MIN_COS
+) -> np.ndarray:
     """(N,) bool: the points of a cloud seen from the cameras at ``saw_it`` (C, 3) that face a camera at
     ``sees_other`` (C', 3) -- the part of the surface the other cloud, seen from there, can hold too. Each
     normal is turned toward the camera that saw its point (it faced one), then tested against the others
-    (more than :data:`FACING_MIN_COS`)."""
+    (a cosine above ``min_cos``)."""
     n = _normals(points)
     flip = _facing(points, -n, saw_it) > _facing(points, n, saw_it)
     n[flip] *= -1.0
-    return _facing(points, n, sees_other) > FACING_MIN_COS
+    return _facing(points, n, sees_other) > min_cos
 
 
 def register_belief(
@@ -121,6 +124,7 @@ def register_belief(
     *,
     T_then_now: np.ndarray | None = None,
     cameras: np.ndarray | None = None,
+    facing_min_cos: float = FACING_MIN_COS,
 ) -> tuple[BeliefFit, np.ndarray]:
     """Register ``believed`` ((N, 3) or a PointCloud: where the plan believes the object's surface is) onto
     ``seen`` (its cloud seen now). Returns the :class:`BeliefFit` and the believed cloud (N, 3) with the
@@ -129,9 +133,9 @@ def register_belief(
     With ``cameras`` ((C, 3) world positions of the cameras, the same for both clouds) and ``T_then_now``
     (4, 4: how the plan moved the object since its believed cloud was seen, so that the believed cloud is
     the one seen then, moved by it): only the part of each cloud the other could hold is registered
-    (:func:`covisible`). A part seen lying flat from above and again standing, from the side, shares only
-    some of its surface between the two views; the rest would pull the fit toward the other view's side
-    (a tube's top half onto its front half: most of its radius)."""
+    (:func:`covisible`, with ``facing_min_cos``). A part seen lying flat from above and again standing,
+    from the side, shares only some of its surface between the two views; the rest would pull the fit
+    toward the other view's side (a tube's top half onto its front half: most of its radius)."""
     carried = cloud_points(what, believed)
     now = cloud_points("cloud seen now", seen)
     src, tgt = carried, now
@@ -139,7 +143,8 @@ def register_belief(
         cams = np.asarray(cameras, dtype=float).reshape(-1, 3)
         M = np.eye(4) if T_then_now is None else np.asarray(T_then_now, dtype=float)
         cams_then = cams @ M[:3, :3].T + M[:3, 3]  # where the cameras stood, as the object's belief moved
-        keep_src, keep_tgt = covisible(carried, cams_then, cams), covisible(now, cams, cams_then)
+        keep_src = covisible(carried, cams_then, cams, facing_min_cos)
+        keep_tgt = covisible(now, cams, cams_then, facing_min_cos)
         if keep_src.sum() >= MIN_COVISIBLE and keep_tgt.sum() >= MIN_COVISIBLE:
             src, tgt = carried[keep_src], now[keep_tgt]
     centre = src.mean(axis=0)
