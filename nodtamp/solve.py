@@ -128,6 +128,7 @@ def _refine_settings(method: Method, settings: SolveSettings, adapt_settings: An
         plan_motion=method.motion is Motion.RRT,
         next_minimum_tries=int(c.next_minimum_tries) if c.next_minimum else 0,
         turn_lookahead=bool(c.turn_lookahead),
+        sweep_reorders=bool(c.next_minimum and c.next_minimum_tries),
     )
 
 
@@ -321,7 +322,7 @@ def solve(
 
     rng = np.random.default_rng(seed)
     last_status, last_plan = Status.NO_SKELETON, None
-    swept: list[tuple[Any, Any]] = []  # skeletons set aside because their set-points swept into a neighbour
+    swept: list[tuple[Any, Any, bool]] = []  # skeletons set aside: their set-points swept into a neighbour
     tried = 0
     while tried < settings.max_skeletons:
         if time.perf_counter() - t_start > settings.timeout_s:
@@ -359,15 +360,27 @@ def solve(
         last_status, last_plan = status, plan
         if failure.movable:
             gen.widen()  # another order of the same actions (the set-points' sweep hit a neighbour)
-            swept.append((skeleton, binding))
+            swept.append((skeleton, binding, failure.cut_short))
         else:
             gen.block(failure.action)
+    if swept and refine_settings.sweep_reorders:
+        # Every order swept into a neighbour a later step moves, each given up at its first sweep: their
+        # steps' next minima, which may keep clear of it, are tried now.
+        for skeleton, binding, cut_short in swept:
+            if not cut_short or time.perf_counter() - t_start > settings.timeout_s:
+                continue
+            messages.append("every order sweeps the arm into a neighbour; trying " + ", ".join(
+                str(a) for a in skeleton.actions) + " with its steps' next minima")
+            status, plan, _ = refine(skeleton, binding, dataclasses.replace(refine_settings, sweep_reorders=False))
+            if status is Status.SOLVED:
+                return finish(Status.SOLVED, plan)
+            last_status, last_plan = status, plan
     if swept and time.perf_counter() - t_start <= settings.timeout_s:
         # No order keeps the set-points clear of the neighbours in the (voxel-conservative) planning scene,
         # which reaches up to a voxel beyond the surfaces: the first such skeleton is planned without the
         # sweep check, as the plan would be without it (measured: two mugs side by side whose every order
         # grazes the other mug by 0.3-1.6 mm in the scene, and the executed plan succeeds).
-        skeleton, binding = swept[0]
+        skeleton, binding, _ = swept[0]
         messages.append("every order sweeps the arm into a neighbour; planning the first without the sweep check")
         status, plan, _ = refine(skeleton, binding, dataclasses.replace(refine_settings, sweep_check=False))
         if status is Status.SOLVED:

@@ -109,6 +109,22 @@ def test_table_clear_hard_pairs_handle_with_cabinet_and_rim_with_bin(library):
             sol.close()
 
 
+def test_a_pick_that_sweeps_into_a_mug_picked_later_gives_its_order_up_at_once(library):
+    """Seed 0's first order picks mug_0 by the handle past mug_1: the sweep hits a mug the order picks
+    later, so the other order (mug_1 first) is planned without trying the pick's next minima."""
+    problem = nodtamp.load_problem(PROBLEMS / "table_clear_hard.pddl")
+    sol = solve(problem, seed=0, library=library, backend_factory=make_backend)
+    try:
+        assert sol.status is Status.SOLVED, sol.messages
+        assert sol.skeleton[0] == "pick mug_1", sol.skeleton
+        first = sol.messages[: next(i for i, m in enumerate(sol.messages) if m.startswith("skeleton 2"))]
+        sweeps = [m for m in first if "sweep the arm into" in m]
+        assert len(sweeps) == 1 and "mug_1" in sweeps[0], first
+        assert not any("rank" in m for m in first), first
+    finally:
+        sol.close()
+
+
 class HideObject(ObserveOnly):
     """A backend whose cameras do not see ``name`` (its segmentation id is in no frame)."""
 

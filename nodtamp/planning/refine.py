@@ -14,6 +14,7 @@ object) is one another order of the actions may avoid, since that neighbour may 
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import time
 from collections.abc import Callable, Mapping
@@ -28,6 +29,7 @@ from nodtamp.plan import PlanStep, StageTimer
 from nodtamp.planning.grasp_variants import HALF_TURN_Z, first_carried_out, order_by_next_reach
 from nodtamp.planning.motion import PlanningScene, to_joint_path
 from nodtamp.planning.pre_pose import after_skill, approach_pose, demo_direction, line, pre_poses
+from nodtamp.planning.refinement import Refinement, RefineSettings
 from nodtamp.planning.step_failure import RefineFailure, StepFailure
 from nodtamp.planning.sweep import (
     arm_hits_table,
@@ -60,37 +62,6 @@ Adapt = Callable[[Any, Mapping[str, Any], Mapping[str, str], Mapping], Any]
 ``AdaptationError``. ``next_skill``: for a pick, the skill the plan runs next on the object."""
 
 
-@dataclass(frozen=True)
-class RefineSettings:
-    """approach_m: pre-pose distance before each skill segment; lift_m / retreat_m: after a pick / a
-    release; motion_timeout_s: per motion query; joint_speed_rad_s: of planned transit/transfer;
-    plan_motion: RRT-Connect with collision checks (else joint-space straight lines, unchecked);
-    sweep_check: a step whose tracked set-points sweep the arm into another object fails (with
-    ``plan_motion`` only); next_minimum_tries: a step the arm cannot carry out is adapted again from the
-    next distinct minima of its key pose, up to this many times (``adapt`` is then called with ``rank=``;
-    the ``next_minimum`` correction, 0 for the paper's method); turn_lookahead: a placement a later skill
-    works on is turned about its symmetry axis where that brings the later skill into reach
-    (:mod:`nodtamp.planning.turn_lookahead`; the ``turn_lookahead`` correction, off for the paper's method)."""
-
-    approach_m: float = 0.08
-    lift_m: float = 0.12
-    retreat_m: float = 0.10
-    motion_timeout_s: float = 10.0
-    joint_speed_rad_s: float = 0.8
-    plan_motion: bool = True
-    sweep_check: bool = True
-    next_minimum_tries: int = 0
-    turn_lookahead: bool = False
-
-
-@dataclass(frozen=True, eq=False)
-class Refinement:
-    """The planned steps (all of them, or those before the ``failure``)."""
-
-    steps: tuple[PlanStep, ...]
-    failure: StepFailure | None = None
-
-
 @dataclass(frozen=True, eq=False)
 class _Reach:
     """One way into and out of a skill: the motion result to the pre-pose ``pre``, the joints at release
@@ -103,6 +74,7 @@ class _Reach:
     reason: RefineFailure | None = None
     message: str = ""
     after: np.ndarray | None = None  # where the lift or retreat ends (4, 4), when it was shortened
+    obstacles: tuple[str, ...] = ()  # the objects a sweep hit
 
 
 class _Refiner:
@@ -140,6 +112,10 @@ class _Refiner:
             if failure is not None:
                 return Refinement(tuple(self.steps), failure)
         return Refinement(tuple(self.steps))
+
+    def picked_later(self, i_step: int) -> set[str]:
+        """The objects a step after ``i_step`` of the skeleton picks."""
+        return {c.bindings[c.skill.params[0]] for c in self.candidates[i_step + 1:] if c.skill.mode == HAND_OBJECT}
 
     def _adapted(self, i_step: int, cand: Any, next_cand: Any, rank: int = 0) -> Any:
         """The chosen demo adapted in the current state (the look-ahead's, when it was made in this state);
@@ -182,6 +158,8 @@ class _Refiner:
                     self.messages.append(f"{action}: carried out from the key pose's minimum of rank {rank}")
                 return None
             first = first or failure
+            if self.settings.sweep_reorders and set(failure.obstacles) & self.picked_later(i_step):
+                return dataclasses.replace(first, cut_short=rank < self.settings.next_minimum_tries)
         return first
 
     def _connect_adapted(self, i_step: int, action: Any, cand: Any, next_cand: Any, a: Any) -> StepFailure | None:
@@ -228,7 +206,7 @@ class _Refiner:
         if reach.reason is not None:
             self.timer.add("motion", time.perf_counter() - t0)
             self.messages.append(f"motion to {action} ({cand.label}) failed: {reach.message}")
-            return StepFailure(reach.reason, reach.message, action, cand.label)
+            return StepFailure(reach.reason, reach.message, action, cand.label, reach.obstacles)
         self._commit(action, cand, a, poses, pick, target, reach, t0)
         return None
 
@@ -340,7 +318,8 @@ class _Refiner:
     @staticmethod
     def _track_failure(res: Any, pre: np.ndarray, q_release: Any, hits: tuple[Any, ...]) -> _Reach:
         if hits:
-            return _Reach(res, pre, q_release, reason=RefineFailure.SWEEP, message=sweep_message(hits))
+            return _Reach(res, pre, q_release, reason=RefineFailure.SWEEP, message=sweep_message(hits),
+                          obstacles=tuple(sorted({str(getattr(h, "b", "")) for h in hits} - {""})))
         return _Reach(res, pre, q_release, reason=RefineFailure.OUT_OF_REACH, message=OUT_OF_REACH_MESSAGE)
 
     def _track(

@@ -22,12 +22,15 @@ class RefineFailure(enum.Enum):
 @dataclass(frozen=True)
 class StepFailure:
     """The step that failed: ``action`` (a skeleton action), the chosen demo's ``label``, the ``reason``
-    and the ``message`` logged for it."""
+    and the ``message`` logged for it; ``obstacles``: the objects a sweep hit; ``cut_short``: the step was
+    given up before its next minima were tried (``RefineSettings.sweep_reorders``)."""
 
     reason: RefineFailure
     message: str
     action: Any
     label: str
+    obstacles: tuple[str, ...] = ()
+    cut_short: bool = False
 
     @property
     def movable(self) -> bool:
