@@ -230,11 +230,7 @@ class _Run:
             n_exec += 1
             if check.seen:
                 self._apply(action)
-                if self._operator(action).mode == HAND_OBJECT and before.get(action.objects[0]) is not None:
-                    # The object as the plan carries it: its cloud seen before the pick, in the TCP frame.
-                    T_world_ee_grasp = grasp_set_point(step)
-                    self.in_hand_clouds[action.objects[0]] = before[action.objects[0]].moved(
-                        np.linalg.inv(T_world_ee_grasp))
+                self._carry(step, action, before)
                 D = self._in_hand(plan, i, before, obs, entry)
                 if D is not None:
                     plan = retargeted(plan, i + 1, D)
@@ -300,6 +296,13 @@ class _Run:
 
     def _mode(self, action: Any) -> str:
         return self._operator(action).mode
+
+    def _carry(self, step: Any, action: Any, before: Mapping[str, Any]) -> None:
+        """After a pick whose effect was seen: the object as the plan carries it (its cloud seen before the
+        pick, in the frame of the TCP at the grasp as executed), for a later re-adaptation."""
+        name = action.objects[0]
+        if self._mode(action) == HAND_OBJECT and before.get(name) is not None:
+            self.in_hand_clouds[name] = before[name].moved(np.linalg.inv(grasp_set_point(step)))
 
     def _readapted(self, placed: dict[str, Any]) -> Any:
         """The rest of the plan adapted again, to the placed target as seen now (``placed``: its fit, which
