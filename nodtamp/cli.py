@@ -118,10 +118,25 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     rows = run_trials(
         args.task, args.method, args.trials, out, seed=args.seed, split=args.split, workers=args.workers,
         noise_cm=args.noise_cm, ray=args.ray, replan=args.replan, grasp_mode=args.grasp,
-        ndf_weights=args.ndf_weights,
+        ndf_weights=args.ndf_weights, layouts=args.layouts,
     )
     ok = sum(r["success"] for r in rows)
     print(f"{args.task} {args.method}: {ok}/{len(rows)} successful ({args.split} seeds) -> {out}")
+    return 0
+
+
+def _cmd_campaign(args: argparse.Namespace) -> int:
+    from nodtamp.campaign import cell_status, run_campaign
+
+    if args.list:
+        for c in cell_status(args.out):
+            print(f"{c['trials']:3d} trials, {c['successes']:3d} successes  {c['file']}")
+        return 0
+    res = run_campaign(args.out, trials=args.trials, workers=args.workers, only=args.only,
+                       allow_dirty=args.allow_dirty)
+    for c in res["cells"]:
+        print(f"{c['successes']}/{c['trials']}  {c['file']}")
+    print(f"commit {res['commit']}: wrote {args.out}/REPORT.md and {args.out}/report.json")
     return 0
 
 
@@ -230,8 +245,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--grasp", default="constraint", choices=("constraint", "friction"), help=GRASP_HELP)
     p.add_argument("--ndf-weights", default=None, metavar="FOLDER",
                    help="plan with the descriptor-field weights in FOLDER (categories it lacks: the shipped ones)")
+    p.add_argument("--layouts", default="all", choices=("all", "reach"),
+                   help="which checks may reject a drawn layout: all (the benchmarks') or reach (footprints and "
+                        "the robot's reach only: the demonstrated-approach check waived)")
     p.add_argument("--out", default=None, help="JSONL file (default results/TASK_METHOD.jsonl)")
     p.set_defaults(func=_cmd_eval)
+
+    p = sub.add_parser("campaign", help="every results cell at one commit on the report seeds, then the report "
+                                        "(resumes; nodtamp.campaign)")
+    p.add_argument("--out", default="results/full", help="the campaign folder (one commit per folder)")
+    p.add_argument("--trials", type=int, default=20, help="report seeds per cell")
+    p.add_argument("--workers", type=int, default=2, help="local worker processes per cell")
+    p.add_argument("--only", default=None, metavar="TEXT", help="only the cells whose file name contains TEXT")
+    p.add_argument("--list", action="store_true", help="list the cells and the trials the folder holds; run nothing")
+    p.add_argument("--allow-dirty", action="store_true",
+                   help="run from a checkout with uncommitted changes (its trials record only the commit)")
+    p.set_defaults(func=_cmd_campaign)
 
     p = sub.add_parser("report", help="tables and plots (docs/RESULTS.md) from nodtamp eval JSONL files")
     p.add_argument("results", help="folder with *.jsonl trial files")

@@ -19,7 +19,8 @@ the seed), ``objects`` (name -> instance name), ``status`` (the planner's), ``su
 after execution), ``failure_stage`` (``skeleton``, ``binding``, ``adaptation``, ``motion``, ``timeout``,
 ``perception`` (an object no camera sees), ``execution``, ``error`` (the trial raised) or null),
 ``skeleton``, ``chosen_demos``, ``timings`` (planning stages, ``execution``, ``total``), ``noise_cm``,
-``messages``, ``corrections_used`` (per planned step: its ``action``, demo ``label`` and
+``messages``, ``layouts`` (the layout filter the scene was drawn under: ``all`` or ``reach``,
+``nodtamp.tasks.layout.LayoutFilter``), ``corrections_used`` (per planned step: its ``action``, demo ``label`` and
 ``corrections``: name -> ``{"fired": bool, "taken": bool}``), ``layout_rejections`` (the scene's:
 ``tries`` = layouts drawn for the seed and, per check kind -- ``footprint``, ``reach``, ``approach``,
 ``other`` -- the drawn layouts it rejected; see ``nodtamp.tasks.layout``; null when the trial raised),
@@ -129,7 +130,7 @@ def problem_path(task: str, problems_dir: str | os.PathLike[str] = "problems") -
 
 def run_trial(
     task: str, method: str, seed: int, noise_cm: float = 0.0, gif: str | None = None, problem: str | None = None,
-    replan: int = 0, grasp_mode: str = "constraint", ndf_weights: str | None = None,
+    replan: int = 0, grasp_mode: str = "constraint", ndf_weights: str | None = None, layouts: str = "all",
 ) -> dict[str, Any]:
     """Plan and execute one trial; never raises for what happens in the trial: planning and execution
     failures are recorded, and so is an exception (``status`` ``ERROR``, ``failure_stage`` ``error``, the
@@ -138,7 +139,9 @@ def run_trial(
     ``problem_path(task)``, relative to the working directory). ``replan``: closed-loop replans allowed
     (``Solution.execute(replan=...)``; 0 = open loop). ``grasp_mode``: how the simulator holds grasps
     (``constraint`` or ``friction``, see ``nodtamp.sim.grasp``). ``ndf_weights``: a folder of descriptor-field
-    weights to plan with instead of the shipped ones (categories it lacks use the shipped files)."""
+    weights to plan with instead of the shipped ones (categories it lacks use the shipped files).
+    ``layouts``: which checks may reject the trial's layout (``all``, or ``reach``: footprints and reach
+    only, ``nodtamp.tasks.layout.LayoutFilter``)."""
     import torch
 
     from nodtamp.planning.problem import load_problem
@@ -157,9 +160,10 @@ def run_trial(
         "replan": int(replan),
         "grasp_mode": str(grasp_mode),
         "ndf_weights": None if ndf_weights is None else str(ndf_weights),
+        "layouts": str(layouts),
     }
     try:
-        rec.update(_plan_and_execute(problem, method, seed, noise_cm, gif, replan, grasp_mode, ndf_weights))
+        rec.update(_plan_and_execute(problem, method, seed, noise_cm, gif, replan, grasp_mode, ndf_weights, layouts))
     except Exception as e:  # noqa: BLE001 -- any crash is this trial's result, the sweep goes on
         import traceback
 
@@ -174,11 +178,14 @@ def run_trial(
     return rec
 
 
-def _make_scene(problem: Any, seed: int) -> Any:
-    """The trial's ground-truth scene: the problem's layout for ``seed``."""
+def _make_scene(problem: Any, seed: int, layouts: str = "all") -> Any:
+    """The trial's ground-truth scene: the problem's layout for ``seed``, drawn under the layout filter
+    ``layouts`` (``nodtamp.tasks.layout.LayoutFilter``)."""
     from nodtamp.tasks import make_scene
+    from nodtamp.tasks.layout import filtering
 
-    return make_scene(problem, seed)
+    with filtering(layouts):
+        return make_scene(problem, seed)
 
 
 def _make_backend(problem: Any, seed: int, scene: Any = None, grasp_mode: str = "constraint") -> Any:
@@ -191,14 +198,14 @@ def _make_backend(problem: Any, seed: int, scene: Any = None, grasp_mode: str = 
 
 def _plan_and_execute(
     problem: Any, method: str, seed: int, noise_cm: float, gif: str | None, replan: int = 0,
-    grasp_mode: str = "constraint", ndf_weights: str | None = None,
+    grasp_mode: str = "constraint", ndf_weights: str | None = None, layouts: str = "all",
 ) -> dict[str, Any]:
     """The outcome fields of a trial line (everything but its identity)."""
     from nodtamp.ndf.weights import folder_provider
     from nodtamp.solve import SolveSettings, solve
 
     settings = SolveSettings(noise_sigma_m=noise_cm / 100.0)
-    scene = _make_scene(problem, seed)
+    scene = _make_scene(problem, seed, layouts)
     backend = _make_backend(problem, seed, scene=scene, grasp_mode=grasp_mode)
     try:
         # The ground truth of the trial (which held-out instance each object is), for the trial line.
@@ -266,51 +273,10 @@ def read_results(path: str | os.PathLike[str]) -> list[dict[str, Any]]:
     return out
 
 
-def _run(args: tuple[str, str, int, float, str, int, str, str | None]) -> dict[str, Any]:
-    task, method, seed, noise_cm, problem, replan, grasp_mode, ndf_weights = args
+def _run(args: tuple[str, str, int, float, str, int, str, str | None, str]) -> dict[str, Any]:
+    task, method, seed, noise_cm, problem, replan, grasp_mode, ndf_weights, layouts = args
     return run_trial(task, method, seed, noise_cm, problem=problem, replan=replan, grasp_mode=grasp_mode,
-                     ndf_weights=ndf_weights)
-
-
-def _check_reachable(address: str, timeout_s: float = 3.0) -> None:
-    """A TCP connection to the head node's HOST:PORT opens, or a clear error."""
-    import socket
-
-    host, _, port = address.rpartition(":")
-    if not host or not port.isdigit():
-        raise InvalidInputError("ray address", address, "'auto' (a running cluster) or HOST:PORT of a head node")
-    try:
-        socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s).close()
-    except OSError as e:
-        raise InvalidInputError(
-            "ray address", address, f"HOST:PORT of a running Ray head node (nothing answers there: {e})"
-        ) from e
-
-
-def _ray_results(todo: list[tuple[str, str, int, float, str]], address: str) -> Iterable[dict[str, Any]]:
-    """Trials as Ray tasks (one CPU each) on the cluster at ``address``, yielded as they finish."""
-    try:
-        import ray
-    except ImportError as e:
-        raise InvalidInputError("ray", address, "an installed Ray: pip install 'nodtamp[ray]'") from e
-    if not ray.is_initialized():
-        if address != "auto":
-            _check_reachable(address)  # Ray aborts the whole process when its GCS never answers
-        try:
-            ray.init(address=address, include_dashboard=False, log_to_driver=False)
-        except (ConnectionError, ValueError, RuntimeError) as e:
-            raise InvalidInputError(
-                "ray address", address, f"'auto' (a running cluster) or HOST:PORT of a head node ({e})"
-            ) from e
-    task = ray.remote(num_cpus=1, max_retries=0)(_run)
-    pending = [task.remote(a) for a in todo]
-    try:
-        while pending:
-            done, pending = ray.wait(pending, num_returns=1)
-            yield ray.get(done[0])
-    finally:
-        for ref in pending:  # an interrupted driver leaves no trials running
-            ray.cancel(ref, force=True)
+                     ndf_weights=ndf_weights, layouts=layouts)
 
 
 def run_trials(
@@ -328,6 +294,7 @@ def run_trials(
     replan: int = 0,
     grasp_mode: str = "constraint",
     ndf_weights: str | None = None,
+    layouts: str = "all",
 ) -> list[dict[str, Any]]:
     """Run the trials not yet in ``out`` (JSONL, appended as they finish); returns all of this cell's lines.
 
@@ -335,8 +302,8 @@ def run_trials(
     ``seed + trials - 1``, ``report`` the first ``trials`` report seeds). ``workers``: local processes;
     ``ray``: a Ray cluster address (``auto`` or ``HOST:PORT``) to run the trials on instead (``workers``
     is then unused: the cluster's CPUs set the parallelism). ``replan``: closed-loop replans per trial
-    and ``grasp_mode`` (``constraint`` / ``friction``) are part of a trial's identity, so such variants
-    may share a file."""
+    ``grasp_mode`` (``constraint`` / ``friction``) and ``layouts`` (``all`` / ``reach``) are part of a
+    trial's identity, so such variants may share a file."""
     from tqdm import tqdm
 
     get_method(method)
@@ -350,7 +317,7 @@ def run_trials(
     def key(r: dict[str, Any]) -> tuple:
         return (
             r["task"], r["method"], int(r["seed"]), float(r.get("noise_cm", 0.0)), int(r.get("replan", 0)),
-            str(r.get("grasp_mode", "constraint")), r.get("ndf_weights"),
+            str(r.get("grasp_mode", "constraint")), r.get("ndf_weights"), str(r.get("layouts", "all")),
         )
 
     from nodtamp.sim.grasp import GraspMode
@@ -364,15 +331,20 @@ def run_trials(
 
         folder_provider(ndf_weights)  # a bad folder fails here, not in every trial
         ndf_weights = str(ndf_weights)
-    variant = (float(noise_cm), int(replan), grasp_mode, ndf_weights)
+    from nodtamp.tasks.layout import filtering
+
+    layouts = filtering(layouts).which.value  # an unknown filter fails here, not in every trial
+    variant = (float(noise_cm), int(replan), grasp_mode, ndf_weights, layouts)
     done = {key(r) for r in read_results(out)}
-    todo = [(task, method, s, float(noise_cm), problem, int(replan), grasp_mode, ndf_weights)
+    todo = [(task, method, s, float(noise_cm), problem, int(replan), grasp_mode, ndf_weights, layouts)
             for s in seeds if (task, method, s, *variant) not in done]
     bar = tqdm(total=trials, initial=trials - len(todo), desc=f"{task} {method}", disable=not progress)
     results: Iterable[dict[str, Any]]
     pool = None
     if ray is not None:
-        results = _ray_results(todo, ray) if todo else iter(())
+        from nodtamp.ray_trials import ray_results
+
+        results = ray_results(_run, todo, ray) if todo else iter(())
     elif workers == 1:
         results = (_run(a) for a in todo)
     else:

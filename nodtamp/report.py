@@ -91,6 +91,8 @@ def method_label(r: dict[str, Any]) -> str:
         label += f" {r['grasp_mode']}"
     if r.get("ndf_weights"):
         label += f" ndf={Path(str(r['ndf_weights'])).name}"
+    if r.get("layouts", "all") not in (None, "all"):
+        label += f" {r['layouts']}-layouts"
     return label
 
 

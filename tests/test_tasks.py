@@ -308,3 +308,22 @@ def test_a_task_check_outside_the_primitives_counts_as_other():
     rej = scene.meta["layout_rejections"]
     assert scene.object("mug").T_world_obj[0, 3] < 0.45
     assert rej["other"] == rej["tries"] - 1 - rej["reach"] and rej["footprint"] == rej["approach"] == 0
+
+
+def test_reach_layouts_waive_the_demo_approach_check_only():
+    from nodtamp.errors import UnknownNameError
+    from nodtamp.tasks.layout import LayoutFilter, filtering
+
+    task = get_task("TableClearHard")
+    full = task.make_scene(0)
+    with filtering("reach") as which:
+        assert which is LayoutFilter.REACH
+        reach = task.make_scene(0)
+    rej = reach.meta["layout_rejections"]
+    # Without the approach check, the layouts it rejected are kept: the same draws, accepted sooner.
+    assert rej["approach"] == 0 and rej["tries"] <= full.meta["layout_rejections"]["tries"]
+    assert full.meta["layout_rejections"]["approach"] > 0
+    assert (reach.meta["layout_filter"], full.meta["layout_filter"]) == ("reach", "all")
+    assert task.make_scene(0).meta["layout_rejections"] == full.meta["layout_rejections"]  # the filter is undone
+    with pytest.raises(UnknownNameError, match="layout filter.*reach"):
+        filtering("approach-only")

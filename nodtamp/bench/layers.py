@@ -41,15 +41,17 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("solve",),
     ("sim",),
     ("tasks",),
+    ("ray_trials",),
     ("evaluate", "bench"),
     ("report", "report_stats", "report_plots", "report_table", "cli_demos"),
+    ("campaign",),
     ("cli", "__init__", "__main__"),
 )
 
 PLANNING_PATH: tuple[str, ...] = ("perception", "ndf", "skills", "planning", "methods", "plan", "solve")
 GROUND_TRUTH: tuple[str, ...] = (
     "tasks", "shapes", "sim", "bench", "evaluate", "report", "report_stats", "report_plots", "report_table", "cli",
-    "cli_demos",
+    "cli_demos", "campaign", "ray_trials",
 )
 #: The only units that may import ``bench``: nothing the library runs depends on a benchmark.
 BENCH_USERS: tuple[str, ...] = ("cli", "__main__")

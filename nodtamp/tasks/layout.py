@@ -10,6 +10,11 @@ whose poses were read since the previous check call. The first failure of a reje
 check that rejected it (the tasks' tests stop at the first failing check); a layout rejected with no
 recorded failure counts as ``other``. Tallying never draws from the layout generator, so the layouts of
 every seed are the ones drawn without it.
+
+:class:`LayoutFilter` says which checks may reject a layout: all of them (the benchmarks' layouts) or
+only the footprints and the robot's reach (``REACH``), which waives the demonstrated-approach check so
+that a report can show what that designer's filter is worth. ``with filtering(LayoutFilter.REACH):``
+makes it the current one while scenes are drawn.
 """
 
 from __future__ import annotations
@@ -18,16 +23,57 @@ import sys
 from collections import Counter
 from collections.abc import Iterator, Mapping
 from contextvars import ContextVar
+from enum import Enum
 from typing import Any
 
-from nodtamp.errors import LayoutError
+from nodtamp.errors import LayoutError, UnknownNameError
 
-__all__ = ["CHECK_KINDS", "LayoutTally", "TrackedPlacements", "note_check", "tallying"]
+__all__ = [
+    "CHECK_KINDS", "LayoutFilter", "LayoutTally", "TrackedPlacements", "checks_approach", "current_filter",
+    "filtering", "note_check", "tallying",
+]
 
 #: The kinds of rejection, in the order reports list them.
 CHECK_KINDS = ("footprint", "reach", "approach", "other")
 
 _CURRENT: ContextVar[LayoutTally | None] = ContextVar("nodtamp_layout_tally", default=None)
+
+
+class LayoutFilter(str, Enum):
+    """Which checks may reject a drawn layout."""
+
+    ALL = "all"  #: footprints, reach and the demonstrated approach (the benchmarks' layouts)
+    REACH = "reach"  #: footprints and the robot's reach only: a demo approach into a fixture is kept
+
+
+_FILTER: ContextVar[LayoutFilter] = ContextVar("nodtamp_layout_filter", default=LayoutFilter.ALL)
+
+
+class filtering:  # noqa: N801 -- used as a context manager, like contextlib's
+    """``with filtering(LayoutFilter.REACH):`` draws scenes under that filter (a name is accepted too)."""
+
+    def __init__(self, which: LayoutFilter | str) -> None:
+        try:
+            self.which = LayoutFilter(which)
+        except ValueError:
+            raise UnknownNameError("layout filter", str(which), [f.value for f in LayoutFilter]) from None
+
+    def __enter__(self) -> LayoutFilter:
+        self._token = _FILTER.set(self.which)
+        return self.which
+
+    def __exit__(self, *exc: object) -> None:
+        _FILTER.reset(self._token)
+
+
+def current_filter() -> LayoutFilter:
+    """The filter scenes are drawn under now (default ``ALL``)."""
+    return _FILTER.get()
+
+
+def checks_approach() -> bool:
+    """Whether the current filter lets the demonstrated-approach check reject a layout."""
+    return _FILTER.get() is LayoutFilter.ALL
 
 
 class LayoutTally:

@@ -24,7 +24,14 @@ from nodtamp.errors import InvalidInputError, UnknownNameError
 from nodtamp.geometry import make_pose, rot_z
 from nodtamp.shapes import ShapeInstance
 from nodtamp.tasks import predicates as pred
-from nodtamp.tasks.layout import LayoutTally, TrackedPlacements, note_check, tallying
+from nodtamp.tasks.layout import (
+    LayoutTally,
+    TrackedPlacements,
+    checks_approach,
+    current_filter,
+    note_check,
+    tallying,
+)
 from nodtamp.tasks.scene import ObjectPlacement, Scene
 
 __all__ = [
@@ -87,7 +94,10 @@ def hand_clear_of_box(
     """No TCP pose (4, 4) of ``T_world_ees`` puts the hand box (:data:`HAND_BOX_TCP`) within ``margin``
     metres of the box ``(lower, upper)`` given in the frame ``T_world_box`` (4, 4). A layout whose
     demonstrated grasp approach runs into a fixture is not solvable by replaying that approach; the
-    benchmark designer rejects it the way it rejects unreachable ones."""
+    benchmark designer rejects it the way it rejects unreachable ones. Under ``LayoutFilter.REACH``
+    (``nodtamp.tasks.layout``) the check is waived: always True, and nothing is tallied."""
+    if not checks_approach():
+        return True
     lo_h, hi_h = (np.asarray(v, dtype=float) for v in HAND_BOX_TCP)
     axes = [np.linspace(a, b, n) for a, b, n in zip(lo_h, hi_h, (3, 7, 5), strict=True)]
     grid = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
@@ -200,6 +210,7 @@ class Task(ABC):
                         "split": split,
                         "reset_ranges": {k: v.to_dict() for k, v in self.reset_ranges.items()},
                         "layout_rejections": tally.summary(),
+                        "layout_filter": current_filter().value,
                     },
                 )
         raise tally.error(
