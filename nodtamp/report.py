@@ -6,8 +6,9 @@ Reads every ``*.jsonl`` under a results folder and writes a Markdown page with:
   successes / trials and the seed split they come from (``report`` or ``dev``; a cell whose folder holds
   both counts the report trials and says how many others it left out), the 95 % Wilson score interval,
   and the paper's number;
-* the noise sweep: trials of ``problems/tool_hang_stage1.pddl`` (the first ToolHang stage) by depth
-  noise sigma, as a table and ``success_vs_noise.png``;
+* the variants of ``ours`` (:mod:`nodtamp.report_variants`): closed loop (``--replan N``), friction
+  grasps, reach-only layouts beside the plain cell of each task, and the depth-noise sweep of every task
+  with ``ours`` trials at two or more noise levels, as a table and ``success_vs_noise.png``;
 * the runtime breakdown by planning stage (median seconds) and ``time_vs_length.png`` (planning time
   against the number of adapted trajectory poses);
 * layout rejections: per task, the fraction of the drawn layouts each layout check rejected;
@@ -18,8 +19,9 @@ Reads every ``*.jsonl`` under a results folder and writes a Markdown page with:
 
 ``--json`` writes ``success.<task>.<method>`` (rate), ``trials.<task>.<method>``, ``ci95.<task>.<method>``
 (``[lo, hi]``), ``split.<task>.<method>`` (``report`` / ``dev``), ``not_pooled.<task>.<method>`` (split ->
-trials left out, only for cells whose folder mixes splits), ``noise.<sigma_cm>`` (rate) and
-``noise_ci95.<sigma_cm>``, ``runtime.<stage>`` (median seconds), ``layout_rejection.<task>`` (``scenes``,
+trials left out, only for cells whose folder mixes splits), ``replan.<task>``, ``friction.<task>``,
+``layouts.<task>``, ``noise.<task>.<sigma_cm>`` (rate) and ``noise_ci95.<task>.<sigma_cm>`` (see
+:mod:`nodtamp.report_variants`), ``runtime.<stage>`` (median seconds), ``layout_rejection.<task>`` (``scenes``,
 ``layouts`` drawn and per check -- ``footprint``, ``reach``, ``approach``, ``other`` -- the fraction of the
 drawn layouts it rejected) and ``corrections.<task>.<method>.<correction>`` (``fired`` / ``taken``
 fractions and ``skills``). :func:`update_results_block` writes the success table into a Markdown file (the
@@ -39,7 +41,7 @@ from typing import Any
 import numpy as np
 
 from nodtamp.errors import InvalidInputError
-from nodtamp.report_plots import plot_heatmap, plot_noise, plot_time
+from nodtamp.report_plots import plot_heatmap, plot_time
 from nodtamp.report_stats import (
     cell_of,
     corrections_use,
@@ -58,10 +60,10 @@ from nodtamp.report_table import (
     results_table,
     update_results_block,
 )
+from nodtamp.report_variants import variant_figures, variant_sections
 
 __all__ = ["PAPER_TABLE", "build_report", "first_binding", "results_table", "update_results_block"]
 
-NOISE_PROBLEM = "tool_hang_stage1.pddl"  # the first ToolHang stage: the frame into the stand
 STAGES = ("perception", "skeleton", "reasoning", "adaptation", "motion", "planning_total", "execution")
 
 def _rows(results_dir: Path) -> list[dict[str, Any]]:
@@ -187,28 +189,6 @@ def _runtime_section(ours: list[dict[str, Any]], figures: dict[str, Any], folder
     return lines
 
 
-def _noise_section(rows: list[dict[str, Any]], figures: dict[str, Any], folder: Path) -> list[str]:
-    by_sigma: dict[float, list[dict[str, Any]]] = defaultdict(list)
-    for r in rows:
-        if str(r["task"]).endswith(NOISE_PROBLEM) and r["method"] == "ours":
-            by_sigma[float(r.get("noise_cm", 0.0))].append(r)
-    if len(by_sigma) < 2:
-        return []
-    lines = ["## Noise sweep (`ours`, first ToolHang stage)", "", "| sigma (cm) | success | 95 % CI |", "|---|---|---|"]
-    counts = {}
-    for n in sorted(by_sigma):
-        cell = cell_of(by_sigma[n])
-        assert cell is not None
-        figures["noise"][f"{n:g}"] = cell.rate
-        figures.setdefault("noise_ci95", {})[f"{n:g}"] = list(cell.ci95)
-        counts[n] = (cell.successes, cell.trials)
-        left = "".join(f"; +{k} {s} not pooled" for s, k in sorted(cell.left_out.items()))
-        lo, hi = cell.ci95
-        lines.append(f"| {n:g} | {cell.successes}/{cell.trials} {cell.split}{left} | [{lo:.2f}, {hi:.2f}] |")
-    plot_noise(counts, folder / "success_vs_noise.png")
-    return lines + ["", "![success vs noise](success_vs_noise.png)", ""]
-
-
 def _layout_section(rows: list[dict[str, Any]], figures: dict[str, Any]) -> list[str]:
     rejection = layout_rejection(rows)
     if not rejection:
@@ -301,7 +281,8 @@ def build_report(
     lines += _success_section(rows, figures)
     ours = [r for r in rows if r["method"] == "ours" and float(r.get("noise_cm", 0.0)) == 0.0] or rows
     lines += _runtime_section(ours, figures, out.parent)
-    lines += _noise_section(rows, figures, out.parent)
+    figures.update(variant_figures(rows))
+    lines += variant_sections(rows, out.parent)
     lines += _layout_section(rows, figures)
     lines += _provenance(rows)
     lines += _pairing_section(rows, figures)

@@ -11,20 +11,24 @@ import numpy as np
 __all__ = ["plot_heatmap", "plot_noise", "plot_time"]
 
 
-def plot_noise(noise: dict[float, tuple[int, int]], path: Path) -> None:
-    """Success rate against depth noise sigma (cm): ``noise`` maps sigma -> (successes, trials)."""
+def plot_noise(noise: dict[str, dict[float, tuple[int, int]]], path: Path) -> None:
+    """Success rate against depth noise sigma (cm), a line per task: ``noise`` maps task -> sigma ->
+    (successes, trials)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    xs = sorted(noise)
-    fig, ax = plt.subplots(figsize=(4.5, 3.2))
-    ax.plot(xs, [noise[x][0] / noise[x][1] for x in xs], "o-")
+    fig, ax = plt.subplots(figsize=(4.8, 3.2))
+    for task, by_sigma in noise.items():
+        xs = sorted(by_sigma)
+        name = Path(task).stem if task.endswith(".pddl") else task
+        ax.plot(xs, [by_sigma[x][0] / by_sigma[x][1] for x in xs], "o-", label=name)
     ax.set_xlabel("depth noise sigma (cm)")
     ax.set_ylabel("success rate")
     ax.set_ylim(-0.05, 1.05)
-    ax.set_title("ToolHang first stage vs noise")
+    ax.set_title("ours vs depth noise")
+    ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)

@@ -99,3 +99,14 @@ def test_train_ndf_design_choices_are_the_training_designs():
     action = next(a for a in cli.build_parser()._subparsers._group_actions[0].choices["train-ndf"]._actions
                   if a.dest == "design")
     assert tuple(action.choices) == DESIGNS
+
+
+def test_campaign_list_shows_every_cell_and_refuses_another_commits_folder(tmp_path, capsys):
+    from nodtamp.campaign import full_run_cells
+
+    assert cli.main(["campaign", "--list", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert len(out) == len(full_run_cells()) and out[0].endswith("MugPicking_ours.jsonl")
+    (tmp_path / "COMMIT").write_text("0000000\n")
+    assert cli.main(["campaign", "--out", str(tmp_path), "--allow-dirty"]) == 2
+    assert "ran at 0000000" in capsys.readouterr().err

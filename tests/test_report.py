@@ -40,7 +40,7 @@ def test_report_figures_and_files(tmp_path):
     figs = build_report(res, tmp_path / "docs" / "RESULTS.md", tmp_path / "r.json", command="nodtamp report x")
     assert figs["success"]["TableClearHard"] == {"ours": 0.75, "o-sr": 0.25}
     assert figs["trials"]["TableClearHard"]["ours"] == 4
-    assert figs["noise"] == {"0": 1.0, "0.05": pytest.approx(2 / 3)}
+    assert figs["noise"] == {stage1: {"0": 1.0, "0.05": pytest.approx(2 / 3)}}
     assert figs["runtime"]["planning_total"] == pytest.approx(11.0, abs=1.0)
     assert figs["pairing"] == {"ours": {"paired": 4, "trials": 4}, "o-sr": {"paired": 1, "trials": 4}}
     md = (tmp_path / "docs" / "RESULTS.md").read_text()
@@ -53,11 +53,39 @@ def test_report_figures_and_files(tmp_path):
     assert f"0.75 (3/4 dev) [{lo:.2f}, {hi:.2f}] (0.80) |" in md
     assert figs["ci95"]["TableClearHard"]["ours"] == [pytest.approx(lo), pytest.approx(hi)]
     assert figs["split"]["TableClearHard"] == {"ours": "dev", "o-sr": "dev"} and "not_pooled" not in figs
-    assert figs["noise_ci95"]["0"] == list(wilson_interval(3, 3))
-    assert "| 0.05 | 2/3 dev | [" in md
+    assert figs["noise_ci95"][stage1]["0"] == list(wilson_interval(3, 3))
+    assert "| sigma (cm) | tool_hang_stage1 |" in md and "| 0.05 | 0.67 (2/3 dev) [" in md
+    assert "replan" not in figs and "friction" not in figs  # no variant trials, no variant figures
     for png in ("time_vs_length.png", "success_vs_noise.png", "compatibility_heatmap.png"):
         assert (tmp_path / "docs" / png).stat().st_size > 1000
     assert json.loads((tmp_path / "r.json").read_text()) == json.loads(json.dumps(figs))
+
+
+def test_variants_of_ours_stand_beside_its_plain_cell(tmp_path):
+    rows = [_row("ToolHang", "ours", s, s != 0) for s in range(4)]
+    rows += [{**_row("ToolHang", "ours", s, True), "replan": 3} for s in range(4)]
+    rows += [{**_row("ToolHang", "ours", s, s > 1), "grasp_mode": "friction"} for s in range(4)]
+    rows += [{**_row("MugPicking", "ours", s, True), "grasp_mode": "friction"} for s in range(2)]
+    rows += [_row("MugPicking", "ours", s, True) for s in range(2)]
+    rows += [{**_row("ToolHang", "ours", s, False), "layouts": "reach"} for s in range(4)]
+    rows += [{**_row("ToolHang", "ours", s, True), "replan": 3, "grasp_mode": "friction"} for s in range(4)]
+    rows += [_row("TableClearHard", "ours", s, s < 2, n) for n in (0.0, 0.1) for s in range(4)]
+    res = tmp_path / "results"
+    res.mkdir()
+    (res / "a.jsonl").write_text("\n".join(json.dumps(r) for r in rows) + "\n")
+    figs = build_report(res, tmp_path / "R.md", tmp_path / "r.json")
+    assert figs["replan"] == {"ToolHang": {"0": 0.75, "3": 1.0}}
+    assert figs["friction"] == {"ToolHang": {"constraint": 0.75, "friction": 0.5},
+                                "MugPicking": {"constraint": 1.0, "friction": 1.0}}
+    assert figs["layouts"] == {"ToolHang": {"all": 0.75, "reach": 0.0}}
+    assert figs["noise"] == {"TableClearHard": {"0": 0.5, "0.1": 0.5}}
+    md = (tmp_path / "R.md").read_text()
+    assert "| task | replan 0 | replan 3 | constraint grasps | friction grasps | all layouts | reach layouts |" in md
+    assert "within 0.05 of the constraint on 1 of 2 tasks (not on ToolHang)" in md
+    assert (tmp_path / "success_vs_noise.png").stat().st_size > 1000
+    # The variants keep their own columns in the success table too; two settings at once are not a variant row.
+    assert set(figs["success"]["ToolHang"]) == {"ours", "ours replan3", "ours friction", "ours reach-layouts",
+                                                "ours replan3 friction"}
 
 
 def test_first_binding_parses_the_solve_message():

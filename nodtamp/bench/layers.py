@@ -43,7 +43,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("tasks",),
     ("ray_trials",),
     ("evaluate", "bench"),
-    ("report", "report_stats", "report_plots", "report_table", "cli_demos"),
+    ("report", "report_stats", "report_plots", "report_table", "report_variants", "cli_demos"),
     ("campaign",),
     ("cli", "__init__", "__main__"),
 )
@@ -51,7 +51,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
 PLANNING_PATH: tuple[str, ...] = ("perception", "ndf", "skills", "planning", "methods", "plan", "solve")
 GROUND_TRUTH: tuple[str, ...] = (
     "tasks", "shapes", "sim", "bench", "evaluate", "report", "report_stats", "report_plots", "report_table", "cli",
-    "cli_demos", "campaign", "ray_trials",
+    "cli_demos", "campaign", "ray_trials", "report_variants",
 )
 #: The only units that may import ``bench``: nothing the library runs depends on a benchmark.
 BENCH_USERS: tuple[str, ...] = ("cli", "__main__")
