@@ -55,6 +55,7 @@ from nodtamp.report_stats import (
 from nodtamp.report_table import (
     METHOD_ORDER,
     PAPER_TABLE,
+    TASKS,
     _ordered_methods,
     _ordered_tasks,
     results_table,
@@ -98,22 +99,49 @@ def method_label(r: dict[str, Any]) -> str:
     return label
 
 
-def _provenance(rows: list[dict[str, Any]]) -> list[str]:
+def eval_command(rows: list[dict[str, Any]], out: str) -> str:
+    """The ``nodtamp eval`` command that makes the trials ``rows`` (one cell: one task, method label and
+    noise level) in the file ``out``: ``--split report --trials N`` for report seeds, ``--split dev --seed S
+    --trials N`` for a run of development seeds (several runs: one command per run, joined by ``;``)."""
+    r0 = rows[0]
+    base = f"nodtamp eval --task {r0['task']} --method {str(r0['method']).split(' ')[0]}"
+    flags = ""
+    if int(r0.get("replan", 0) or 0):
+        flags += f" --replan {int(r0['replan'])}"
+    if r0.get("grasp_mode") not in (None, "constraint"):
+        flags += f" --grasp {r0['grasp_mode']}"
+    if float(r0.get("noise_cm", 0.0)):
+        flags += f" --noise-cm {float(r0['noise_cm']):g}"
+    if r0.get("layouts") not in (None, "all"):
+        flags += f" --layouts {r0['layouts']}"
+    if r0.get("ndf_weights"):
+        flags += f" --ndf-weights {r0['ndf_weights']}"
+    report = [r for r in rows if row_split(r) == "report"]
+    parts = [f"{base} --split report --trials {len(report)}{flags} --out {out}"] if report else []
+    for run in seed_ranges(int(r["seed"]) for r in rows if row_split(r) == "dev").split(", "):
+        if run:
+            a, _, b = run.partition("-")
+            n = int(b or a) - int(a) + 1
+            parts.append(f"{base} --split dev --seed {a} --trials {n}{flags} --out {out}")
+    return "; ".join(parts)
+
+
+def _provenance(rows: list[dict[str, Any]], folder: str) -> list[str]:
     """Markdown lines: for every results file, the cells its counted trials fill, their seeds, the commits
-    that ran them and the ``nodtamp eval`` command that makes such a cell."""
+    that ran them and the exact ``nodtamp eval`` command that makes them (:func:`eval_command`)."""
     cells: dict[str, dict[tuple[str, str, float], list[dict[str, Any]]]] = defaultdict(lambda: defaultdict(list))
     for r in rows:
         cells[r["_file"]][(str(r["task"]), str(r["method"]), float(r.get("noise_cm", 0.0)))].append(r)
     lines = [
         "## Where the trials come from",
         "",
-        "Each cell was made by `nodtamp eval --task TASK --method METHOD --split report --trials N "
-        "[--noise-cm SIGMA] --out results/FILE` (report seeds) or `... --split dev --seed S --trials N` "
-        "(development seeds S..S+N-1); TASK is a task name or a problem file.",
+        "Every cell, the file its trials are in, their seeds and the commit that ran them; the commands that "
+        "make each file follow the table.",
         "",
         "| file | task | method | noise (cm) | trials | seeds | commit |",
         "|---|---|---|---|---|---|---|",
     ]
+    commands = []
     for f in sorted(cells):
         for (task, method, n), rs in sorted(cells[f].items()):
             commits = ", ".join(sorted({str(r.get("commit") or "?") for r in rs}))
@@ -124,42 +152,67 @@ def _provenance(rows: list[dict[str, Any]]) -> list[str]:
                 f"report ({len(v)})" if s == "report" else f"dev {seed_ranges(v)}" for s, v in sorted(splits.items())
             )
             lines.append(f"| {f} | {task} | {method} | {n:g} | {len(rs)} | {seeds} | {commits} |")
-    return lines + [""]
+            commands.append(eval_command(rs, f"{folder}/{f}"))
+    return lines + ["", "```bash", *commands, "```", ""]
 
 
 def _success_section(rows: list[dict[str, Any]], figures: dict[str, Any]) -> list[str]:
-    """The tasks x methods table (trials without noise), filling ``success`` / ``trials`` / ``ci95`` /
-    ``split`` / ``not_pooled`` of ``figures``."""
+    """The tasks x methods table (trials without noise) and the problem-suite table, filling ``success`` /
+    ``trials`` / ``ci95`` / ``split`` / ``not_pooled`` of ``figures`` for every cell. The tasks table has
+    the methods' plain cells; a task's variants of ``ours`` (``ours replan3``, ...) are in the variants
+    section (:mod:`nodtamp.report_variants`), unless the folder has only variants of it."""
     by_cell: dict[tuple[str, str], list[dict[str, Any]]] = defaultdict(list)
     for r in rows:
         if float(r.get("noise_cm", 0.0)) == 0.0:
             by_cell[(str(r["task"]), str(r["method"]))].append(r)
-    tasks = _ordered_tasks({t for t, _ in by_cell})
-    methods = _ordered_methods({m for _, m in by_cell})
-    lines = [
-        "| task | " + " | ".join(methods) + " |",
-        "|---|" + "---|" * len(methods),
-    ]
+    cells = {}
     mixed = []
-    for t in tasks:
-        cols = []
-        for m in methods:
-            cell = cell_of(by_cell.get((t, m), []))
-            paper = PAPER_TABLE.get(t, {}).get(m)
-            ps = f" ({paper:.2f})" if paper is not None else ""
-            if cell is None:
-                cols.append(f"-{ps}")
-                continue
-            figures["success"].setdefault(t, {})[m] = cell.rate
-            figures["trials"].setdefault(t, {})[m] = cell.trials
-            figures["ci95"].setdefault(t, {})[m] = list(cell.ci95)
-            figures["split"].setdefault(t, {})[m] = cell.split
-            if cell.left_out:
-                figures.setdefault("not_pooled", {}).setdefault(t, {})[m] = dict(cell.left_out)
-                mixed.append(f"{t} / {m}")
-            cols.append(cell.text() + ps)
-        lines.append(f"| {t} | " + " | ".join(cols) + " |")
-    lines.append("")
+    for (t, m), rs in by_cell.items():
+        cell = cells[(t, m)] = cell_of(rs)
+        assert cell is not None
+        figures["success"].setdefault(t, {})[m] = cell.rate
+        figures["trials"].setdefault(t, {})[m] = cell.trials
+        figures["ci95"].setdefault(t, {})[m] = list(cell.ci95)
+        figures["split"].setdefault(t, {})[m] = cell.split
+        if cell.left_out:
+            figures.setdefault("not_pooled", {}).setdefault(t, {})[m] = dict(cell.left_out)
+            mixed.append(f"{t} / {m}")
+    all_tasks = {t for t, _ in by_cell}
+    tasks = [t for t in _ordered_tasks(all_tasks) if t in TASKS]
+    plain = {m for t, m in by_cell if t in TASKS and " " not in m}
+    methods = _ordered_methods(plain or {m for t, m in by_cell if t in TASKS})
+    lines = []
+    if tasks:
+        lines += ["| task | " + " | ".join(methods) + " |", "|---|" + "---|" * len(methods)]
+        for t in tasks:
+            cols = []
+            for m in methods:
+                paper = PAPER_TABLE.get(t, {}).get(m)
+                ps = f" ({paper:.2f})" if paper is not None else ""
+                cols.append((cells[(t, m)].text() if (t, m) in cells else "-") + ps)
+            lines.append(f"| {t} | " + " | ".join(cols) + " |")
+        lines.append("")
+    problems = [t for t in _ordered_tasks(all_tasks) if t not in TASKS]
+    if problems:
+        labels = _ordered_methods({m for t, m in by_cell if t not in TASKS})
+        lines += [
+            "## Problems no demo shows",
+            "",
+            "Each problem with the statuses its trials ended in (`SOLVED` plans whose execution missed the goal "
+            "count as failures in the rate).",
+            "",
+            "| problem | " + " | ".join(labels) + " | statuses |",
+            "|---|" + "---|" * (len(labels) + 1),
+        ]
+        for t in problems:
+            cols = [cells[(t, m)].text() if (t, m) in cells else "-" for m in labels]
+            statuses: dict[str, int] = defaultdict(int)
+            for m in labels:
+                for r in by_cell.get((t, m), []):
+                    statuses[f"{m}: {r.get('status')}"] += 1
+            st = ", ".join(f"{k} {v}" for k, v in sorted(statuses.items()))
+            lines.append(f"| {Path(t).stem if t.endswith('.pddl') else t} | " + " | ".join(cols) + f" | {st} |")
+        lines.append("")
     if mixed:
         lines += [
             "Cells whose folder holds trials of both seed splits count only the report seeds; the trials left "
@@ -284,7 +337,7 @@ def build_report(
     figures.update(variant_figures(rows))
     lines += variant_sections(rows, out.parent)
     lines += _layout_section(rows, figures)
-    lines += _provenance(rows)
+    lines += _provenance(rows, Path(results_dir).as_posix())
     lines += _pairing_section(rows, figures)
     table = heatmap_table(rows)
     if table is not None:

@@ -49,7 +49,12 @@ def test_report_figures_and_files(tmp_path):
     assert "| a.jsonl | TableClearHard | ours | 0 | 4 | dev 0-3 | ? |" in md and "| dup.jsonl |" not in md
     # Every rate has its Wilson interval and the seeds it came from; the JSON has ci95 and split.
     lo, hi = wilson_interval(3, 4)
-    assert f"| TableClearHard | - (0.55) | 0.25 (1/4 dev) [{wilson_interval(1, 4)[0]:.2f}, " in md
+    assert f"| TableClearHard | 0.25 (1/4 dev) [{wilson_interval(1, 4)[0]:.2f}, " in md
+    # A problem outside the tasks has its own table, with the statuses its trials ended in.
+    assert "| tool_hang_stage1 | 0.00 (0/3 dev) [" in md and "mimicgen+: SOLVED 3" in md
+    # The exact command of every cell.
+    cmd = "nodtamp eval --task TableClearHard --method o-sr --split dev --seed 0 --trials 4"
+    assert f"{cmd} --out {res.as_posix()}/a.jsonl" in md
     assert f"0.75 (3/4 dev) [{lo:.2f}, {hi:.2f}] (0.80) |" in md
     assert figs["ci95"]["TableClearHard"]["ours"] == [pytest.approx(lo), pytest.approx(hi)]
     assert figs["split"]["TableClearHard"] == {"ours": "dev", "o-sr": "dev"} and "not_pooled" not in figs
@@ -227,3 +232,19 @@ def test_execution_variants_are_their_own_columns():
     # The paper's method with corrections added is a column of its own, beside it.
     assert _ordered_methods({"ours", "ours-paper+next_minimum", "ours-paper", "ndf++upright_prior"}) == [
         "ndf++upright_prior", "ours-paper", "ours-paper+next_minimum", "ours"]
+
+
+def test_eval_command_names_every_setting_and_seed_run():
+    from nodtamp.report import eval_command
+
+    rows = [{**_row("ToolHang", "ours replan3 friction", s, True), "replan": 3, "grasp_mode": "friction",
+             "split": "dev"} for s in (0, 1, 2, 7)]
+    assert eval_command(rows, "res/x.jsonl") == (
+        "nodtamp eval --task ToolHang --method ours --split dev --seed 0 --trials 3 --replan 3 --grasp friction "
+        "--out res/x.jsonl; nodtamp eval --task ToolHang --method ours --split dev --seed 7 --trials 1 --replan 3 "
+        "--grasp friction --out res/x.jsonl"
+    )
+    noisy = [{**_row("TableClearHard", "ours reach-layouts", 1000 + i, True, 0.1), "layouts": "reach",
+              "split": "report"} for i in range(20)]
+    assert eval_command(noisy, "f.jsonl") == ("nodtamp eval --task TableClearHard --method ours --split report "
+                                              "--trials 20 --noise-cm 0.1 --layouts reach --out f.jsonl")
