@@ -187,7 +187,8 @@ def _success_section(rows: list[dict[str, Any]], figures: dict[str, Any]) -> lis
         for t in tasks:
             cols = []
             for m in methods:
-                paper = PAPER_TABLE.get(t, {}).get(m)
+                # ours-paper is the paper's method: its figure is the paper's NOD-TAMP one.
+                paper = PAPER_TABLE.get(t, {}).get("ours" if m == "ours-paper" else m)
                 ps = f" ({paper:.2f})" if paper is not None else ""
                 cols.append((cells[(t, m)].text() if (t, m) in cells else "-") + ps)
             lines.append(f"| {t} | " + " | ".join(cols) + " |")

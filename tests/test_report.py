@@ -130,6 +130,7 @@ def test_ours_paper_row_and_correction_use(tmp_path):
     assert figs["success"]["TableClearHard"] == {"ours-paper": 0.5, "ours": 1.0}
     md = (tmp_path / "RESULTS.md").read_text()
     assert "| task | ours-paper | ours |" in md
+    assert "| TableClearHard | 0.50 (1/2 dev) [" in md and "] (0.80) | 1.00 (2/2 dev)" in md  # the paper's method
     assert figs["corrections"] == {"TableClearHard": {"ours": {
         "contact_shift": {"fired": 0.5, "taken": 0.0, "skills": 4},
         "grasp_check": {"fired": 0.5, "taken": 0.5, "skills": 4},
