@@ -41,7 +41,7 @@ from typing import Any
 import numpy as np
 
 from nodtamp.errors import InvalidInputError
-from nodtamp.report_plots import plot_heatmap, plot_time
+from nodtamp.report_plots import plot_heatmap, plot_success, plot_time
 from nodtamp.report_stats import (
     cell_of,
     corrections_use,
@@ -156,11 +156,12 @@ def _provenance(rows: list[dict[str, Any]], folder: str) -> list[str]:
     return lines + ["", "```bash", *commands, "```", ""]
 
 
-def _success_section(rows: list[dict[str, Any]], figures: dict[str, Any]) -> list[str]:
+def _success_section(rows: list[dict[str, Any]], figures: dict[str, Any], folder: Path) -> list[str]:
     """The tasks x methods table (trials without noise) and the problem-suite table, filling ``success`` /
     ``trials`` / ``ci95`` / ``split`` / ``not_pooled`` of ``figures`` for every cell. The tasks table has
     the methods' plain cells; a task's variants of ``ours`` (``ours replan3``, ...) are in the variants
-    section (:mod:`nodtamp.report_variants`), unless the folder has only variants of it."""
+    section (:mod:`nodtamp.report_variants`), unless the folder has only variants of it. Draws
+    ``folder/success_by_method.png``."""
     by_cell: dict[tuple[str, str], list[dict[str, Any]]] = defaultdict(list)
     for r in rows:
         if float(r.get("noise_cm", 0.0)) == 0.0:
@@ -192,7 +193,10 @@ def _success_section(rows: list[dict[str, Any]], figures: dict[str, Any]) -> lis
                 ps = f" ({paper:.2f})" if paper is not None else ""
                 cols.append((cells[(t, m)].text() if (t, m) in cells else "-") + ps)
             lines.append(f"| {t} | " + " | ".join(cols) + " |")
-        lines.append("")
+        lines += ["", "![success per task and method](success_by_method.png)", ""]
+        plot_success({t: {m: (cells[(t, m)].rate, *cells[(t, m)].ci95) for m in methods if (t, m) in cells}
+                      for t in tasks}, {t: PAPER_TABLE.get(t, {}).get("ours") for t in tasks},
+                     folder / "success_by_method.png")
     problems = [t for t in _ordered_tasks(all_tasks) if t not in TASKS]
     if problems:
         labels = _ordered_methods({m for t, m in by_cell if t not in TASKS})
@@ -332,7 +336,7 @@ def build_report(
         "instances.",
         "",
     ]
-    lines += _success_section(rows, figures)
+    lines += _success_section(rows, figures, out.parent)
     ours = [r for r in rows if r["method"] == "ours" and float(r.get("noise_cm", 0.0)) == 0.0] or rows
     lines += _runtime_section(ours, figures, out.parent)
     figures.update(variant_figures(rows))

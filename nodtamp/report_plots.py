@@ -1,5 +1,6 @@
 """The PNG figures of ``nodtamp report`` (matplotlib, Agg backend): success against depth noise,
-planning time against trajectory length, and the TableClearHard compatibility heatmap."""
+planning time against trajectory length, success per task and method, and the TableClearHard
+compatibility heatmap."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["plot_heatmap", "plot_noise", "plot_time"]
+__all__ = ["plot_heatmap", "plot_noise", "plot_success", "plot_time"]
 
 
 def plot_noise(noise: dict[str, dict[float, tuple[int, int]]], path: Path) -> None:
@@ -73,6 +74,39 @@ def plot_heatmap(table: dict[str, Any], path: Path) -> None:
             ax.text(j, i, f"{C[i, j]:.2f}", ha="center", va="center", color="w", fontsize=8)
     fig.colorbar(im, ax=ax, label="||z_eff - z_pre||")
     ax.set_title("grasp compatibility (feature distance)", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def plot_success(
+    cells: dict[str, dict[str, tuple[float, float, float]]], paper: dict[str, float | None], path: Path
+) -> None:
+    """Grouped bars of success rate per task (groups) and method (bars), each with its 95 % interval as an
+    error bar; ``cells`` maps task -> method -> (rate, lo, hi); ``paper``: task -> the paper's NOD-TAMP
+    figure, drawn as a black tick over the group (None: none)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    tasks = list(cells)
+    methods = list(dict.fromkeys(m for t in tasks for m in cells[t]))
+    width = 0.8 / max(1, len(methods))
+    fig, ax = plt.subplots(figsize=(max(5.0, 1.4 * len(tasks)), 3.9))
+    for j, m in enumerate(methods):
+        xs = [i + (j - (len(methods) - 1) / 2) * width for i, t in enumerate(tasks) if m in cells[t]]
+        vals = [cells[t][m] for t in tasks if m in cells[t]]
+        rates = [v[0] for v in vals]
+        err = [[v[0] - v[1] for v in vals], [v[2] - v[0] for v in vals]]
+        ax.bar(xs, rates, width * 0.9, yerr=err, capsize=2, label=m, error_kw={"lw": 0.7})
+    for i, t in enumerate(tasks):
+        if paper.get(t) is not None:
+            ax.hlines(paper[t], i - 0.42, i + 0.42, colors="k", lw=1.2, label="paper" if i == 0 else None)
+    ax.set_xticks(range(len(tasks)), tasks, fontsize=7)
+    ax.set_ylim(0, 1.08)
+    ax.set_ylabel("success rate (95 % CI)")
+    ax.legend(fontsize=6, ncol=5, loc="upper center", bbox_to_anchor=(0.5, -0.1), frameon=False)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)

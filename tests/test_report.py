@@ -61,7 +61,7 @@ def test_report_figures_and_files(tmp_path):
     assert figs["noise_ci95"][stage1]["0"] == list(wilson_interval(3, 3))
     assert "| sigma (cm) | tool_hang_stage1 |" in md and "| 0.05 | 0.67 (2/3 dev) [" in md
     assert "replan" not in figs and "friction" not in figs  # no variant trials, no variant figures
-    for png in ("time_vs_length.png", "success_vs_noise.png", "compatibility_heatmap.png"):
+    for png in ("time_vs_length.png", "success_vs_noise.png", "compatibility_heatmap.png", "success_by_method.png"):
         assert (tmp_path / "docs" / png).stat().st_size > 1000
     assert json.loads((tmp_path / "r.json").read_text()) == json.loads(json.dumps(figs))
 
