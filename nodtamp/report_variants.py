@@ -58,9 +58,13 @@ def _variant_cells(cells: Mapping[tuple[str, str, float], Cell]) -> dict[str, di
             if " " in column.strip():  # a label with two variants (replan and friction): not a one-setting row
                 continue
             per_task = out.setdefault(key, {}).setdefault(task, {})
-            per_task[column] = cell
             if (task, "ours", 0.0) in cells:
                 per_task[plain] = cells[(task, "ours", 0.0)]
+            per_task[column] = cell
+    plains = {p for _, p, _ in _VARIANTS}
+    for per_key in out.values():  # the plain cell first, then the variants in order
+        for task, cols in per_key.items():
+            per_key[task] = dict(sorted(cols.items(), key=lambda kv: (kv[0] not in plains, kv[0])))
     return out
 
 
