@@ -297,19 +297,28 @@ def _corrections_section(rows: list[dict[str, Any]], figures: dict[str, Any]) ->
     if not corrections:
         return []
     figures["corrections"] = corrections
+    names = sorted({n for per in corrections.values() for uses in per.values() for n, c in uses.items() if c["fired"]})
     lines = [
         "## Corrections outside the paper",
         "",
-        "The fraction of planned skills on which each correction fired (its condition held) and was taken "
-        "(its result replaced the paper's), from the trials' `corrections_used`.",
+        "Per task and method, for each correction that fired anywhere: the fraction of planned skills on which "
+        "its result was taken (it replaced the paper's) / on which it fired (its condition held), from the "
+        "trials' `corrections_used`; `grasp check on picks`: the fraction of picks whose grasp is the grasp "
+        "check's.",
         "",
-        "| task | method | correction | fired | taken | skills |",
-        "|---|---|---|---|---|---|",
+        "| task | method | skills | grasp check on picks | " + " | ".join(names) + " |",
+        "|---|---|---|---|" + "---|" * len(names),
     ]
     for t in _ordered_tasks(set(corrections)):
         for m in _ordered_methods(set(corrections[t])):
-            for name, c in corrections[t][m].items():
-                lines.append(f"| {t} | {m} | {name} | {c['fired']:.2f} | {c['taken']:.2f} | {c['skills']} |")
+            uses = corrections[t][m]
+            if not uses:  # a method without corrections (ours-paper, ndf+)
+                continue
+            n = max((c["skills"] for c in uses.values()), default=0)
+            gc = uses.get("grasp_check", {})
+            on_picks = f"{gc['taken_on_picks']:.2f} of {gc['picks']}" if "picks" in gc else "-"
+            cols = [f"{uses[k]['taken']:.2f} / {uses[k]['fired']:.2f}" if k in uses else "-" for k in names]
+            lines.append(f"| {t} | {m} | {n} | {on_picks} | " + " | ".join(cols) + " |")
     return lines + [""]
 
 

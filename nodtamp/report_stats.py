@@ -169,15 +169,20 @@ def corrections_use(rows: list[dict[str, Any]]) -> dict[str, dict[str, dict[str,
     correction fired and was taken. ``in_hand_registration`` runs at execution, in closed loop: it fired on
     each executed pick that carries an ``in_hand`` fit (``effect_checks``) and was taken where the fit
     retargeted the placement after it; ``placed_target_registration`` likewise on each executed placement
-    that carries a ``placed_target`` fit."""
+    that carries a ``placed_target`` fit. ``grasp_check`` also has ``picks`` (the pick skills) and
+    ``taken_on_picks`` (the fraction of them on which its grasp was taken)."""
     counts: dict[tuple[str, str], dict[str, list[int]]] = defaultdict(lambda: defaultdict(lambda: [0, 0]))
     skills: dict[tuple[str, str], int] = defaultdict(int)
+    picks: dict[tuple[str, str], list[int]] = defaultdict(lambda: [0, 0])  # picks, grasp check taken on them
     for r in rows:
         if float(r.get("noise_cm", 0.0)) != 0.0 or not r.get("corrections_used"):
             continue
         key = (str(r["task"]), str(r["method"]))
         for step in r["corrections_used"]:
             skills[key] += 1
+            if str(step.get("action", "")).startswith("pick "):
+                picks[key][0] += 1
+                picks[key][1] += bool(step.get("corrections", {}).get("grasp_check", {}).get("taken"))
             for name, use in step.get("corrections", {}).items():
                 c = counts[key][name]
                 c[0] += bool(use.get("fired"))
@@ -194,6 +199,9 @@ def corrections_use(rows: list[dict[str, Any]]) -> dict[str, dict[str, dict[str,
             name: {"fired": fired / n, "taken": taken / n, "skills": n}
             for name, (fired, taken) in sorted(counts[(task, method)].items())
         }
+        n_picks, taken_on_picks = picks[(task, method)]
+        if "grasp_check" in out[task][method] and n_picks:
+            out[task][method]["grasp_check"].update(picks=n_picks, taken_on_picks=taken_on_picks / n_picks)
     return out
 
 

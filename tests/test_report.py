@@ -133,10 +133,12 @@ def test_ours_paper_row_and_correction_use(tmp_path):
     assert "| TableClearHard | 0.50 (1/2 dev) [" in md and "] (0.80) | 1.00 (2/2 dev)" in md  # the paper's method
     assert figs["corrections"] == {"TableClearHard": {"ours": {
         "contact_shift": {"fired": 0.5, "taken": 0.0, "skills": 4},
-        "grasp_check": {"fired": 0.5, "taken": 0.5, "skills": 4},
+        # Both picks took the grasp check's grasp: 1.0 of the picks, 0.5 of all skills.
+        "grasp_check": {"fired": 0.5, "taken": 0.5, "skills": 4, "picks": 2, "taken_on_picks": 1.0},
         "in_hand_registration": {"fired": 0.25, "taken": 0.25, "skills": 4},
     }}}
-    assert "| TableClearHard | ours | grasp_check | 0.50 | 0.50 | 4 |" in md
+    assert "| contact_shift | grasp_check | in_hand_registration |" in md
+    assert "| TableClearHard | ours | 4 | 1.00 of 2 | 0.00 / 0.50 | 0.50 / 0.50 | 0.25 / 0.25 |" in md
 
 
 def test_build_report_writes_the_readme_block(tmp_path):
