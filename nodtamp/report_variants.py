@@ -48,7 +48,8 @@ def _cells(rows: Sequence[Mapping[str, Any]]) -> dict[tuple[str, str, float], Ce
 
 
 def _variant_cells(cells: Mapping[tuple[str, str, float], Cell]) -> dict[str, dict[str, dict[str, Cell]]]:
-    """key -> task -> column -> cell, for the tasks that have the variant (and its plain cell where run)."""
+    """key -> task -> column -> cell, for the tasks that have both the variant and the plain ``ours`` cell
+    (a problem run only with a variant is in the problems' table, ``nodtamp.report``)."""
     out: dict[str, dict[str, dict[str, Cell]]] = {}
     for key, plain, suffix in _VARIANTS:
         for (task, label, noise), cell in cells.items():
@@ -57,9 +58,10 @@ def _variant_cells(cells: Mapping[tuple[str, str, float], Cell]) -> dict[str, di
             column = label[len("ours" + suffix):] if key == "replan" else label[len("ours "):].removesuffix("-layouts")
             if " " in column.strip():  # a label with two variants (replan and friction): not a one-setting row
                 continue
+            if (task, "ours", 0.0) not in cells:  # a variant without its plain cell (the problem suite's)
+                continue
             per_task = out.setdefault(key, {}).setdefault(task, {})
-            if (task, "ours", 0.0) in cells:
-                per_task[plain] = cells[(task, "ours", 0.0)]
+            per_task[plain] = cells[(task, "ours", 0.0)]
             per_task[column] = cell
     plains = {p for _, p, _ in _VARIANTS}
     for per_key in out.values():  # the plain cell first, then the variants in order

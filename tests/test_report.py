@@ -75,6 +75,7 @@ def test_variants_of_ours_stand_beside_its_plain_cell(tmp_path):
     rows += [{**_row("ToolHang", "ours", s, False), "layouts": "reach"} for s in range(4)]
     rows += [{**_row("ToolHang", "ours", s, True), "replan": 3, "grasp_mode": "friction"} for s in range(4)]
     rows += [_row("TableClearHard", "ours", s, s < 2, n) for n in (0.0, 0.1) for s in range(4)]
+    rows += [{**_row("problems/three_mugs.pddl", "ours", s, True), "replan": 3} for s in range(2)]  # no plain cell
     res = tmp_path / "results"
     res.mkdir()
     (res / "a.jsonl").write_text("\n".join(json.dumps(r) for r in rows) + "\n")
