@@ -112,10 +112,13 @@ def seed_ranges(seeds: Iterable[int]) -> str:
 def layout_rejection(rows: Iterable[Mapping[str, Any]]) -> dict[str, dict[str, float]]:
     """task -> ``{"scenes": seeds, "layouts": layouts drawn, <check>: fraction of the drawn layouts that
     check rejected}`` from the trials' ``layout_rejections`` (one scene per task and seed: a seed's layout
-    is the same for every method and noise level)."""
+    is the same for every method and noise level; trials drawn under another layout filter, ``--layouts
+    reach``, are left out)."""
     scenes: dict[tuple[str, int], Mapping[str, Any]] = {}
     for r in rows:
         lr = r.get("layout_rejections")
+        if r.get("layouts", "all") not in (None, "all"):  # drawn with a check waived: another scene
+            continue
         if lr and lr.get("tries"):
             scenes.setdefault((str(r["task"]), int(r["seed"])), lr)
     out: dict[str, dict[str, float]] = {}
