@@ -204,14 +204,14 @@ def test_layout_rejection_fractions_count_each_scene_once(tmp_path):
         return {"tries": tries, "footprint": footprint, "reach": reach, "approach": approach, "other": 0}
 
     rows = [
+        # Drawn with the approach check waived: another scene for the same seed, not counted.
+        {**_row("TableClearHard", "ours reach-layouts", 0, True), "layouts": "reach",
+         "layout_rejections": lr(5, 5, 0, 0)},
         {**_row("TableClearHard", "ours", 0, True), "layout_rejections": lr(10, 6, 1, 2)},
         {**_row("TableClearHard", "o-sr", 0, False), "layout_rejections": lr(10, 6, 1, 2)},  # same scene
         {**_row("TableClearHard", "ours", 1, True), "layout_rejections": lr(30, 20, 5, 4)},
         {**_row("MugPicking", "ours", 0, True), "layout_rejections": lr(1, 0, 0, 0)},
         {**_row("MugPicking", "ours", 1, False), "layout_rejections": None},  # a trial that raised
-        # Drawn with the approach check waived: another scene for the same seed, not counted.
-        {**_row("TableClearHard", "ours reach-layouts", 0, True), "layouts": "reach",
-         "layout_rejections": lr(5, 5, 0, 0)},
     ]
     rej = layout_rejection(rows)
     assert rej["TableClearHard"] == {"scenes": 2, "layouts": 40, "footprint": 26 / 40, "reach": 6 / 40,
