@@ -72,7 +72,11 @@ def results_table(figures: Mapping[str, Any]) -> list[str]:
         "| method | " + " | ".join(tasks) + " |",
         "|---|" + "---|" * len(tasks),
     ]
-    for m in reversed(methods):  # ours first, then the ablations and baselines as the paper lists them
+    # ours, the paper's row, ours' variants, then the ablations and baselines as the paper lists them.
+    variants = [m for m in methods if m.startswith("ours ")]
+    order = [m for m in ("ours",) if m in methods] + variants
+    order += [m for m in reversed(methods) if m not in order]
+    for m in order:
         lines.append(f"| {m} | " + " | ".join(cell(t, m) for t in tasks) + " |")
         if m == "ours":
             paper = [PAPER_TABLE.get(t, {}).get("ours") for t in tasks]

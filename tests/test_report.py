@@ -255,3 +255,10 @@ def test_eval_command_names_every_setting_and_seed_run():
               "split": "report"} for i in range(20)]
     assert eval_command(noisy, "f.jsonl") == ("nodtamp eval --task TableClearHard --method ours --split report "
                                               "--trials 20 --noise-cm 0.1 --layouts reach --out f.jsonl")
+
+
+def test_the_readme_table_lists_ours_the_paper_and_ours_variants_before_the_baselines():
+    figures = {"success": {"MugPicking": {"ours": 1.0, "ours replan3": 1.0, "o-sr": 0.5, "ours-paper": 0.5}},
+               "trials": {"MugPicking": {"ours": 2, "ours replan3": 2, "o-sr": 2, "ours-paper": 2}}}
+    rows = [line.split(" |")[0] for line in results_table(figures) if line.startswith("| ") and "method" not in line]
+    assert rows == ["| ours", "| *paper: NOD-TAMP, Table 2*", "| ours replan3", "| ours-paper", "| o-sr"]
