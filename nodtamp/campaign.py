@@ -62,31 +62,29 @@ class Cell:
     noise_cm: float = 0.0
     layouts: str = "all"
 
+    def _settings(self) -> list[tuple[str, str]]:
+        """(file-name suffix, ``nodtamp eval`` flag) of every setting that differs from the plain cell."""
+        out = []
+        if self.replan:
+            out.append((f"_replan{self.replan}", f"--replan {self.replan}"))
+        if self.grasp_mode != "constraint":
+            out.append((f"_{self.grasp_mode}", f"--grasp {self.grasp_mode}"))
+        if self.noise_cm:
+            out.append((f"_noise{self.noise_cm:g}", f"--noise-cm {self.noise_cm:g}"))
+        if self.layouts != "all":
+            out.append((f"_{self.layouts}-layouts", f"--layouts {self.layouts}"))
+        return out
+
     @property
     def file_name(self) -> str:
         """The cell's JSONL file in the campaign folder, e.g. ``TableClearHard_ours_replan3.jsonl``."""
         name = f"{Path(self.task).stem if self.task.endswith('.pddl') else self.task}_{self.method}"
-        if self.replan:
-            name += f"_replan{self.replan}"
-        if self.grasp_mode != "constraint":
-            name += f"_{self.grasp_mode}"
-        if self.noise_cm:
-            name += f"_noise{self.noise_cm:g}"
-        if self.layouts != "all":
-            name += f"_{self.layouts}-layouts"
-        return name + ".jsonl"
+        return name + "".join(suffix for suffix, _ in self._settings()) + ".jsonl"
 
     def command(self, trials: int = TRIALS, out_dir: str = "results/full") -> str:
         """The ``nodtamp eval`` command that makes this cell."""
         cmd = f"nodtamp eval --task {self.task} --method {self.method} --split report --trials {trials}"
-        if self.replan:
-            cmd += f" --replan {self.replan}"
-        if self.grasp_mode != "constraint":
-            cmd += f" --grasp {self.grasp_mode}"
-        if self.noise_cm:
-            cmd += f" --noise-cm {self.noise_cm:g}"
-        if self.layouts != "all":
-            cmd += f" --layouts {self.layouts}"
+        cmd += "".join(f" {flag}" for _, flag in self._settings())
         return cmd + f" --out {out_dir}/{self.file_name}"
 
 
