@@ -53,6 +53,7 @@ __all__ = [
     "run_trial",
     "run_trials",
     "seed_split",
+    "trial_json",
     "trial_seeds",
 ]
 
@@ -259,6 +260,18 @@ def _commit() -> str | None:
         return None
 
 
+def _plain(o: Any) -> Any:
+    """A numpy scalar or array as the Python value JSON can write (a goal check may measure in numpy)."""
+    if hasattr(o, "tolist"):
+        return o.tolist()
+    raise TypeError(f"Object of type {type(o).__name__} is not JSON serializable")
+
+
+def trial_json(rec: dict[str, Any]) -> str:
+    """One trial line: ``rec`` as JSON, numpy scalars and arrays written as plain numbers and lists."""
+    return json.dumps(rec, default=_plain)
+
+
 def read_results(path: str | os.PathLike[str]) -> list[dict[str, Any]]:
     """The trial lines of a JSONL file (a truncated last line from an interrupted run is ignored)."""
     p = Path(path)
@@ -355,7 +368,7 @@ def run_trials(
     try:
         with out.open("a") as f:
             for r in results:
-                f.write(json.dumps(r) + "\n")
+                f.write(trial_json(r) + "\n")
                 f.flush()
                 bar.update(1)
                 bar.set_postfix(success=r["success"], status=r["status"])

@@ -228,3 +228,17 @@ def test_ndf_weights_folder_is_checked_and_labels_its_own_column(tmp_path):
     row = {"method": "ours-paper", "ndf_weights": "runs/weights-local"}
     assert method_label(row) == "ours-paper ndf=weights-local"
     assert method_label({"method": "ours-paper"}) == "ours-paper"
+
+
+def test_a_trial_line_writes_numpy_values_as_plain_json():
+    import json
+
+    import numpy as np
+
+    from nodtamp.evaluate import trial_json
+
+    line = trial_json({"goal_details": {"stacked": {"holds": np.bool_(True), "gap_m": np.float32(0.5),
+                                                    "com": np.array([1.0, 2.0])}}})
+    assert json.loads(line) == {"goal_details": {"stacked": {"holds": True, "gap_m": 0.5, "com": [1.0, 2.0]}}}
+    with pytest.raises(TypeError, match="object"):
+        trial_json({"x": object()})
